@@ -1,0 +1,1 @@
+"""The text-to-keypoint generator (HLC + RTP + KALS). bpy-free: it trains outside Blender."""

@@ -1,0 +1,1 @@
+"""bpy operators (`signgen.*`): thin wrappers that turn core/model/rigs results into scene changes."""

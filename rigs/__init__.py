@@ -1,0 +1,1 @@
+"""Rig presets (data files), rig detection, the IK retarget solver and keyframe baking."""

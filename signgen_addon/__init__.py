@@ -1,0 +1,1 @@
+"""The Blender layer: properties, panels, preferences and registration helpers."""

@@ -1,0 +1,31 @@
+"""Loads the extension root as package `signgen` (as Blender does) and shares data paths."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import signgen_bootstrap  # noqa: E402
+
+signgen_bootstrap.load_package()
+
+SHARED = signgen_bootstrap.SHARED
+DATA = SHARED / "data"
+RIGS = SHARED / "rigs"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    if not DATA.is_dir():
+        pytest.fail(f"the shared data folder is missing: {DATA}")
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def shared_rigs() -> Path:
+    if not RIGS.is_dir():
+        pytest.fail(f"the shared rigs folder is missing: {RIGS}")
+    return RIGS
