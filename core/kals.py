@@ -1,0 +1,219 @@
+"""The KALS check: per-frame, per-joint kinematic violations of a skeleton sequence.
+
+One implementation, used on generated and imported sequences, on the baked rig (through its
+joint positions) and by the evaluation's KVR. The rules and their sizes:
+
+    bone_length  a bone's length is off its reference (per-sequence median) by more than
+                 `bone_tolerance` (relative); peak = largest relative error
+    joint_angle  an angle of core.kinematics.ANGLE_NAMES is outside its limits; peak = degrees
+    symmetry     (only when the text holds a two-handed symmetric sign) a right-side arm/hand joint
+                 is farther than `symmetry_tolerance` (shoulder widths) from the reflection of its
+                 left partner; peak = that distance
+    torso        a hand joint is inside the torso box deeper than `torso_margin`; peak = depth
+
+KVR (kinematic validity rate) counts the frames whose every bone and every angle is valid, as the
+thesis defines it (symmetry and torso are reported but do not enter KVR).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+
+from . import kinematics as kin
+from .skeleton import (ARM_JOINTS, BONE_NAMES, BONES, JOINT_NAMES, LEFT_HAND, L_SHOULDER,
+                       NUM_JOINTS, RIGHT_HAND, R_SHOULDER)
+
+RULES: tuple[str, ...] = ("bone_length", "joint_angle", "symmetry", "torso")
+
+
+@dataclasses.dataclass
+class KalsThresholds:
+    bone_tolerance: float = 0.05
+    limits: np.ndarray | None = None  # (A, 2) degrees; None = anatomical limits
+    symmetry_tolerance: float = 0.25  # shoulder widths
+    torso_margin: float | None = 0.05  # shoulder widths; None switches the torso rule off
+
+    def angle_limits(self) -> np.ndarray:
+        return kin.limits_array() if self.limits is None else np.asarray(self.limits, float)
+
+
+@dataclasses.dataclass(frozen=True)
+class ViolationSpan:
+    rule: str
+    joint: str
+    detail: str
+    start: int
+    end: int  # inclusive
+    peak: float
+
+    @property
+    def num_frames(self) -> int:
+        return self.end - self.start + 1
+
+    def to_dict(self) -> dict:
+        return {"rule": self.rule, "joint": self.joint, "detail": self.detail,
+                "start": self.start, "end": self.end, "frames": self.num_frames,
+                "peak": round(float(self.peak), 6)}
+
+
+@dataclasses.dataclass
+class KalsResult:
+    bone_error: np.ndarray      # (T, B) relative length error, NaN where unmeasured
+    angle_excess: np.ndarray    # (T, A) degrees outside the limits, 0 inside or unmeasured
+    symmetry_error: np.ndarray  # (T, 50) distance to the mirrored partner (0 when not checked)
+    torso_depth: np.ndarray     # (T, 50) depth inside the torso box (<= 0 outside)
+    frame_valid: np.ndarray     # (T,) every bone and angle valid (the KVR rule)
+    joint_flags: np.ndarray     # (T, 50) the joint breaks some rule on that frame
+    spans: list[ViolationSpan]
+
+    @property
+    def kvr(self) -> float:
+        return float(self.frame_valid.mean()) if self.frame_valid.size else 1.0
+
+    def rule_flags(self, rule: str) -> np.ndarray:
+        """(T, 50) where `rule` flags each joint."""
+        flags = np.zeros_like(self.joint_flags)
+        for span in self.spans:
+            if span.rule == rule:
+                flags[span.start:span.end + 1, JOINT_NAMES.index(span.joint)] = True
+        return flags
+
+
+def _runs(flags: np.ndarray) -> list[tuple[int, int]]:
+    """Inclusive (start, end) of every run of True in a 1-D bool array."""
+    padded = np.concatenate([[False], flags.astype(bool), [False]])
+    edges = np.flatnonzero(padded[1:] != padded[:-1])
+    return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _spans(rule: str, flags: np.ndarray, size: np.ndarray, joints: np.ndarray,
+           details: tuple[str, ...]) -> list[ViolationSpan]:
+    spans = []
+    for column in range(flags.shape[1]):
+        for start, end in _runs(flags[:, column]):
+            spans.append(ViolationSpan(rule, JOINT_NAMES[int(joints[column])], details[column],
+                                       start, end, float(np.nanmax(size[start:end + 1, column]))))
+    return spans
+
+
+_SYMMETRY_JOINTS = np.array(list(ARM_JOINTS["right"]) + list(range(RIGHT_HAND.start, RIGHT_HAND.stop)))
+_HAND_JOINTS = np.array(list(range(LEFT_HAND.start, LEFT_HAND.stop))
+                        + list(range(RIGHT_HAND.start, RIGHT_HAND.stop)))
+
+
+def torso_depth(joints: np.ndarray) -> np.ndarray:
+    """(T, 50) how deep each joint is inside a torso box (positive inside, shoulder widths).
+
+    The box spans the shoulders in x (less 10 %), from 0.15 to 1.5 below the shoulder line in y,
+    and from 0.35 behind to 0.15 in front of the shoulder line in z: a chest ~0.5 shoulder widths
+    deep, as in adult anthropometry (chest depth / biacromial width ~0.55), kept a little
+    shallow in front because monocular depth of hands near the chest is unreliable.
+    """
+    joints = np.asarray(joints, dtype=np.float64)
+    left, right = joints[:, L_SHOULDER], joints[:, R_SHOULDER]
+    half = 0.45 * np.abs(left[:, 0] - right[:, 0])
+    centre_x = 0.5 * (left[:, 0] + right[:, 0])
+    top = 0.5 * (left[:, 1] + right[:, 1]) - 0.15
+    mid_z = 0.5 * (left[:, 2] + right[:, 2])
+    dx = half[:, None] - np.abs(joints[..., 0] - centre_x[:, None])
+    dy = np.minimum(top[:, None] - joints[..., 1], joints[..., 1] - (top[:, None] - 1.35))
+    dz = np.minimum(mid_z[:, None] + 0.15 - joints[..., 2], joints[..., 2] - (mid_z[:, None] - 0.35))
+    return np.minimum(np.minimum(dx, dy), dz)
+
+
+def check(joints: np.ndarray, mask: np.ndarray | None = None,
+          reference_lengths: np.ndarray | None = None,
+          thresholds: KalsThresholds | None = None, symmetric: bool = False) -> KalsResult:
+    """Run every KALS rule on (T, 50, 3) canonical joints (mask (T, 50): detected joints)."""
+    joints = np.asarray(joints, dtype=np.float64)
+    if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
+        raise ValueError(f"expected joints of shape (T, 50, 3), got {joints.shape}")
+    frames = joints.shape[0]
+    thresholds = thresholds or KalsThresholds()
+    mask = np.ones((frames, NUM_JOINTS), bool) if mask is None else np.asarray(mask, bool)
+    reference = (kin.reference_bone_lengths(joints, mask) if reference_lengths is None
+                 else np.asarray(reference_lengths, dtype=np.float64))
+
+    seen_bones = kin.bone_mask(mask) & np.isfinite(reference)[None] & (reference > 0)[None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bone_error = np.where(seen_bones, kin.bone_lengths(joints) / reference[None] - 1.0, np.nan)
+    bone_bad = seen_bones & (np.abs(np.nan_to_num(bone_error)) > thresholds.bone_tolerance)
+
+    seen_angles = kin.angle_mask(mask)
+    angle_excess = np.where(seen_angles,
+                            kin.angle_violations(kin.joint_angles(joints), thresholds.angle_limits()),
+                            0.0)
+    angle_bad = angle_excess > 0
+
+    symmetry = np.zeros((frames, NUM_JOINTS))
+    symmetry_bad = np.zeros((frames, _SYMMETRY_JOINTS.size), bool)
+    if symmetric:
+        symmetry = kin.symmetry_error(joints)
+        partner_seen = mask & mask[:, kin.MIRROR_INDEX]
+        symmetry = np.where(partner_seen, symmetry, 0.0)
+        symmetry_bad = symmetry[:, _SYMMETRY_JOINTS] > thresholds.symmetry_tolerance
+
+    depth = torso_depth(joints)
+    torso_bad = np.zeros((frames, _HAND_JOINTS.size), bool)
+    if thresholds.torso_margin is not None:
+        torso_bad = (depth[:, _HAND_JOINTS] > thresholds.torso_margin) & mask[:, _HAND_JOINTS]
+
+    bone_children = np.array([c for _, c in BONES])
+    spans = (_spans("bone_length", bone_bad, np.abs(np.nan_to_num(bone_error)), bone_children,
+                    BONE_NAMES)
+             + _spans("joint_angle", angle_bad, angle_excess, kin.ANGLE_JOINTS, kin.ANGLE_NAMES)
+             + _spans("symmetry", symmetry_bad, symmetry[:, _SYMMETRY_JOINTS], _SYMMETRY_JOINTS,
+                      tuple(f"mirror of {JOINT_NAMES[kin.MIRROR_INDEX[j]]}" for j in _SYMMETRY_JOINTS))
+             + _spans("torso", torso_bad, depth[:, _HAND_JOINTS], _HAND_JOINTS,
+                      tuple("inside torso" for _ in _HAND_JOINTS)))
+    spans.sort(key=lambda s: (s.start, s.rule, s.joint))
+
+    joint_flags = np.zeros((frames, NUM_JOINTS), bool)
+    np.logical_or.at(joint_flags, (slice(None), bone_children), bone_bad)
+    np.logical_or.at(joint_flags, (slice(None), kin.ANGLE_JOINTS), angle_bad)
+    np.logical_or.at(joint_flags, (slice(None), _SYMMETRY_JOINTS), symmetry_bad)
+    np.logical_or.at(joint_flags, (slice(None), _HAND_JOINTS), torso_bad)
+
+    frame_valid = ~(bone_bad.any(axis=1) | angle_bad.any(axis=1))
+    return KalsResult(bone_error, angle_excess, symmetry, depth, frame_valid, joint_flags, spans)
+
+
+def kvr(joints: np.ndarray, mask: np.ndarray | None = None,
+        reference_lengths: np.ndarray | None = None,
+        thresholds: KalsThresholds | None = None) -> float:
+    """Kinematic validity rate: share of frames with every bone and angle valid."""
+    return check(joints, mask, reference_lengths, thresholds).kvr
+
+
+def spans_to_json(spans: list[ViolationSpan]) -> list[dict]:
+    return [span.to_dict() for span in spans]
+
+
+def write_report(result: KalsResult, path: str | Path, **extra: object) -> None:
+    """JSON report with every span, the KVR and whatever context `extra` adds (source, rig...)."""
+    payload = {"kvr": result.kvr, "num_frames": int(result.frame_valid.size),
+               "num_spans": len(result.spans), "spans": spans_to_json(result.spans), **extra}
+    Path(path).write_text(json.dumps(payload, indent=2, ensure_ascii=False), encoding="utf-8")
+
+
+_SYMMETRIC_WORDS_FILE = Path(__file__).with_name("symmetric_signs.json")
+
+
+def _symmetric_words() -> frozenset[str]:
+    data = json.loads(_SYMMETRIC_WORDS_FILE.read_text(encoding="utf-8"))
+    return frozenset(w.lower() for words in data["words"].values() for w in words)
+
+
+def is_symmetric_text(text: str, gloss: str = "") -> bool:
+    """True when text or gloss names a sign that is usually made with both hands mirrored.
+
+    A word-list heuristic (core/symmetric_signs.json): the thesis gates L_sym by such text, and
+    the list is data a user can extend.
+    """
+    tokens = re.findall(r"\w+", f"{text} {gloss}".lower())
+    words = _symmetric_words()
+    return any(token in words for token in tokens)
