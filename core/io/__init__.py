@@ -1,0 +1,1 @@
+"""Keypoint file I/O: every reader returns canonical-frame `KeypointSequence`s."""
