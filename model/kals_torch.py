@@ -1,0 +1,155 @@
+"""KALS losses in torch: the definitions of core/kinematics.py, differentiable.
+
+Same bones (core.skeleton.BONES), same angle list and order (core.kinematics.ANGLE_NAMES), same
+formulas (elbow = angle between upper arm and forearm; wrist flexion/deviation = forearm seen
+in the palm frame; finger joints = angle between consecutive segments) and the same limits,
+so a loss of zero here means a valid frame for core.kals. Unsigned angles use
+atan2(|u x v|, u . v), which equals numpy's arccos of the normalised dot product but has a
+finite gradient at 0 and 180 degrees. tests/test_model_kals.py checks both agree on real data.
+
+L_KALS = w_bone L_bone + w_angle L_angle + w_sym L_sym   (defaults 1.0 / 0.5 / 0.5)
+"""
+from __future__ import annotations
+
+
+import numpy as np
+import torch
+
+from ..core import kinematics as kin
+from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, HAND_START, MIRROR_INDEX, SIDES)
+
+_EPS = 1e-8
+_PARENTS = torch.tensor([p for p, _ in BONES])
+_CHILDREN = torch.tensor([c for _, c in BONES])
+_MIRROR = torch.as_tensor(MIRROR_INDEX)
+
+
+def bone_lengths(joints: torch.Tensor) -> torch.Tensor:
+    """(..., B) like core.kinematics.bone_lengths."""
+    v = joints[..., _CHILDREN.to(joints.device), :] - joints[..., _PARENTS.to(joints.device), :]
+    return torch.sqrt((v * v).sum(-1) + _EPS ** 2)
+
+
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    return v / torch.clamp(torch.linalg.norm(v, dim=-1, keepdim=True), min=_EPS)
+
+
+def _angle_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    cross = torch.linalg.cross(u, v, dim=-1)
+    sin = torch.sqrt((cross * cross).sum(-1) + 1e-12)
+    cos = (u * v).sum(-1)
+    return torch.rad2deg(torch.atan2(sin, cos))
+
+
+def palm_frame(joints: torch.Tensor, side: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    root = HAND_START[side]
+    wrist = joints[..., root, :]
+    along = _unit(joints[..., root + 9, :] - wrist)
+    across = joints[..., root + 5, :] - joints[..., root + 17, :]
+    radial = _unit(across - (across * along).sum(-1, keepdim=True) * along)
+    if side == "right":
+        palmar = torch.linalg.cross(radial, along, dim=-1)
+    else:
+        palmar = torch.linalg.cross(along, radial, dim=-1)
+    return along, radial, palmar
+
+
+def joint_angles(joints: torch.Tensor) -> torch.Tensor:
+    """(..., A) degrees in core.kinematics.ANGLE_NAMES order."""
+    cols: list[torch.Tensor] = []
+    for side in SIDES:
+        shoulder, elbow, wrist_arm = ARM_JOINTS[side]
+        upper = joints[..., elbow, :] - joints[..., shoulder, :]
+        fore = joints[..., wrist_arm, :] - joints[..., elbow, :]
+        cols.append(_angle_between(upper, fore))
+        along, radial, palmar = palm_frame(joints, side)
+        forearm = _unit(fore)
+        cos_part = (forearm * along).sum(-1)
+        cols.append(torch.rad2deg(torch.atan2(-(forearm * palmar).sum(-1), cos_part)))
+        cols.append(torch.rad2deg(torch.atan2(-(forearm * radial).sum(-1), cos_part)))
+        root = HAND_START[side]
+        for chain in FINGER_CHAINS.values():
+            points = [root] + [root + local for local in chain]
+            for k in range(3):
+                a, b, c = points[k], points[k + 1], points[k + 2]
+                cols.append(_angle_between(joints[..., b, :] - joints[..., a, :],
+                                           joints[..., c, :] - joints[..., b, :]))
+    out = torch.stack(cols, dim=-1)
+    assert out.shape[-1] == kin.NUM_ANGLES
+    return out
+
+
+def reference_bone_lengths(joints: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+    """(B_batch, NB) per-sequence median bone length over frames where the bone was seen;
+    joints (B, T, 50, 3), mask (B, T, 50). Unseen bones get NaN (they are then ignored)."""
+    lengths = bone_lengths(joints)
+    if mask is None:
+        return lengths.median(dim=1).values
+    seen = mask[..., _PARENTS.to(mask.device)] & mask[..., _CHILDREN.to(mask.device)]
+    filled = torch.where(seen, lengths, torch.full_like(lengths, float("nan")))
+    return torch.nanmedian(filled, dim=1).values
+
+
+def bone_loss(joints: torch.Tensor, reference: torch.Tensor,
+              frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """mean over frames of sum over bones (||x_i - x_j|| - l_ref)^2; reference (B, NB)."""
+    err = (bone_lengths(joints) - reference.unsqueeze(1)) ** 2
+    err = torch.where(torch.isnan(err), torch.zeros_like(err), err).sum(-1)
+    return _masked_mean(err, frame_mask)
+
+
+def angle_loss(joints: torch.Tensor, limits: torch.Tensor,
+               frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """mean over frames of sum_k (ReLU(theta - max) + ReLU(min - theta))^2, in radians."""
+    theta = joint_angles(joints)
+    excess = torch.relu(theta - limits[:, 1]) + torch.relu(limits[:, 0] - theta)
+    err = (torch.deg2rad(excess) ** 2).sum(-1)
+    return _masked_mean(err, frame_mask)
+
+
+def mirror_sagittal(joints: torch.Tensor) -> torch.Tensor:
+    reflected = joints[..., _MIRROR.to(joints.device), :]
+    sign = torch.tensor([-1.0, 1.0, 1.0], dtype=joints.dtype, device=joints.device)
+    return reflected * sign
+
+
+def symmetry_error(joints: torch.Tensor) -> torch.Tensor:
+    """(..., 50) as core.kinematics.symmetry_error."""
+    return torch.linalg.norm(mirror_sagittal(joints) - joints, dim=-1)
+
+
+def symmetry_loss(joints: torch.Tensor, symmetric: torch.Tensor,
+                  frame_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """sum_t 1_sym ||M(x_left) - x_right||^2 (mean over frames); symmetric (B,) bool."""
+    err = ((mirror_sagittal(joints) - joints) ** 2).sum(-1).sum(-1) * 0.5  # each pair twice
+    gate = symmetric.to(err.dtype).unsqueeze(1)
+    return _masked_mean(err * gate, frame_mask)
+
+
+def kals_loss(joints: torch.Tensor, reference: torch.Tensor, limits: torch.Tensor,
+              symmetric: torch.Tensor, frame_mask: torch.Tensor | None = None,
+              w_bone: float = 1.0, w_angle: float = 0.5, w_sym: float = 0.5
+              ) -> dict[str, torch.Tensor]:
+    parts = {"bone": bone_loss(joints, reference, frame_mask),
+             "angle": angle_loss(joints, limits, frame_mask),
+             "sym": symmetry_loss(joints, symmetric, frame_mask)}
+    parts["total"] = w_bone * parts["bone"] + w_angle * parts["angle"] + w_sym * parts["sym"]
+    return parts
+
+
+def default_limits(angles: np.ndarray | None = None) -> torch.Tensor:
+    """(A, 2) anatomical limits, widened to the 1-99 % percentiles of `angles` (N, A) if given
+    (core.kinematics.refine_limits)."""
+    arr = kin.limits_array() if angles is None else kin.refine_limits(angles)
+    return torch.as_tensor(arr, dtype=torch.float32)
+
+
+def _masked_mean(err: torch.Tensor, frame_mask: torch.Tensor | None) -> torch.Tensor:
+    if frame_mask is None:
+        return err.mean()
+    m = frame_mask.to(err.dtype)
+    return (err * m).sum() / m.sum().clamp_min(1.0)
+
+
+__all__ = ["bone_lengths", "joint_angles", "reference_bone_lengths", "bone_loss", "angle_loss",
+           "symmetry_loss", "symmetry_error", "kals_loss", "default_limits", "palm_frame"]
