@@ -1,0 +1,159 @@
+"""Action helpers that work on Blender 4.4+/5.0 slotted (layered) actions and on 4.2's legacy ones.
+
+Blender 4.4 introduced slotted actions: an Action holds `slots` (one per animated ID) and
+`layers -> strips -> channelbags`, and the F-curves live in a channelbag, not in
+`action.fcurves` (which 5.0 removed). The choice is made by feature detection, never by
+version number, so 4.2/4.3 (legacy `action.fcurves`) keep working.
+
+Everything here uses the data API only (no `bpy.ops`), so a caller's operator stays one undo step.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterable
+
+import bpy
+import numpy as np
+
+# RNA enum values of `Keyframe.interpolation`, as `foreach_set` wants them.
+INTERPOLATION_VALUES: dict[str, int] = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
+
+
+def has_slotted_actions() -> bool:
+    """True on Blender builds whose actions have slots and layers (4.4+)."""
+    return hasattr(bpy.types.Action, "bl_rna") and "slots" in bpy.types.Action.bl_rna.properties \
+        and "layers" in bpy.types.Action.bl_rna.properties
+
+
+class ActionWriter:
+    """Creates F-curves for one ID in one new action, on either action API.
+
+    `ActionWriter(action, id_owner)` adds a slot (slotted API) bound to the ID's type and name,
+    and one layer/keyframe strip/channelbag; `fcurve(path, index, group)` then creates curves.
+    """
+
+    def __init__(self, action: bpy.types.Action, owner: bpy.types.ID) -> None:
+        self.action = action
+        self.slot: Any = None
+        self._groups: dict[str, Any] = {}
+        if has_slotted_actions():
+            self.slot = action.slots.new(id_type=owner.id_type, name=owner.name)
+            layer = action.layers.new("Layer")
+            strip = layer.strips.new(type="KEYFRAME")
+            self._container = strip.channelbags.new(self.slot)
+        else:  # Blender 4.2/4.3: the action's own F-curves and groups
+            self._container = action
+
+    @property
+    def fcurves(self) -> Any:
+        return self._container.fcurves
+
+    def _group(self, name: str) -> Any:
+        if name not in self._groups:
+            existing = self._container.groups.get(name)
+            self._groups[name] = existing if existing is not None else \
+                self._container.groups.new(name)
+        return self._groups[name]
+
+    def fcurve(self, data_path: str, index: int = 0, group: str | None = None) -> bpy.types.FCurve:
+        curve = self._container.fcurves.new(data_path, index=index)
+        if group:
+            curve.group = self._group(group)
+        return curve
+
+
+def write_keys(curve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
+               interpolation: str = "LINEAR") -> None:
+    """Fill an empty F-curve in bulk: `keyframe_points.add(n)` + `foreach_set` (no per-key calls)."""
+    frames = np.asarray(frames, dtype=np.float32).ravel()
+    values = np.asarray(values, dtype=np.float32).ravel()
+    if frames.shape != values.shape:
+        raise ValueError(f"{curve.data_path}[{curve.array_index}]: {frames.size} frames but "
+                         f"{values.size} values")
+    n = frames.size
+    points = curve.keyframe_points
+    points.add(n)
+    co = np.empty(2 * n, dtype=np.float32)
+    co[0::2], co[1::2] = frames, values
+    points.foreach_set("co", co)
+    # Handles on the key itself, so Bezier keys added in bulk stay flat before `update()`.
+    points.foreach_set("handle_left", co)
+    points.foreach_set("handle_right", co)
+    points.foreach_set("interpolation",
+                       np.full(n, INTERPOLATION_VALUES[interpolation], dtype=np.int32))
+    curve.update()
+
+
+def read_keys(curve: bpy.types.FCurve) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, values) of every key of an F-curve, read in bulk."""
+    n = len(curve.keyframe_points)
+    co = np.empty(2 * n, dtype=np.float32)
+    curve.keyframe_points.foreach_get("co", co)
+    return co[0::2].copy(), co[1::2].copy()
+
+
+def action_fcurves(action: bpy.types.Action, slot: Any = None) -> list[bpy.types.FCurve]:
+    """All F-curves of `action` (for `slot` only, when given), on either action API."""
+    if not has_slotted_actions():
+        return list(action.fcurves)
+    curves: list[bpy.types.FCurve] = []
+    for layer in action.layers:
+        for strip in layer.strips:
+            for bag in getattr(strip, "channelbags", ()):
+                if slot is None or bag.slot == slot:
+                    curves.extend(bag.fcurves)
+    return curves
+
+
+def find_fcurve(action: bpy.types.Action, data_path: str, index: int = 0,
+                slot: Any = None) -> bpy.types.FCurve | None:
+    for curve in action_fcurves(action, slot):
+        if curve.data_path == data_path and curve.array_index == index:
+            return curve
+    return None
+
+
+def assign_action(owner: bpy.types.ID, action: bpy.types.Action, slot: Any = None) -> None:
+    """Make `action` (and its `slot`, slotted API) the owner's active action."""
+    anim = owner.animation_data or owner.animation_data_create()
+    anim.action = action
+    if slot is not None and hasattr(anim, "action_slot"):
+        anim.action_slot = slot
+
+
+def push_active_to_nla(owner: bpy.types.ID, *, track_name: str, mute: bool = True
+                       ) -> bpy.types.NlaTrack | None:
+    """Move the owner's active action (if any) onto a new NLA track, keeping the action intact.
+
+    The track is muted by default so the new take plays exactly as baked; unmute it to blend.
+    Returns the track, or None when there was no active action.
+    """
+    anim = owner.animation_data
+    if anim is None or anim.action is None:
+        return None
+    action = anim.action
+    slot = getattr(anim, "action_slot", None)
+    track = anim.nla_tracks.new()
+    track.name = track_name
+    start = int(np.floor(action.frame_range[0]))
+    strip = track.strips.new(action.name, start, action)
+    if slot is not None and hasattr(strip, "action_slot"):
+        strip.action_slot = slot
+    track.mute = mute
+    anim.action = None
+    return track
+
+
+def _truncate_utf8(text: str, max_bytes: int) -> str:
+    return text.encode("utf-8")[:max_bytes].decode("utf-8", errors="ignore").rstrip()
+
+
+def unique_action_name(base: str, existing: Iterable[str] | None = None) -> str:
+    """`base`, or `base (2)`, `base (3)` ... : the first name no action has yet."""
+    names = set(existing if existing is not None else (a.name for a in bpy.data.actions))
+    base = _truncate_utf8(base.strip() or "SignGen take", 56)  # 4.x ID names hold 63 bytes
+    if base not in names:
+        return base
+    k = 2
+    while f"{base} ({k})" in names:
+        k += 1
+    return f"{base} ({k})"
