@@ -127,8 +127,8 @@ def _median_valid(values: np.ndarray, valid: np.ndarray) -> np.ndarray | None:
 def normalise(seq: KeypointSequence) -> KeypointSequence:
     """Neck at the origin in every frame, median shoulder width 1, shoulders along +X.
 
-    The rotation is one per sequence, about the vertical (Y) axis, taken from the median
-    right->left shoulder vector, so the body faces +Z (X left x Y up = Z forward).
+    The rotation is one per sequence, about the vertical (Y) axis, taken from the mean
+    right->left shoulder direction, so the body faces +Z (X left x Y up = Z forward).
     Missing joints stay missing, with their placeholder coordinates set to 0.
     """
     source = seq.meta.get("source", "<array>")
@@ -151,8 +151,12 @@ def normalise(seq: KeypointSequence) -> KeypointSequence:
     if width is None or not np.isfinite(width) or width <= 1e-9:
         raise KeypointError(f"{source}: the shoulders are never both detected apart, "
                             "cannot normalise the scale")
-    direction = _median_valid(across, shoulders_ok)
-    angle = float(np.arctan2(direction[2], direction[0]))  # of the shoulder line in the XZ plane
+    # Yaw of the shoulder line in the XZ plane from the mean of its unit directions: robust
+    # (each frame counts once) and exactly rotation-equivariant, so normalising twice is a no-op.
+    flat = across[shoulders_ok][:, [0, 2]]
+    flat = flat / np.maximum(np.linalg.norm(flat, axis=-1, keepdims=True), 1e-12)
+    direction = flat.mean(axis=0)
+    angle = float(np.arctan2(direction[1], direction[0])) if np.linalg.norm(direction) > 1e-9 else 0.0
     # Rotation about +Y by `angle` takes (cos a, 0, sin a) to +X.
     c, s = np.cos(angle), np.sin(angle)
     rotation = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])

@@ -1,0 +1,277 @@
+"""pose-format `.pose` files: MediaPipe Holistic layouts in, the 50-joint layout in and out.
+
+Layouts are recognised by component and point NAMES, never by offsets:
+  * MediaPipe Holistic: POSE_LANDMARKS (33, or the reduced 8 = shoulders, elbows, wrists,
+    hips), optional FACE_LANDMARKS (468/478 or a reduced subset named by mesh index),
+    LEFT_HAND_LANDMARKS / RIGHT_HAND_LANDMARKS (21 each). LEFT_HAND is the person's left hand.
+  * SignGen's own 50-joint layout (`write_pose`): SIGNGEN_UPPER_BODY (8), SIGNGEN_LEFT_HAND
+    (21), SIGNGEN_RIGHT_HAND (21).
+
+MediaPipe coordinates, as pose-format stores them: x, y in pixels (x right, y down), z in
+normalised image-width units (smaller = nearer the camera, some files add a constant offset).
+For a signer facing the camera, image right is the signer's left, so canonical
+X = x, Y = -y, Z = -z * width * scale. MediaPipe pose depth is strongly exaggerated: the
+scale 0.3 (POSE_Z_SCALE) is the value that keeps the arm bones most constant on the shared
+DGS / lexicon / fingerspelling samples (scanned 0-1.0). Hand z is relative to the hand's wrist
+and is used at the image scale (HAND_Z_SCALE 1.0, as MediaPipe documents), hung on the arm's
+wrist depth. Where a hand is detected its wrist (the more precise detector) is also the arm's
+wrist, so the hand root and the arm wrist coincide as the primal skeleton wants.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..sequence import KeypointError, KeypointSequence
+from ..skeleton import (BONES, HAND_POINT_NAMES, HAND_SIZE, HAND_START, JOINT_INDEX,
+                        L_SHOULDER, NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
+from ._common import build_sequence, require_file
+
+POSE_Z_SCALE = 0.3
+HAND_Z_SCALE = 1.0
+
+POSE = "POSE_LANDMARKS"
+FACE = "FACE_LANDMARKS"
+MP_HAND = {"left": "LEFT_HAND_LANDMARKS", "right": "RIGHT_HAND_LANDMARKS"}
+# Face-mesh points at the nose tip, best first (MediaPipe canonical face mesh indices).
+FACE_NOSE_POINTS = ("1", "4", "5", "195")
+
+SG_BODY = "SIGNGEN_UPPER_BODY"
+SG_HAND = {"left": "SIGNGEN_LEFT_HAND", "right": "SIGNGEN_RIGHT_HAND"}
+SG_BODY_POINTS = ("NOSE", "NECK", "RIGHT_SHOULDER", "RIGHT_ELBOW", "RIGHT_WRIST",
+                  "LEFT_SHOULDER", "LEFT_ELBOW", "LEFT_WRIST")
+# Pixel placement of canonical units in files we write, so other pose-format tools draw them
+# upright and in frame: pixel = centre + scale * (X, -Y, -Z).
+SG_SCALE = 100.0
+SG_CENTRE = np.array([256.0, 200.0, 0.0])
+SG_SIZE = 512
+
+_MP_FINGER = {"thumb": "THUMB", "index": "INDEX_FINGER", "middle": "MIDDLE_FINGER",
+              "ring": "RING_FINGER", "pinky": "PINKY"}
+
+
+def _mp_hand_point(name: str) -> str:
+    """MediaPipe hand point name of one of our HAND_POINT_NAMES (`index_mcp` -> INDEX_FINGER_MCP)."""
+    if name == "wrist":
+        return "WRIST"
+    finger, joint = name.split("_")
+    return f"{_MP_FINGER[finger]}_{joint.upper()}"
+
+
+MP_HAND_POINTS: tuple[str, ...] = tuple(_mp_hand_point(n) for n in HAND_POINT_NAMES)
+
+
+def _load(path: Path) -> Any:
+    from pose_format import Pose  # imported here: only .pose users need pose-format
+
+    require_file(path)
+    data = path.read_bytes()
+    try:
+        pose = Pose.read(data)
+        body = np.ma.asarray(pose.body.data)
+        confidence = np.asarray(pose.body.confidence, dtype=np.float64)
+    except Exception as exc:  # pose-format raises struct/Value/Index errors on broken bytes
+        raise KeypointError(f"{path}: not a readable .pose file "
+                            f"(truncated or corrupt: {type(exc).__name__}: {exc})") from exc
+    total = sum(len(c.points) for c in pose.header.components)
+    if body.ndim != 4 or body.shape[2] != total or confidence.shape != body.shape[:3]:
+        raise KeypointError(f"{path}: body shape {body.shape} does not match the header's "
+                            f"{total} points")
+    if body.shape[0] == 0:
+        raise KeypointError(f"{path}: the file has no frames")
+    if body.shape[1] == 0:
+        raise KeypointError(f"{path}: the file has no person")
+    return pose, body, confidence
+
+
+class _Points:
+    """Name-based access to one person's (T, N, D) points of a pose-format file."""
+
+    def __init__(self, pose: Any, body: np.ma.MaskedArray, confidence: np.ndarray, path: Path):
+        self.path = path
+        self.xyz = np.ma.getdata(body[:, 0]).astype(np.float64)
+        self.dims = self.xyz.shape[-1]
+        mask = np.ma.getmaskarray(body[:, 0]).any(axis=-1)
+        self.conf = np.where(mask, 0.0, confidence[:, 0])
+        self.index: dict[tuple[str, str], int] = {}
+        self.components: dict[str, list[str]] = {}
+        offset = 0
+        for component in pose.header.components:
+            self.components[component.name] = list(component.points)
+            for k, point in enumerate(component.points):
+                self.index[(component.name, point)] = offset + k
+            offset += len(component.points)
+
+    def has(self, component: str, point: str | None = None) -> bool:
+        if point is None:
+            return component in self.components
+        return (component, point) in self.index
+
+    def get(self, component: str, point: str) -> tuple[np.ndarray, np.ndarray]:
+        """(T, 3) coordinates (z = 0 for 2-D files) and (T,) confidence of one named point."""
+        i = self.index[(component, point)]
+        xyz = np.zeros((self.xyz.shape[0], 3))
+        xyz[:, :min(3, self.dims)] = self.xyz[:, i, :3]
+        return xyz, self.conf[:, i].copy()
+
+
+def _layout(points: _Points) -> str:
+    if points.has(SG_BODY) and all(points.has(c) for c in SG_HAND.values()):
+        return "signgen50"
+    needed = ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_ELBOW", "RIGHT_ELBOW",
+              "LEFT_WRIST", "RIGHT_WRIST")
+    if points.has(POSE) and all(points.has(POSE, p) for p in needed):
+        return "mediapipe_holistic"
+    names = ", ".join(f"{n} ({len(p)})" for n, p in points.components.items())
+    raise KeypointError(f"{points.path}: unknown pose layout, components: {names}; expected "
+                        f"MediaPipe Holistic ({POSE} with shoulders/elbows/wrists, hands) or "
+                        f"SignGen's {SG_BODY}")
+
+
+def _from_signgen(points: _Points) -> tuple[np.ndarray, np.ndarray]:
+    frames = points.xyz.shape[0]
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    conf = np.zeros((frames, NUM_JOINTS))
+    for j, name in enumerate(SG_BODY_POINTS):
+        joints[:, j], conf[:, j] = points.get(SG_BODY, name)
+    for side in SIDES:
+        for k, name in enumerate(MP_HAND_POINTS):
+            joints[:, HAND_START[side] + k], conf[:, HAND_START[side] + k] = points.get(
+                SG_HAND[side], name)
+    joints = (joints - SG_CENTRE) / SG_SCALE * np.array([1.0, -1.0, -1.0])
+    return joints, conf
+
+
+def _from_mediapipe(points: _Points, width: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    frames = points.xyz.shape[0]
+    joints = np.zeros((frames, NUM_JOINTS, 3))
+    conf = np.zeros((frames, NUM_JOINTS))
+    flip = np.array([1.0, -1.0, -1.0])  # image (x right, y down, z away) -> canonical
+
+    def pose_point(name: str) -> tuple[np.ndarray, np.ndarray]:
+        xyz, c = points.get(POSE, name)
+        xyz[:, 2] *= width * POSE_Z_SCALE
+        return xyz * flip, c
+
+    for side in SIDES:
+        for part in ("SHOULDER", "ELBOW", "WRIST"):
+            j = JOINT_INDEX[f"{side}_{part.lower()}"]
+            joints[:, j], conf[:, j] = pose_point(f"{side.upper()}_{part}")
+    both = (conf[:, L_SHOULDER] > 0) & (conf[:, R_SHOULDER] > 0)
+    joints[:, NECK] = 0.5 * (joints[:, L_SHOULDER] + joints[:, R_SHOULDER])
+    conf[:, NECK] = np.where(both, np.minimum(conf[:, L_SHOULDER], conf[:, R_SHOULDER]), 0.0)
+
+    info: dict[str, Any] = {}
+    if points.has(POSE, "NOSE"):
+        joints[:, NOSE], conf[:, NOSE] = pose_point("NOSE")
+        info["nose_from"] = "pose NOSE"
+    elif points.has(FACE):
+        tip = next((p for p in FACE_NOSE_POINTS if points.has(FACE, p)), None)
+        if tip is not None:
+            xyz, c = points.get(FACE, tip)
+            info["nose_from"] = f"face mesh point {tip}"
+        else:  # reduced face mesh without the nose: the centroid of what is there
+            ids = [points.index[(FACE, p)] for p in points.components[FACE]]
+            seen = points.conf[:, ids] > 0
+            xyz = np.zeros((frames, 3))
+            counts = np.maximum(seen.sum(axis=1), 1)
+            xyz[:, :2] = (points.xyz[:, ids, :2] * seen[..., None]).sum(axis=1) / counts[:, None]
+            c = np.where(seen.all(axis=1), points.conf[:, ids].min(axis=1), 0.0)
+            info["nose_from"] = "face mesh centroid (no nose point in the file)"
+        joints[:, NOSE] = xyz * flip
+        # Face-mesh depth is relative to the face, not the body: put the nose at neck depth,
+        # as the lifted PHOENIX data has it.
+        joints[:, NOSE, 2] = joints[:, NECK, 2]
+        conf[:, NOSE] = c
+    else:
+        info["nose_from"] = "missing (no NOSE and no face)"
+
+    info["hands"] = []
+    for side in SIDES:
+        component = MP_HAND[side]
+        if not points.has(component):
+            continue
+        if not all(points.has(component, p) for p in MP_HAND_POINTS):
+            raise KeypointError(f"{points.path}: {component} lacks some of the 21 named points")
+        info["hands"].append(side)
+        arm_wrist = JOINT_INDEX[f"{side}_wrist"]
+        wrist_xyz, wrist_c = points.get(component, "WRIST")
+        seen = wrist_c > 0
+        # The hand detector's wrist replaces the pose wrist in x, y; depth stays the pose's.
+        joints[seen, arm_wrist, :2] = (wrist_xyz * flip)[seen, :2]
+        conf[seen, arm_wrist] = np.maximum(conf[seen, arm_wrist], wrist_c[seen])
+        for k, name in enumerate(MP_HAND_POINTS):
+            xyz, c = points.get(component, name)
+            local = xyz * flip
+            local[:, 2] = -(xyz[:, 2] - wrist_xyz[:, 2]) * width * HAND_Z_SCALE
+            j = HAND_START[side] + k
+            joints[:, j, :2] = local[:, :2]
+            joints[:, j, 2] = joints[:, arm_wrist, 2] + local[:, 2]
+            conf[:, j] = np.where(seen, c, 0.0)
+    return joints, conf, info
+
+
+def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSequence]:
+    """The first person of a `.pose` file as one canonical sequence (in a list, like every
+    reader). Raises KeypointError for unreadable files and unknown layouts."""
+    path = Path(path)
+    pose, body, confidence = _load(path)
+    points = _Points(pose, body, confidence, path)
+    if points.dims not in (2, 3):
+        raise KeypointError(f"{path}: points have {points.dims} dimensions, expected 2 or 3")
+    layout = _layout(points)
+    meta: dict[str, Any] = {"layout": layout, "people": int(body.shape[1]),
+                            "is_2d": points.dims == 2}
+    if layout == "signgen50":
+        joints, conf = _from_signgen(points)
+    else:
+        width = float(pose.header.dimensions.width or 1)
+        joints, conf, info = _from_mediapipe(points, width)
+        meta.update(info)
+        meta["layout_detail"] = ", ".join(f"{n} {len(p)}" for n, p in points.components.items())
+    fps = float(pose.body.fps)
+    if not (np.isfinite(fps) and fps > 0):
+        raise KeypointError(f"{path}: the file's fps is {fps}")
+    return [build_sequence(joints, conf, fps=round(fps, 3), source=path, fmt="pose",
+                           normalise=normalise, meta=meta)]
+
+
+def _component(name: str, point_names: list[str], start: int, stop: int) -> Any:
+    from pose_format.pose_header import PoseHeaderComponent
+
+    limbs = [(p - start, c - start) for p, c in BONES if start <= p < stop and start <= c < stop]
+    colors = [(255, 255, 255)] + [(40 + 40 * (k % 5), 200 - 30 * (k % 5), 90) for k in range(5)]
+    return PoseHeaderComponent(name, point_names, limbs, colors, "XYZC")
+
+
+def pose_header() -> Any:
+    """The pose-format header of SignGen's 50-joint layout (limbs = the primal bones)."""
+    from pose_format.pose_header import PoseHeader, PoseHeaderDimensions
+
+    components = [_component(SG_BODY, list(SG_BODY_POINTS), 0, HAND_START["left"])]
+    for side in SIDES:
+        start = HAND_START[side]
+        components.append(_component(SG_HAND[side], list(MP_HAND_POINTS), start, start + HAND_SIZE))
+    return PoseHeader(0.2, PoseHeaderDimensions(SG_SIZE, SG_SIZE, SG_SIZE), components)
+
+
+def write_pose(seq: KeypointSequence, path: str | Path) -> Path:
+    """Write `seq` as a pose-format file of the 50 joints (readable back exactly by read_pose)."""
+    from pose_format import Pose
+    from pose_format.numpy.pose_body import NumPyPoseBody
+
+    path = Path(path)
+    seq.validate()
+    pixels = seq.joints.astype(np.float64) * np.array([1.0, -1.0, -1.0]) * SG_SCALE + SG_CENTRE
+    confidence = seq.confidence.astype(np.float32)
+    pixels[confidence <= 0] = 0.0
+    mask = np.repeat((confidence <= 0)[:, None, :, None], 3, axis=3)
+    data = np.ma.masked_array(pixels[:, None].astype(np.float32), mask=mask)
+    body = NumPyPoseBody(fps=float(seq.fps), data=data, confidence=confidence[:, None])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("wb") as handle:
+        Pose(pose_header(), body).write(handle)
+    return path
+
