@@ -217,3 +217,20 @@ def is_symmetric_text(text: str, gloss: str = "") -> bool:
     tokens = re.findall(r"\w+", f"{text} {gloss}".lower())
     words = _symmetric_words()
     return any(token in words for token in tokens)
+
+
+_CALIBRATED_LIMITS_FILE = Path(__file__).with_name("kals_limits.json")
+
+
+def calibrated_limits() -> np.ndarray:
+    """(A, 2) anatomical limits widened to the 1-99 % percentiles of the training split.
+
+    Written by `scripts/calibrate_kals.py` (the thesis refines anatomical limits with training
+    percentiles). Falls back to the anatomical limits when the file is absent.
+    """
+    if not _CALIBRATED_LIMITS_FILE.is_file():
+        return kin.limits_array()
+    data = json.loads(_CALIBRATED_LIMITS_FILE.read_text(encoding="utf-8"))
+    by_name = {row["angle"]: (row["low"], row["high"]) for row in data["limits"]}
+    return np.array([by_name.get(name, (lim.low, lim.high))
+                     for name, lim in zip(kin.ANGLE_NAMES, kin.ANATOMICAL_LIMITS)], dtype=np.float64)
