@@ -1,0 +1,31 @@
+"""Add the project's default character (Rigify human with a simple skinned body)."""
+from __future__ import annotations
+
+import bpy
+
+from .common import SignGenOperatorMixin, settings_of
+
+
+class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator):
+    """Add SignGen's default character (a Rigify human rig with a simple body) and target it"""
+
+    bl_idname = "signgen.add_default_character"
+    bl_label = "Add Default Character"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        if context.mode not in {'OBJECT', 'POSE'}:
+            cls.poll_message_set("Switch to Object mode to add a character")
+            return False
+        return True
+
+    def run(self, context, progress) -> set[str]:
+        from ..rigs.default_character import build_default_character
+        rig = build_default_character(context)
+        settings_of(context).target_rig = rig
+        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")
+        return {'FINISHED'}
+
+
+CLASSES = (SIGNGEN_OT_add_default_character,)

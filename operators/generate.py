@@ -1,0 +1,96 @@
+"""Generate (keypoints + preview skeleton) and Sign (generate, retarget and bake in one go)."""
+from __future__ import annotations
+
+import bpy
+
+from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, sentence_of,
+                     settings_of, take_options, target_of)
+from .pipeline import generate_keypoints, retarget_and_bake, scene_fps, store_sequence
+
+
+def _sentence_problem(context: bpy.types.Context) -> str:
+    settings = getattr(context.scene, "signgen", None)
+    if settings is None:
+        return "SignGen is not registered on this scene"
+    if settings.use_text_block:
+        if settings.text_block is None:
+            return "Pick a Text datablock (or turn 'Use Text Datablock' off)"
+        if not settings.text_block.as_string().strip():
+            return f"Text '{settings.text_block.name}' is empty"
+        return ""
+    return "" if settings.text.strip() else "Type a sentence to sign first"
+
+
+def _generate(context: bpy.types.Context, progress) -> tuple:
+    settings = settings_of(context)
+    prefs = prefs_of(context)
+    text = sentence_of(settings)
+    progress(0.05)
+    seq, words = generate_keypoints(
+        text, sign_language=settings.sign_language, spoken_language=settings.spoken_language,
+        seed=settings.seed, speed=settings.speed, checkpoint=prefs.checkpoint_path,
+        backend=prefs.backend, lexicon_dirs=prefs.lexicon_dirs)
+    label = f"'{text[:40]}' ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
+    store_sequence(context.scene, seq, label)
+    return seq, words
+
+
+def _words_text(words: list) -> str:
+    return ", ".join(f"{w} [{k}]" for w, k in words[:12]) + (" ..." if len(words) > 12 else "")
+
+
+class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
+    """Generate the sentence's 50-joint skeleton and show it as an animated preview"""
+
+    bl_idname = "signgen.generate"
+    bl_label = "Generate"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        problem = _sentence_problem(context)
+        if problem:
+            cls.poll_message_set(problem)
+        return not problem
+
+    def run(self, context, progress) -> set[str]:
+        from .preview import build_preview
+        seq, words = _generate(context, progress)
+        progress(0.7)
+        settings = settings_of(context)
+        build_preview(context.scene, seq, settings.start_frame,
+                      scene_fps(context.scene) / seq.fps)
+        msg = f"Generated {seq.num_frames} frames ({seq.duration_s:.1f} s)"
+        self.report({'INFO'}, msg + (f": {_words_text(words)}" if words else ""))
+        return {'FINISHED'}
+
+
+class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
+    """Generate the sentence and bake it onto the target rig as a new take"""
+
+    bl_idname = "signgen.sign"
+    bl_label = "Sign"
+    bl_options = {'REGISTER', 'UNDO'}
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        problem = _sentence_problem(context) or quick_target_problem(context)
+        if problem:
+            cls.poll_message_set(problem)
+        return not problem
+
+    def run(self, context, progress) -> set[str]:
+        obj = target_of(context)            # check the rig before spending time generating
+        options = take_options(context)
+        from .pipeline import match_rig
+        match_rig(obj, options.preset, options.default_preset)
+        seq, words = _generate(context, lambda v: progress(0.4 * v))
+        take = retarget_and_bake(context, obj, seq, options,
+                                 progress=lambda v: progress(0.4 + 0.6 * v))
+        self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
+                    f"(frames {take.frame_start}-{take.frame_end}, "
+                    f"{len(take.spans)} KALS violations)")
+        return {'FINISHED'}
+
+
+CLASSES = (SIGNGEN_OT_generate, SIGNGEN_OT_sign)

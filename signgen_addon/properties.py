@@ -1,0 +1,174 @@
+"""Scene data of the add-on: one PropertyGroup per kind of data.
+
+`SignGenViolation`  one KALS violation span on the baked rig (rule, joint, bone, frames)
+`SignGenSettings`   everything the panel edits (input, languages, target rig, options) plus the
+                    results of the last take shown back to the user; lives at `scene.signgen`.
+"""
+from __future__ import annotations
+
+import bpy
+from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
+                       IntProperty, PointerProperty, StringProperty)
+
+# (id, label, description). Sign languages: the ones the planner has fingerspelling/lexicon data
+# for (ISO 639-3), most used first.
+SIGN_LANGUAGES: tuple[tuple[str, str, str], ...] = (
+    ("gsg", "DGS (German)", "Deutsche Gebärdensprache"),
+    ("ase", "ASL (American)", "American Sign Language"),
+    ("sgg", "DSGS (Swiss German)", "Deutschschweizer Gebärdensprache"),
+    ("bfi", "BSL (British)", "British Sign Language"),
+    ("fsl", "LSF (French)", "Langue des signes française"),
+    ("csl", "CSL (Chinese)", "Chinese Sign Language"),
+    ("ise", "LIS (Italian)", "Lingua dei segni italiana"),
+    ("ssp", "LSE (Spanish)", "Lengua de signos española"),
+    ("psr", "LGP (Portuguese)", "Língua gestual portuguesa"),
+    ("swl", "STS (Swedish)", "Svenskt teckenspråk"),
+)
+SPOKEN_LANGUAGES: tuple[tuple[str, str, str], ...] = (
+    ("de", "German", "The sentence is German"),
+    ("en", "English", "The sentence is English"),
+    ("zh", "Chinese", "The sentence is Chinese"),
+    ("fr", "French", "The sentence is French"),
+    ("it", "Italian", "The sentence is Italian"),
+    ("es", "Spanish", "The sentence is Spanish"),
+    ("pt", "Portuguese", "The sentence is Portuguese"),
+    ("sv", "Swedish", "The sentence is Swedish"),
+)
+# The spoken language a sign language is usually glossed from; used when the user changes the sign
+# language so the pair stays sensible (they may still change it back).
+DEFAULT_SPOKEN = {"gsg": "de", "ase": "en", "sgg": "de", "bfi": "en", "fsl": "fr", "csl": "zh",
+                  "ise": "it", "ssp": "es", "psr": "pt", "swl": "sv"}
+
+AUTO_PRESET = "AUTO"
+
+
+def _poll_armature(_self: bpy.types.PropertyGroup, obj: bpy.types.Object) -> bool:
+    return obj.type == 'ARMATURE'
+
+
+# Enum items returned by a callback must stay referenced from Python, or Blender shows garbage.
+_PRESET_ITEMS: list[tuple[str, str, str]] = []
+
+
+def preset_items(_self: object, _context: bpy.types.Context | None) -> list[tuple[str, str, str]]:
+    """'Auto-detect' followed by every rig preset `rigs.presets.load_presets` knows."""
+    if _PRESET_ITEMS:  # read the preset files once, not on every redraw
+        return _PRESET_ITEMS
+    items = [(AUTO_PRESET, "Auto-detect", "Detect the rig's naming scheme from its bones")]
+    try:
+        from ..rigs.presets import load_presets
+        for preset in load_presets():
+            items.append((preset.name, preset.name,
+                          str(getattr(preset, "description", "") or preset.name)))
+    except Exception:  # noqa: BLE001 - presets missing or broken: auto-detect only, never crash UI
+        return items
+    _PRESET_ITEMS[:] = items
+    return _PRESET_ITEMS
+
+
+def _sign_language_changed(self: "SignGenSettings", _context: bpy.types.Context) -> None:
+    self.spoken_language = DEFAULT_SPOKEN.get(self.sign_language, self.spoken_language)
+
+
+def _violation_clicked(self: "SignGenSettings", context: bpy.types.Context) -> None:
+    """Clicking a row of the violations list jumps to its first frame and selects its bone."""
+    if 0 <= self.violation_index < len(self.violations):
+        from .ui_lists import focus_violation
+        focus_violation(context, self.violations[self.violation_index])
+
+
+class SignGenViolation(bpy.types.PropertyGroup):
+    """One KALS violation span, in scene frames, on one bone of the target rig."""
+
+    rule: StringProperty(name="Rule", description="bone_length, joint_angle, symmetry or torso")
+    joint: StringProperty(name="Joint", description="Joint of the 50-joint skeleton")
+    detail: StringProperty(name="Detail", description="Bone or angle that broke the rule")
+    bone: StringProperty(name="Bone", description="Bone of the target rig for that joint")
+    rig: StringProperty(name="Rig", description="Armature object the take was baked on")
+    frame_start: IntProperty(name="Start", description="First scene frame of the violation")
+    frame_end: IntProperty(name="End", description="Last scene frame of the violation")
+    peak: FloatProperty(name="Peak", description="Largest size of the violation in the span")
+
+
+class SignGenSettings(bpy.types.PropertyGroup):
+    """What the SignGen panel edits; `scene.signgen`."""
+
+    # Input ---------------------------------------------------------------------------------
+    text: StringProperty(name="Sentence", description="The sentence to sign",
+                         default="")
+    use_text_block: BoolProperty(
+        name="Use Text Datablock", default=False,
+        description="Read the sentence from a Text datablock (for long or multi-line input)")
+    text_block: PointerProperty(name="Text", type=bpy.types.Text,
+                                description="Text datablock holding the sentence")
+    sign_language: EnumProperty(name="Sign Language", items=SIGN_LANGUAGES, default="gsg",
+                                update=_sign_language_changed,
+                                description="Sign language to produce")
+    spoken_language: EnumProperty(name="Spoken Language", items=SPOKEN_LANGUAGES, default="de",
+                                  description="Language the sentence is written in")
+    # Target --------------------------------------------------------------------------------
+    target_rig: PointerProperty(
+        name="Target Rig", type=bpy.types.Object, poll=_poll_armature,
+        description="Armature to animate; empty = the active armature")
+    preset: EnumProperty(name="Rig Preset", items=preset_items,
+                         description="Bone naming scheme of the target rig (override detection)")
+    # Options -------------------------------------------------------------------------------
+    start_frame: IntProperty(name="Start Frame", default=1, min=-1048574, max=1048574,
+                             description="Scene frame of the first keyframe")
+    fps_mode: EnumProperty(
+        name="Frame Rate", default='KEEP',
+        items=(('KEEP', "Keep Scene FPS",
+                "Keep the scene's frame rate and retime the 25 fps animation to it"),
+               ('SET', "Set Scene to 25 fps",
+                "Change the scene's frame rate to the animation's 25 fps")),
+        description="How the 25 fps animation meets the scene's frame rate")
+    speed: FloatProperty(name="Speed", default=1.0, min=0.25, max=4.0, soft_min=0.5,
+                         soft_max=2.0, description="Signing speed (2 = twice as fast)")
+    seed: IntProperty(name="Seed", default=0, min=0, description="Random seed of the generator")
+    set_frame_range: BoolProperty(name="Fit Frame Range", default=True,
+                                  description="Set the scene's frame range to the new take")
+    bone_tolerance: FloatProperty(
+        name="Bone Length", default=0.05, min=0.0, max=1.0, subtype='FACTOR',
+        description="KALS: allowed relative bone-length error")
+    symmetry_tolerance: FloatProperty(
+        name="Symmetry", default=0.25, min=0.0, max=5.0,
+        description="KALS: allowed left/right mismatch, in shoulder widths")
+    torso_margin: FloatProperty(
+        name="Torso", default=0.05, min=0.0, max=1.0,
+        description="KALS: allowed hand depth inside the torso, in shoulder widths")
+    symmetry_check: EnumProperty(
+        name="Symmetry Check", default='AUTO',
+        items=(('AUTO', "Auto", "Check symmetry when the sentence holds a two-handed symmetric sign"),
+               ('ON', "On", "Always check left/right symmetry"),
+               ('OFF', "Off", "Never check symmetry")),
+        description="When KALS checks the two hands for symmetry")
+    output_mode: EnumProperty(
+        name="Take", default='ACTION',
+        items=(('ACTION', "New Action", "Each take becomes the rig's active action; earlier "
+                "actions are kept (fake user)"),
+               ('NLA', "NLA Strip", "Each take is pushed to a new NLA track; the rig's own "
+                "action stays active")),
+        description="Where a new take goes")
+    highlight: BoolProperty(name="Highlight Violations", default=True,
+                            description="Colour the bones that break KALS rules after baking")
+    # Results of the last take (shown in the panel) -----------------------------------------
+    detected_preset: StringProperty(name="Detected Preset", default="")
+    detection_message: StringProperty(name="Detection", default="")
+    last_action: StringProperty(name="Last Take", default="")
+    last_kvr: FloatProperty(name="KVR", default=-1.0)
+    keypoints_label: StringProperty(name="Keypoints", default="",
+                                    description="What the stored keypoint sequence came from")
+    violations: CollectionProperty(type=SignGenViolation)
+    violation_index: IntProperty(name="Violation", default=-1, update=_violation_clicked)
+
+
+CLASSES = (SignGenViolation, SignGenSettings)
+
+
+def register_extra() -> None:
+    bpy.types.Scene.signgen = PointerProperty(type=SignGenSettings)
+
+
+def unregister_extra() -> None:
+    if hasattr(bpy.types.Scene, "signgen"):
+        del bpy.types.Scene.signgen

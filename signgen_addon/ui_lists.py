@@ -1,0 +1,62 @@
+"""The violations list: one row per KALS span; clicking a row jumps to it."""
+from __future__ import annotations
+
+import bpy
+
+RULE_ICONS = {"bone_length": 'BONE_DATA', "joint_angle": 'CON_ROTLIMIT',
+              "symmetry": 'MOD_MIRROR', "torso": 'MOD_PHYSICS'}
+
+
+def select_bone(obj: bpy.types.Object, bone_name: str) -> bool:
+    """Make `bone_name` the only selected, active bone of `obj` (Blender 5.0 selects pose bones,
+    4.2 selects bones). Returns False when the rig has no such bone."""
+    bone = obj.data.bones.get(bone_name)
+    if bone is None:
+        return False
+    for pose_bone in obj.pose.bones:
+        if hasattr(pose_bone, "select"):
+            pose_bone.select = pose_bone.name == bone_name
+        else:
+            obj.data.bones[pose_bone.name].select = pose_bone.name == bone_name
+    obj.data.bones.active = bone
+    return True
+
+
+def focus_violation(context: bpy.types.Context, item: bpy.types.PropertyGroup) -> None:
+    """Jump to the first frame of a violation and select its bone."""
+    context.scene.frame_set(item.frame_start)
+    obj = bpy.data.objects.get(item.rig)
+    if obj is not None and obj.type == 'ARMATURE' and item.bone:
+        select_bone(obj, item.bone)
+
+
+class SIGNGEN_UL_violations(bpy.types.UIList):
+    """Rule, joint (and bone), frames of every KALS violation of the last take."""
+
+    bl_idname = "SIGNGEN_UL_violations"
+
+    def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_prop,
+                  _index=0, _flt_flag=0) -> None:
+        icon = RULE_ICONS.get(item.rule, 'ERROR')
+        frames = (f"{item.frame_start}" if item.frame_start == item.frame_end
+                  else f"{item.frame_start}-{item.frame_end}")
+        if self.layout_type in {'DEFAULT', 'COMPACT'}:
+            row = layout.row(align=True)
+            row.label(text=item.rule.replace("_", " "), icon=icon)
+            row.label(text=item.bone or item.joint)
+            row.label(text=frames)
+        else:
+            layout.alignment = 'CENTER'
+            layout.label(text="", icon=icon)
+
+    def filter_items(self, _context, data, propname):
+        items = getattr(data, propname)
+        flags = [self.bitflag_filter_item] * len(items)
+        if self.filter_name:
+            needle = self.filter_name.lower()
+            flags = [self.bitflag_filter_item
+                     if needle in f"{it.rule} {it.joint} {it.bone}".lower() else 0 for it in items]
+        return flags, []
+
+
+CLASSES = (SIGNGEN_UL_violations,)
