@@ -1,0 +1,68 @@
+"""bpy edge: read an armature object into a pure `Rig` (read-only, changes nothing)."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .rig_model import Rig, RigBone, RigError
+
+
+def _matrix(m: Any) -> np.ndarray:
+    return np.array([[m[i][j] for j in range(4)] for i in range(4)], dtype=np.float64)
+
+
+def _copy_sources(obj: Any, pose_bone: Any) -> tuple[str, ...]:
+    """World-space COPY_TRANSFORMS sources on the same armature (how Rigify's ORG/DEF bones
+    follow its controls). Influence is not checked: drivers (IK/FK switches) change it."""
+    sources = []
+    for con in pose_bone.constraints:
+        if con.type != "COPY_TRANSFORMS" or con.mute or not getattr(con, "enabled", True):
+            continue
+        if getattr(con, "target", None) is not obj or not con.subtarget:
+            continue
+        if con.owner_space == "WORLD" and con.target_space == "WORLD":
+            sources.append(con.subtarget)
+    return tuple(sources)
+
+
+def _rotation_limits(pose_bone: Any) -> dict[str, tuple[float, float]] | None:
+    limits: dict[str, tuple[float, float]] = {}
+    for axis in "xyz":
+        if getattr(pose_bone, f"lock_ik_{axis}", False):
+            limits[axis] = (0.0, 0.0)
+        elif getattr(pose_bone, f"use_ik_limit_{axis}", False):
+            limits[axis] = (float(getattr(pose_bone, f"ik_min_{axis}")),
+                            float(getattr(pose_bone, f"ik_max_{axis}")))
+    for con in pose_bone.constraints:
+        if con.type == "LIMIT_ROTATION" and not con.mute and con.owner_space == "LOCAL":
+            for axis in "xyz":
+                if getattr(con, f"use_limit_{axis}", False):
+                    limits[axis] = (float(getattr(con, f"min_{axis}")),
+                                    float(getattr(con, f"max_{axis}")))
+    clean = {k: (max(lo, -math.pi), min(hi, math.pi)) for k, (lo, hi) in limits.items()}
+    return clean or None
+
+
+def rig_from_armature(obj: Any) -> Rig:
+    """A `Rig` from a Blender armature object: rest data from `obj.data.bones`, constraints and
+    limits from `obj.pose.bones`, `obj.matrix_world` as the world matrix."""
+    if obj is None or getattr(obj, "type", None) != "ARMATURE":
+        raise RigError(f"{getattr(obj, 'name', obj)!r} is not an armature object")
+    bones: dict[str, RigBone] = {}
+    pose_bones = obj.pose.bones if obj.pose is not None else {}
+    for b in obj.data.bones:
+        pb = pose_bones.get(b.name) if pose_bones else None
+        bones[b.name] = RigBone(
+            name=b.name,
+            parent=b.parent.name if b.parent is not None else None,
+            head=np.array(b.head_local, dtype=np.float64),
+            tail=np.array(b.tail_local, dtype=np.float64),
+            matrix=_matrix(b.matrix_local),
+            copy_sources=_copy_sources(obj, pb) if pb is not None else (),
+            rotation_limits=_rotation_limits(pb) if pb is not None else None,
+        )
+    if not bones:
+        raise RigError(f"armature {obj.name!r} has no bones")
+    return Rig(name=obj.name, bones=bones, world_matrix=_matrix(obj.matrix_world))

@@ -1,0 +1,321 @@
+"""A character rig as plain numpy data: bones, rest matrices, hierarchy, object transform.
+
+Everything here is in ARMATURE space (like Blender's `bone.matrix_local`, `bone.head_local`)
+unless a name says world. `Rig.world_matrix` is the armature object's `matrix_world`
+(scale 0.01 and rotations are common for FBX/glTF imports).
+
+`Rig.pose(basis)` is a small forward-kinematics model of Blender's pose evaluation:
+posed = posed(parent) @ inv(rest(parent)) @ rest @ basis, and a bone driven by a world-space
+COPY_TRANSFORMS constraint takes its source's posed matrix (that is how Rigify's ORG/DEF
+bones follow the FK controls). Other constraints are ignored: they are at rest when the
+controls they read are.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+_EPS = 1e-9
+
+
+class RigError(ValueError):
+    """The rig description is unusable (the message names the bone and the problem)."""
+
+
+@dataclasses.dataclass
+class RigBone:
+    """One bone at rest.
+
+    matrix: (4, 4) rest matrix in armature space (Blender `bone.matrix_local`): columns 0..2
+            are the bone's X, Y (head -> tail), Z axes, column 3 the head.
+    copy_sources: bones this one copies in world space (COPY_TRANSFORMS, enabled), in
+            constraint order; the FK model follows the first one that leads to a posed bone.
+    rotation_limits: optional {"x"|"y"|"z": (min_rad, max_rad)} in the bone's local frame
+            (Blender IK limits / LIMIT_ROTATION), used only by the optional joint-limit clamp.
+    """
+
+    name: str
+    parent: str | None
+    head: np.ndarray
+    tail: np.ndarray
+    matrix: np.ndarray
+    children: list[str] = dataclasses.field(default_factory=list)
+    copy_sources: tuple[str, ...] = ()
+    rotation_limits: dict[str, tuple[float, float]] | None = None
+
+    def __post_init__(self) -> None:
+        self.head = np.asarray(self.head, dtype=np.float64).reshape(3)
+        self.tail = np.asarray(self.tail, dtype=np.float64).reshape(3)
+        self.matrix = np.asarray(self.matrix, dtype=np.float64).reshape(4, 4)
+        if not (np.isfinite(self.head).all() and np.isfinite(self.tail).all()
+                and np.isfinite(self.matrix).all()):
+            raise RigError(f"bone {self.name!r}: non-finite rest data")
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) rest orientation (orthonormalised) in armature space."""
+        return orthonormalise(self.matrix[:3, :3])
+
+    @property
+    def length(self) -> float:
+        return float(np.linalg.norm(self.tail - self.head))
+
+
+def orthonormalise(m: np.ndarray) -> np.ndarray:
+    """Nearest rotation matrix (SVD), for rest matrices with rounding noise."""
+    u, _, vt = np.linalg.svd(np.asarray(m, dtype=np.float64))
+    r = u @ vt
+    if np.linalg.det(r) < 0:
+        u[:, -1] *= -1
+        r = u @ vt
+    return r
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+
+
+@dataclasses.dataclass
+class Rig:
+    """An armature: bones by name (parents before children) and the object's world matrix."""
+
+    name: str
+    bones: dict[str, RigBone]
+    world_matrix: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+
+    def __post_init__(self) -> None:
+        self.world_matrix = np.asarray(self.world_matrix, dtype=np.float64).reshape(4, 4)
+        if not np.isfinite(self.world_matrix).all() or abs(np.linalg.det(self.world_matrix)) < 1e-12:
+            raise RigError(f"rig {self.name!r}: the object world matrix is singular or not finite")
+        for bone in self.bones.values():
+            if bone.parent is not None and bone.parent not in self.bones:
+                raise RigError(f"rig {self.name!r}: bone {bone.name!r} has unknown parent "
+                               f"{bone.parent!r}")
+        for bone in self.bones.values():
+            bone.children = [b.name for b in self.bones.values() if b.parent == bone.name]
+        self.bones = {n: self.bones[n] for n in self._parents_first()}
+
+    def _parents_first(self) -> list[str]:
+        order: list[str] = []
+        seen: set[str] = set()
+        for name in self.bones:
+            chain = []
+            cur: str | None = name
+            while cur is not None and cur not in seen:
+                if cur in chain:
+                    raise RigError(f"rig {self.name!r}: parent cycle at bone {cur!r}")
+                chain.append(cur)
+                cur = self.bones[cur].parent
+            for n in reversed(chain):
+                seen.add(n)
+                order.append(n)
+        return order
+
+    # ---- construction / serialisation (tests build rigs without Blender) ----
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Rig":
+        bones = {}
+        for b in data["bones"]:
+            head, tail = np.asarray(b["head"], float), np.asarray(b["tail"], float)
+            matrix = b.get("matrix")
+            if matrix is None:
+                matrix = rest_matrix_from_head_tail(head, tail, b.get("roll", 0.0))
+            limits = b.get("rotation_limits")
+            bones[b["name"]] = RigBone(
+                name=b["name"], parent=b.get("parent"), head=head, tail=tail, matrix=matrix,
+                copy_sources=tuple(b.get("copy_sources", ())),
+                rotation_limits={k: tuple(v) for k, v in limits.items()} if limits else None)
+        return cls(name=data.get("name", "rig"), bones=bones,
+                   world_matrix=np.asarray(data.get("world_matrix", np.eye(4)), float))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "world_matrix": self.world_matrix.tolist(), "bones": [
+            {"name": b.name, "parent": b.parent, "head": b.head.tolist(), "tail": b.tail.tolist(),
+             "matrix": b.matrix.tolist(), "copy_sources": list(b.copy_sources),
+             "rotation_limits": b.rotation_limits} for b in self.bones.values()]}
+
+    # ---- rest geometry ----
+    def __contains__(self, name: object) -> bool:
+        return name in self.bones
+
+    def ancestors(self, name: str) -> list[str]:
+        out, cur = [], self.bones[name].parent
+        while cur is not None:
+            out.append(cur)
+            cur = self.bones[cur].parent
+        return out
+
+    def is_ancestor(self, ancestor: str, name: str) -> bool:
+        return ancestor in self.ancestors(name)
+
+    def pose_ancestors(self, name: str) -> set[str]:
+        """Every bone whose pose moves `name`: parents and world copy-constraint sources,
+        transitively (Rigify fingers hang from DEF-hand.L, which copies hand_fk.L)."""
+        out: set[str] = set()
+        todo = [name]
+        while todo:
+            bone = self.bones[todo.pop()]
+            for n in ((bone.parent,) if bone.parent else ()) + bone.copy_sources:
+                if n in self.bones and n not in out:
+                    out.add(n)
+                    todo.append(n)
+        out.discard(name)
+        return out
+
+    @property
+    def is_flat(self) -> bool:
+        """True when no bone has a parent (e.g. the WebXR hand: every joint a root)."""
+        return all(b.parent is None for b in self.bones.values())
+
+    def world_rest_heads(self) -> dict[str, np.ndarray]:
+        """Rest head of every bone in world space (object matrix applied)."""
+        return {n: self.to_world(b.head) for n, b in self.bones.items()}
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        """(..., 3) armature-space points -> world space."""
+        p = np.asarray(points, dtype=np.float64)
+        return p @ self.world_matrix[:3, :3].T + self.world_matrix[:3, 3]
+
+    def direction_to_armature(self, world_direction: np.ndarray) -> np.ndarray:
+        """A world-space direction expressed (unit length) in armature space."""
+        linear = self.world_matrix[:3, :3]
+        return _unit(np.linalg.solve(linear, np.asarray(world_direction, float)))
+
+    def effective_end(self, name: str, toward: str | None = None) -> np.ndarray:
+        """Where a bone really points at rest: the head of `toward` (the next bone of the
+        chain) if given, else the head of its only child that does not start at its own head,
+        else its tail. Importers invent tails (glTF has none); child heads are real joints."""
+        bone = self.bones[name]
+        if toward is not None:
+            return self.bones[toward].head.copy()
+        ends = [self.bones[c].head for c in bone.children
+                if np.linalg.norm(self.bones[c].head - bone.head) > 1e-6]
+        if len(ends) == 1:
+            return ends[0].copy()
+        return bone.tail.copy()
+
+    def effective_direction(self, name: str, toward: str | None = None) -> np.ndarray:
+        """Unit armature-space rest direction head -> `effective_end`."""
+        bone = self.bones[name]
+        d = self.effective_end(name, toward) - bone.head
+        if np.linalg.norm(d) < 1e-9:
+            d = bone.tail - bone.head
+        return _unit(d)
+
+    # ---- forward kinematics ----
+    def pose(self, basis: Mapping[str, np.ndarray], names: Iterable[str] | None = None,
+             frames: int | None = None) -> dict[str, np.ndarray]:
+        """Posed armature-space matrices (T, 4, 4) of `names` (default: every bone) for
+        per-bone (T, 4, 4) matrix_basis; bones missing from `basis` stay at rest (identity)."""
+        if frames is None:
+            frames = next((len(m) for m in basis.values()), 1)
+        evaluator = PoseEvaluator(self, basis, frames)
+        return {n: evaluator.matrix(n) for n in (names if names is not None else self.bones)}
+
+
+class PoseEvaluator:
+    """Memoised FK over frames, see `Rig.pose`. `posed` is the set of bones whose basis is set
+    (copy constraints are followed when their source leads to one of them)."""
+
+    def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int) -> None:
+        self.rig, self.basis, self.frames = rig, basis, frames
+        self._cache: dict[str, np.ndarray] = {}
+        self._leads: dict[str, bool] = {}
+
+    def invalidate(self) -> None:
+        self._cache.clear()
+        self._leads.clear()
+
+    def _leads_to_posed(self, name: str, depth: int = 0) -> bool:
+        if name in self._leads:
+            return self._leads[name]
+        if depth > 256:
+            return False
+        bone = self.rig.bones[name]
+        result = name in self.basis or any(
+            s in self.rig.bones and self._leads_to_posed(s, depth + 1) for s in bone.copy_sources)
+        if not result and bone.parent is not None:
+            result = self._leads_to_posed(bone.parent, depth + 1)
+        self._leads[name] = result
+        return result
+
+    def copy_source(self, name: str) -> str | None:
+        for s in self.rig.bones[name].copy_sources:
+            if s in self.rig.bones and s != name and self._leads_to_posed(s):
+                return s
+        return None
+
+    def matrix(self, name: str, depth: int = 0) -> np.ndarray:
+        if name in self._cache:
+            return self._cache[name]
+        if depth > 512:
+            raise RigError(f"rig {self.rig.name!r}: constraint/parent loop at bone {name!r}")
+        bone = self.rig.bones[name]
+        source = self.copy_source(name) if name not in self.basis else None
+        if source is not None:
+            posed = self.matrix(source, depth + 1)
+        else:
+            if bone.parent is None:
+                local = np.broadcast_to(bone.matrix, (self.frames, 4, 4))
+            else:
+                parent = self.rig.bones[bone.parent]
+                rel = np.linalg.inv(parent.matrix) @ bone.matrix
+                local = self.matrix(bone.parent, depth + 1) @ rel
+            b = self.basis.get(name)
+            posed = local @ b if b is not None else np.array(local)
+        self._cache[name] = posed
+        return posed
+
+
+def rest_matrix_from_head_tail(head: np.ndarray, tail: np.ndarray, roll: float = 0.0) -> np.ndarray:
+    """Blender's rest matrix for a bone from head, tail and roll (vec_roll_to_mat3)."""
+    y = _unit(np.asarray(tail, float) - np.asarray(head, float))
+    # Blender: rotate the Y axis onto the bone direction by the minimal rotation, then roll.
+    ref = np.array([0.0, 1.0, 0.0])
+    rot = rotation_between(ref, y)
+    c, s = np.cos(roll), np.sin(roll)
+    roll_m = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    m = np.eye(4)
+    m[:3, :3] = rot @ roll_m
+    m[:3, 3] = head
+    return m
+
+
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) minimal rotation taking unit directions a to b (any shape (..., 3));
+    for opposite vectors it turns 180 degrees about an axis perpendicular to a."""
+    a = _unit(np.asarray(a, dtype=np.float64))
+    b = _unit(np.asarray(b, dtype=np.float64))
+    a, b = np.broadcast_arrays(a, b)
+    v = np.cross(a, b)
+    c = np.sum(a * b, axis=-1)
+    s = np.linalg.norm(v, axis=-1)
+    # Axis: v / |v|, or any perpendicular when a ~ -b.
+    perp = np.cross(a, np.array([1.0, 0.0, 0.0]))
+    small = np.linalg.norm(perp, axis=-1) < 1e-6
+    perp[small] = np.cross(a[small], np.array([0.0, 1.0, 0.0]))
+    axis = np.where((s > 1e-9)[..., None], v / np.maximum(s, 1e-12)[..., None], _unit(perp))
+    angle = np.arctan2(s, c)
+    return axis_angle_matrix(axis, angle)
+
+
+def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) Rodrigues rotation for unit axes (..., 3) and angles (...) in radians."""
+    axis = np.asarray(axis, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1 - c
+    m = np.empty(axis.shape[:-1] + (3, 3))
+    m[..., 0, 0] = c + x * x * t
+    m[..., 0, 1] = x * y * t - z * s
+    m[..., 0, 2] = x * z * t + y * s
+    m[..., 1, 0] = y * x * t + z * s
+    m[..., 1, 1] = c + y * y * t
+    m[..., 1, 2] = y * z * t - x * s
+    m[..., 2, 0] = z * x * t - y * s
+    m[..., 2, 1] = z * y * t + x * s
+    m[..., 2, 2] = c + z * z * t
+    return m
