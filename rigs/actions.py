@@ -31,17 +31,29 @@ class ActionWriter:
     and one layer/keyframe strip/channelbag; `fcurve(path, index, group)` then creates curves.
     """
 
-    def __init__(self, action: bpy.types.Action, owner: bpy.types.ID) -> None:
+    def __init__(self, action: bpy.types.Action, owner: bpy.types.ID | None = None,
+                 slot: Any = None) -> None:
+        """A new slot for `owner`, or (slotted API) the existing `slot`'s channelbag."""
         self.action = action
-        self.slot: Any = None
+        self.slot: Any = slot
         self._groups: dict[str, Any] = {}
         if has_slotted_actions():
-            self.slot = action.slots.new(id_type=owner.id_type, name=owner.name)
-            layer = action.layers.new("Layer")
-            strip = layer.strips.new(type="KEYFRAME")
-            self._container = strip.channelbags.new(self.slot)
+            if self.slot is None:
+                if owner is None:
+                    raise ValueError("ActionWriter needs an owner ID or an existing slot")
+                self.slot = action.slots.new(id_type=owner.id_type, name=owner.name)
+            self._container = _ensure_channelbag(action, self.slot)
         else:  # Blender 4.2/4.3: the action's own F-curves and groups
             self._container = action
+
+    def remove_fcurve(self, curve: bpy.types.FCurve) -> None:
+        self._container.fcurves.remove(curve)
+
+    def remove_group(self, name: str) -> None:
+        group = self._container.groups.get(name)
+        if group is not None:
+            self._container.groups.remove(group)
+            self._groups.pop(name, None)
 
     @property
     def fcurves(self) -> Any:
@@ -59,6 +71,20 @@ class ActionWriter:
         if group:
             curve.group = self._group(group)
         return curve
+
+
+def _ensure_channelbag(action: bpy.types.Action, slot: Any) -> Any:
+    for layer in action.layers:
+        for strip in layer.strips:
+            bags = getattr(strip, "channelbags", None)
+            if bags is None:
+                continue
+            for bag in bags:
+                if bag.slot == slot:
+                    return bag
+            return bags.new(slot)
+    layer = action.layers.new("Layer")
+    return layer.strips.new(type="KEYFRAME").channelbags.new(slot)
 
 
 def write_keys(curve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
