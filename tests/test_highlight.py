@@ -199,3 +199,30 @@ def test_unknown_bone_in_map_is_a_clear_error(rig, phoenix):
     with pytest.raises(hl.HighlightError, match="no bone 'Nope'"):
         hl.apply_highlights(rig, result, {joint: "Nope"})
     assert _snapshot(rig) == before  # nothing half-applied
+
+
+def test_overlay_lists_violating_bones_per_frame_and_stays_off_in_background(rig, phoenix):
+    from signgen.signgen_addon import overlay
+    seq, result = phoenix
+    _take(rig, seq.num_frames)
+    mapping = _bone_for_joint()
+    hl.apply_highlights(rig, result, mapping)
+    scene = bpy.context.scene
+    flags = {b: _bone_flags(result, mapping, b) for b in hl.highlighted_bones(rig)}
+    busiest = int(np.argmax(sum(f.astype(int) for f in flags.values())))
+    for t in sorted({0, 30, busiest, 90}):
+        scene.frame_set(1 + t)
+        segments = overlay.violating_segments(scene)
+        expected = sorted(b for b, f in flags.items() if f[t])
+        if t == busiest:
+            assert expected, "the busiest frame must show some violating bone"
+        assert len(segments) == len(expected)
+        world = rig.matrix_world
+        heads = sorted(tuple(round(x, 5) for x in world @ rig.pose.bones[b].head)
+                       for b in expected)
+        assert sorted(tuple(round(x, 5) for x in h) for h, _ in segments) == heads
+    assert bpy.app.background and overlay.register_overlay() is False
+    assert not overlay.is_registered()
+    overlay.unregister_overlay()  # harmless when nothing was registered
+    hl.clear_highlights(rig)
+    assert overlay.violating_segments(scene) == []
