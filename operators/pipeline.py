@@ -40,6 +40,7 @@ class TakeOptions:
     torso_margin: float = 0.05
     symmetry_check: str = 'AUTO'    # 'AUTO' | 'ON' | 'OFF'
     highlight: bool = True
+    highlight_spheres: bool = False  # red spheres on violating bones (visible in renders)
 
     @classmethod
     def from_settings(cls, settings: Any, default_preset: str = "AUTO") -> "TakeOptions":
@@ -379,7 +380,9 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         fill_violations(scene, obj, kals_result.spans, joint_bones(match.bone_map),
                         options.start_frame, fps / src_fps)
         if options.highlight:
-            _highlight(obj, kals_result, joint_bones(match.bone_map))
+            _highlight(obj, kals_result, joint_bones(match.bone_map), start_frame=
+                       options.start_frame, scene_fps=fps, source_fps=src_fps,
+                       spheres=options.highlight_spheres)
     except BakeError as exc:
         before.restore(obj, scene)
         raise SignGenError(str(exc)) from exc
@@ -419,12 +422,13 @@ def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
         act.assign_action(obj, prev_action, prev_slot)
 
 
-def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str]) -> None:
+def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str],
+               **timing: Any) -> None:
     try:
         from ..signgen_addon.highlight import apply_highlights
     except ImportError:
         return  # the highlight module is optional; the violations list still shows everything
-    apply_highlights(obj, kals_result, bones)
+    apply_highlights(obj, kals_result, bones, **timing)
 
 
 def fill_violations(scene: bpy.types.Scene, obj: bpy.types.Object, spans: list,

@@ -130,9 +130,11 @@ def _ensure_rigify() -> None:
 
 
 def build_default_character(context: bpy.types.Context | None = None,
-                            name: str = CHARACTER_NAME) -> bpy.types.Object:
+                            name: str = CHARACTER_NAME, with_body: bool = True
+                            ) -> bpy.types.Object:
     """Add the default character to the scene; returns its generated Rigify armature (active,
-    selected, in Object mode). Takes a few seconds (Rigify generation)."""
+    selected, in Object mode). Takes a few seconds (Rigify generation). `with_body=False`
+    gives the bare Rigify rig."""
     context = context or bpy.context
     _ensure_rigify()
     if context.mode != 'OBJECT' and context.active_object is not None:
@@ -151,7 +153,7 @@ def build_default_character(context: bpy.types.Context | None = None,
         bpy.data.armatures.remove(meta_data)
     rig.name = name
     rig.data.name = name
-    body = build_body(rig, f"{name} Body")
+    body = build_body(rig, f"{name} Body") if with_body else None
     for obj in set(bpy.data.objects) - before - {rig, body}:
         obj.hide_render = True  # Rigify's widget shapes: never in renders
     for obj in context.scene.objects:
