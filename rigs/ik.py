@@ -1,0 +1,147 @@
+"""Small pure-numpy rotation helpers for the retargeter: frames, quaternions, two-bone IK."""
+from __future__ import annotations
+
+import numpy as np
+
+from .rig_model import axis_angle_matrix, rotation_between
+
+_EPS = 1e-9
+
+__all__ = ["unit", "frame", "rotation_between", "axis_angle_matrix", "scale_rotation",
+           "matrix_to_quaternion", "quaternion_to_matrix", "continuous_quaternions",
+           "two_bone_ik", "matrix_to_euler_xyz", "euler_xyz_to_matrix", "rotation_angle"]
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+
+
+def frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) right-handed orthonormal frame with columns (primary, secondary made
+    orthogonal to it, their cross product)."""
+    a = unit(primary)
+    b = np.asarray(secondary, dtype=np.float64)
+    b = unit(b - np.sum(b * a, axis=-1, keepdims=True) * a)
+    return np.stack([a, b, np.cross(a, b)], axis=-1)
+
+
+def rotation_angle(r: np.ndarray) -> np.ndarray:
+    """(...) rotation angle in radians of (..., 3, 3) rotation matrices."""
+    tr = np.trace(r, axis1=-2, axis2=-1)
+    return np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+
+
+def scale_rotation(r: np.ndarray, factor: float | np.ndarray, max_angle: float | None = None
+                   ) -> np.ndarray:
+    """The rotation about the same axis by `factor` times the angle (then clamped)."""
+    q = matrix_to_quaternion(r)
+    q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
+    angle = 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
+    axis = unit(q[..., 1:])
+    new = angle * factor
+    if max_angle is not None:
+        new = np.minimum(new, max_angle)
+    return axis_angle_matrix(axis, new)
+
+
+def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
+    """(..., 4) unit wxyz quaternions of (..., 3, 3) rotation matrices (Shepperd's method)."""
+    m = np.asarray(m, dtype=np.float64)
+    shape = m.shape[:-2]
+    m = m.reshape(-1, 3, 3)
+    q = np.empty((len(m), 4))
+    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
+    diag = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    case = np.where(tr > diag.max(axis=1), -1, diag.argmax(axis=1))
+    i = case == -1
+    s = np.sqrt(np.maximum(tr[i] + 1.0, 1e-12)) * 2
+    q[i] = np.stack([0.25 * s, (m[i, 2, 1] - m[i, 1, 2]) / s, (m[i, 0, 2] - m[i, 2, 0]) / s,
+                     (m[i, 1, 0] - m[i, 0, 1]) / s], axis=1)
+    i = case == 0
+    s = np.sqrt(np.maximum(1.0 + m[i, 0, 0] - m[i, 1, 1] - m[i, 2, 2], 1e-12)) * 2
+    q[i] = np.stack([(m[i, 2, 1] - m[i, 1, 2]) / s, 0.25 * s, (m[i, 0, 1] + m[i, 1, 0]) / s,
+                     (m[i, 0, 2] + m[i, 2, 0]) / s], axis=1)
+    i = case == 1
+    s = np.sqrt(np.maximum(1.0 + m[i, 1, 1] - m[i, 0, 0] - m[i, 2, 2], 1e-12)) * 2
+    q[i] = np.stack([(m[i, 0, 2] - m[i, 2, 0]) / s, (m[i, 0, 1] + m[i, 1, 0]) / s, 0.25 * s,
+                     (m[i, 1, 2] + m[i, 2, 1]) / s], axis=1)
+    i = case == 2
+    s = np.sqrt(np.maximum(1.0 + m[i, 2, 2] - m[i, 0, 0] - m[i, 1, 1], 1e-12)) * 2
+    q[i] = np.stack([(m[i, 1, 0] - m[i, 0, 1]) / s, (m[i, 0, 2] + m[i, 2, 0]) / s,
+                     (m[i, 1, 2] + m[i, 2, 1]) / s, 0.25 * s], axis=1)
+    q = unit(q)
+    return q.reshape(shape + (4,))
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    q = unit(np.asarray(q, dtype=np.float64))
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    m[..., 0, 1] = 2 * (x * y - z * w)
+    m[..., 0, 2] = 2 * (x * z + y * w)
+    m[..., 1, 0] = 2 * (x * y + z * w)
+    m[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    m[..., 1, 2] = 2 * (y * z - x * w)
+    m[..., 2, 0] = 2 * (x * z - y * w)
+    m[..., 2, 1] = 2 * (y * z + x * w)
+    m[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return m
+
+
+def continuous_quaternions(q: np.ndarray) -> np.ndarray:
+    """(T, 4) with signs flipped so neighbouring frames are on the same hemisphere (no 360
+    degree spins when Blender interpolates keys); the first frame has w >= 0."""
+    q = np.array(q, dtype=np.float64)
+    if q[0, 0] < 0:
+        q[0] *= -1
+    for t in range(1, len(q)):
+        if np.dot(q[t], q[t - 1]) < 0:
+            q[t] *= -1
+    return q
+
+
+def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Analytic two-bone IK over frames: (elbow, reached wrist), each (T, 3).
+
+    The chain root -> elbow (l1) -> wrist (l2) reaches `target` (clamped to the reachable
+    shell) with the elbow in the plane of root, target and `pole` on the pole's side, so the
+    elbow never flips to the other side of the arm."""
+    root, target, pole = (np.asarray(a, dtype=np.float64) for a in (root, target, pole))
+    to_target = target - root
+    d = np.linalg.norm(to_target, axis=-1)
+    d = np.clip(d, abs(l1 - l2) + 1e-6, (l1 + l2) * 0.99999)
+    x = unit(to_target)
+    p = pole - root
+    y = p - np.sum(p * x, axis=-1, keepdims=True) * x
+    weak = np.linalg.norm(y, axis=-1) < 1e-6
+    if weak.any():  # pole on the line: any perpendicular, stable over frames
+        alt = np.cross(x[weak], np.array([0.0, 0.0, 1.0]))
+        alt[np.linalg.norm(alt, axis=-1) < 1e-6] = np.array([1.0, 0.0, 0.0])
+        y[weak] = alt
+    y = unit(y)
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
+    elbow = root + a[..., None] * x + h[..., None] * y
+    wrist = root + d[..., None] * x
+    return elbow, wrist
+
+
+def matrix_to_euler_xyz(m: np.ndarray) -> np.ndarray:
+    """(..., 3) Blender 'XYZ' Euler angles (R = Rz @ Ry @ Rx) of rotation matrices."""
+    m = np.asarray(m, dtype=np.float64)
+    y = np.arcsin(np.clip(-m[..., 2, 0], -1.0, 1.0))
+    x = np.arctan2(m[..., 2, 1], m[..., 2, 2])
+    z = np.arctan2(m[..., 1, 0], m[..., 0, 0])
+    return np.stack([x, y, z], axis=-1)
+
+
+def euler_xyz_to_matrix(e: np.ndarray) -> np.ndarray:
+    e = np.asarray(e, dtype=np.float64)
+    ex = np.zeros(e.shape[:-1] + (3,))
+    rx = axis_angle_matrix(ex + [1.0, 0, 0], e[..., 0])
+    ry = axis_angle_matrix(ex + [0, 1.0, 0], e[..., 1])
+    rz = axis_angle_matrix(ex + [0, 0, 1.0], e[..., 2])
+    return rz @ ry @ rx

@@ -1,0 +1,498 @@
+"""Retargeting a 50-joint `KeypointSequence` onto a `Rig` (pure numpy, no bpy).
+
+Fit first, then solve: bone DIRECTIONS come from the keypoints, bone LENGTHS from the rig, so
+the fitted skeleton has the rig's proportions exactly; the signer's shoulders sit on the rig's
+shoulders. Canonical directions map into armature space through the rig's own left/up/forward
+axes (taken from its shoulders and the world up of the armature object), so object scale,
+rotation and which way the rig faces do not matter.
+
+Per bone we build a target orientation in armature space and convert it into what Blender calls
+`matrix_basis` (rest-relative, in the parent's posed frame) with a small FK model of the rig
+(`rig_model.PoseEvaluator`): arms by analytic two-bone IK with the pole at the source elbow
+(upper-arm twist from the elbow's bend plane), forearm twist and wrist from the palm frame,
+each finger phalanx by the smallest rotation that turns it onto the data direction in its
+parent's posed frame (so its twist is set by the palm), thumb as its own chain, clavicles from
+the shoulder keypoints, neck and head from the nose.
+
+Masked keypoints are interpolated between good frames (held at the ends) before solving, so a
+lost hand keeps its last pose or moves smoothly: never a wild rotation.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping
+
+import numpy as np
+
+from ..core.kinematics import palm_frame
+from ..core.sequence import KeypointSequence
+from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
+                             NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
+from .ik import (continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
+                 matrix_to_quaternion, rotation_angle, rotation_between, scale_rotation,
+                 two_bone_ik, unit)
+from .presets import ROLES, role_parent
+from .rig_model import PoseEvaluator, Rig, RigError
+
+_DEG = np.pi / 180.0
+
+
+@dataclasses.dataclass
+class RetargetOptions:
+    """arm_mode: "direction" (bone directions from the data: best direction accuracy) or
+    "reach" (wrist placed where the signer's is relative to the shoulders, scaled by shoulder
+    width: keeps hand-to-body placement when the rig's arms are longer or shorter).
+    joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
+    keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
+
+    arm_mode: str = "direction"
+    clavicles: bool = True
+    max_clavicle_deg: float = 25.0
+    head: bool = True
+    max_head_deg: float = 60.0
+    fingers: bool = True
+    joint_limits: bool = False
+    keep_contacts: bool = False
+    contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
+
+    def __post_init__(self) -> None:
+        if self.arm_mode not in ("direction", "reach"):
+            raise ValueError(f"arm_mode must be 'direction' or 'reach', got {self.arm_mode!r}")
+
+
+@dataclasses.dataclass
+class RetargetResult:
+    """rotations: bone -> (T, 4) wxyz pose-bone LOCAL rotation (Blender matrix_basis),
+    sign-continuous; locations: bone -> (T, 3) matrix_basis translation, only for bones whose
+    parent does not carry them (flat rigs such as the WebXR hand); bone_properties: custom
+    properties the baker must set on pose bones (Rigify: IK_FK = 1 so the FK controls drive
+    the mesh); fitted_joints: (T, 50, 3) the rig's joints in Blender WORLD space."""
+
+    rotations: dict[str, np.ndarray]
+    root_location: np.ndarray | None
+    fps: float
+    report: list[str]
+    fitted_joints: np.ndarray
+    locations: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    bone_properties: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    bone_map: dict[str, str] = dataclasses.field(default_factory=dict)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.fitted_joints.shape[0])
+
+
+def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of masked joints over time (held before the first / after the
+    last good frame). Returns (filled joints, (50,) bool: joint seen at least once)."""
+    joints = np.array(joints, dtype=np.float64)
+    mask = np.asarray(mask, dtype=bool)
+    t = np.arange(len(joints))
+    seen = mask.any(axis=0)
+    for j in np.flatnonzero(seen & ~mask.all(axis=0)):
+        good = mask[:, j]
+        for c in range(3):
+            joints[:, j, c] = np.interp(t, t[good], joints[good, j, c])
+    return joints, seen
+
+
+def _validate_map(rig: Rig, bone_map: Mapping[str, str]) -> dict[str, str]:
+    bad_roles = [r for r in bone_map if r not in ROLES]
+    if bad_roles:
+        raise RigError(f"unknown roles in the bone map: {bad_roles}")
+    missing = [f"{r}={b}" for r, b in bone_map.items() if b not in rig.bones]
+    if missing:
+        raise RigError(f"rig {rig.name!r} has no bones {missing}")
+    if len(set(bone_map.values())) != len(bone_map):
+        raise RigError("the bone map gives one bone to two roles")
+    return dict(bone_map)
+
+
+class _Solver:
+    def __init__(self, seq: KeypointSequence, rig: Rig, bone_map: dict[str, str],
+                 options: RetargetOptions) -> None:
+        self.rig, self.map, self.opt = rig, bone_map, options
+        self.report: list[str] = []
+        self.T = seq.num_frames
+        self.J, self.seen = fill_masked(seq.joints, seq.mask)
+        hidden = int((~seq.mask).sum())
+        if hidden:
+            self.report.append(f"{hidden} masked keypoints interpolated between good frames")
+        # Identity bases for every mapped bone up front: copy constraints resolve to them.
+        eye = np.broadcast_to(np.eye(4), (self.T, 4, 4))
+        self.basis: dict[str, np.ndarray] = {b: np.array(eye) for b in bone_map.values()}
+        self.fk = PoseEvaluator(rig, self.basis, self.T)
+        self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
+        self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
+        self.clamped = 0
+        self._axes()
+
+    # ---- fitting frame ----
+    def _axes(self) -> None:
+        rig, m = self.rig, self.map
+        up_world = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
+        if "left_upper_arm" in m and "right_upper_arm" in m:
+            hl, hr = rig.bones[m["left_upper_arm"]].head, rig.bones[m["right_upper_arm"]].head
+            left = unit(hl - hr)
+            self.width = float(np.linalg.norm(hl - hr))
+            self.centre = (hl + hr) / 2
+        else:
+            left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
+            hand = next((m[f"{s}_hand"] for s in SIDES if f"{s}_hand" in m), None)
+            self.centre = rig.bones[hand].head if hand else np.zeros(3)
+            self.width = self._hand_only_width()
+        up = unit(up_world - np.dot(up_world, left) * left)
+        forward = np.cross(left, up)
+        self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
+        self.left, self.up, self.forward = left, up, forward
+        sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
+        data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
+        self.scale = self.width / max(data_width, 1e-6)   # canonical length -> armature length
+
+    def _hand_only_width(self) -> float:
+        """Armature length of one canonical unit for a hand-only rig: from the palm length."""
+        for side in SIDES:
+            hand, mid = self.map.get(f"{side}_hand"), self.map.get(f"{side}_middle_1")
+            if hand and mid:
+                rig_palm = np.linalg.norm(self.rig.bones[mid].head - self.rig.bones[hand].head)
+                root = HAND_START[side]
+                data = np.linalg.norm(self.J[:, root + 9] - self.J[:, root], axis=-1)
+                return float(rig_palm / max(np.median(data), 1e-6))
+        return 1.0
+
+    def dirs(self, a: int, b: int) -> np.ndarray:
+        """(T, 3) unit armature-space direction of the data segment joint a -> joint b."""
+        return unit((self.J[:, b] - self.J[:, a]) @ self.M.T)
+
+    def vec(self, a: int, b: int) -> np.ndarray:
+        return (self.J[:, b] - self.J[:, a]) @ self.M.T * self.scale
+
+    # ---- generic bone assignment ----
+    def rest_rot(self, role: str) -> np.ndarray:
+        return self.rig.bones[self.map[role]].rotation
+
+    def set_role(self, role: str, delta: np.ndarray, head: np.ndarray | None = None) -> None:
+        """Pose `role` so its armature-space orientation is delta @ rest (and its head at
+        `head`, if given), converting to matrix_basis through the posed parents."""
+        name = self.map[role]
+        bone = self.rig.bones[name]
+        self.basis[name] = np.broadcast_to(np.eye(4), (self.T, 4, 4)).copy()
+        self.fk.invalidate()
+        local = self.fk.matrix(name)                      # posed with identity basis
+        target = np.array(local)
+        target[:, :3, :3] = delta @ bone.rotation
+        if head is not None:
+            target[:, :3, 3] = head
+        basis = np.linalg.inv(local) @ target
+        if self.opt.joint_limits and bone.rotation_limits:
+            basis = self._clamp(basis, bone.rotation_limits)
+        self.basis[name] = basis
+        self.fk.invalidate()
+        posed = self.fk.matrix(name)
+        # What the bone really does after clamping (children follow the clamped pose).
+        self.delta[role] = posed[:, :3, :3] @ bone.rotation.T
+        self.head[role] = posed[:, :3, 3]
+
+    def _clamp(self, basis: np.ndarray, limits: dict[str, tuple[float, float]]) -> np.ndarray:
+        e = matrix_to_euler_xyz(basis[:, :3, :3])
+        before = e.copy()
+        for i, axis in enumerate("xyz"):
+            if axis in limits:
+                lo, hi = limits[axis]
+                e[:, i] = np.clip(e[:, i], lo, hi)
+        changed = np.abs(e - before).max(axis=1) > 1e-6
+        self.clamped += int(changed.sum())
+        out = basis.copy()
+        out[:, :3, :3] = euler_xyz_to_matrix(e)
+        return out
+
+    def rest_head(self, role: str) -> np.ndarray:
+        return self.rig.bones[self.map[role]].head
+
+    def chain_head(self, role: str) -> np.ndarray | None:
+        """Head carried rigidly by the posed role parent (None: keep what the hierarchy gives)."""
+        parent = role_parent(role, self.map)
+        if parent is None or parent not in self.delta:
+            return None
+        offset = self.rest_head(role) - self.rest_head(parent)
+        return self.head[parent] + np.einsum("tij,j->ti", self.delta[parent], offset)
+
+    def next_bone(self, roles: list[str]) -> str | None:
+        return next((self.map[r] for r in roles if r in self.map), None)
+
+    # ---- body parts ----
+    def solve_head(self) -> None:
+        if not (self.opt.head and self.seen[NOSE] and self.seen[NECK]):
+            if "neck" in self.map or "head" in self.map:
+                self.report.append("neck/head not animated (no nose keypoint)")
+            return
+        v = self.dirs(NECK, NOSE)
+        ref = unit(np.median(self.J[:, NOSE] - self.J[:, NECK], axis=0) @ self.M.T)
+        d = rotation_between(np.broadcast_to(ref, v.shape), v)
+        d = scale_rotation(d, 1.0, self.opt.max_head_deg * _DEG)
+        if "neck" in self.map:
+            self.set_role("neck", scale_rotation(d, 0.5 if "head" in self.map else 1.0))
+        if "head" in self.map:
+            self.set_role("head", d)
+
+    def solve_clavicle(self, side: str) -> None:
+        role = f"{side}_shoulder"
+        shoulder = ARM_JOINTS[side][0]
+        if role not in self.map or not self.opt.clavicles or not self.seen[shoulder]:
+            return
+        v = self.dirs(NECK, shoulder)
+        ref = unit(np.median(self.J[:, shoulder] - self.J[:, NECK], axis=0) @ self.M.T)
+        d = rotation_between(np.broadcast_to(ref, v.shape), v)
+        self.set_role(role, scale_rotation(d, 1.0, self.opt.max_clavicle_deg * _DEG))
+
+    def rest_palm(self, side: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """Rig's rest (along, radial) of the `side` hand from its finger roots, or None."""
+        m = self.map
+        hand = m.get(f"{side}_hand")
+        mid, idx, pinky = (m.get(f"{side}_{f}_1") for f in ("middle", "index", "pinky"))
+        if not (hand and mid and idx and pinky):
+            return None
+        b = self.rig.bones
+        along = unit(b[mid].head - b[hand].head)
+        return along, b[idx].head - b[pinky].head
+
+    def hand_seen(self, side: str) -> bool:
+        root = HAND_START[side]
+        return bool(self.seen[root:root + HAND_SIZE].all())
+
+    def solve_arm(self, side: str, wrist_targets: np.ndarray | None = None) -> None:
+        m = self.map
+        ua, fa, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
+        s_j, e_j, w_j = ARM_JOINTS[side]
+        if ua not in m or fa not in m or not self.seen[[s_j, e_j, w_j]].all():
+            if ua in m:
+                self.report.append(f"{side} arm not animated (arm bones or keypoints missing)")
+            return
+        rig = self.rig
+        hand_bone = m.get(hand)
+        e0 = rig.effective_direction(m[ua], toward=m[fa])
+        f0 = rig.effective_direction(m[fa], toward=hand_bone)
+        l1 = float(np.linalg.norm(rig.effective_end(m[ua], m[fa]) - rig.bones[m[ua]].head))
+        l2 = float(np.linalg.norm(rig.effective_end(m[fa], hand_bone) - rig.bones[m[fa]].head))
+        # Shoulder: where the (posed) hierarchy puts the upper arm.
+        self.basis[m[ua]] = np.broadcast_to(np.eye(4), (self.T, 4, 4)).copy()
+        self.fk.invalidate()
+        shoulder = self.chain_head(ua)
+        if shoulder is None:
+            shoulder = self.fk.matrix(m[ua])[:, :3, 3]
+        if self.opt.arm_mode == "reach" or wrist_targets is not None:
+            target = (shoulder + self.vec(s_j, w_j)) if wrist_targets is None else wrist_targets
+            pole = shoulder + self.vec(s_j, e_j)
+            elbow, wrist = two_bone_ik(shoulder, target, pole, l1, l2)
+            u, f = unit(elbow - shoulder), unit(wrist - elbow)
+        else:
+            u, f = self.dirs(s_j, e_j), self.dirs(e_j, w_j)
+        # Upper-arm twist from the elbow's bend plane; near a straight arm fall back smoothly
+        # to "the elbow bends forward" so the twist never spins.
+        c0 = np.cross(e0, f0)
+        hinge = np.cross(e0, self.forward)
+        n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
+        bend = np.cross(u, f)
+        fallback = unit(np.cross(u, self.forward) + 0.2 * np.cross(u, -self.up))
+        w = np.clip((np.degrees(np.arcsin(np.clip(np.linalg.norm(bend, axis=-1), 0, 1))) - 10.0) / 20.0,
+                    0.0, 1.0)[:, None]
+        n = unit(w * unit(bend) + (1 - w) * fallback)
+        d_ua = frame(u, n) @ frame(e0, n0).T
+        self.set_role(ua, d_ua, shoulder)
+        # Forearm: direction from the data, twist from the palm (radial side), else the hinge.
+        palm = self.rest_palm(side)
+        if palm is not None and self.hand_seen(side):
+            _, radial, _ = palm_frame(self.J, side)
+            m_data, m0 = radial @ self.M.T, palm[1]
+        elif hand_bone is not None and self.hand_seen(side):
+            _, radial, _ = palm_frame(self.J, side)
+            m_data, m0 = radial @ self.M.T, self.forward   # palms-down rest: thumb forward
+        else:
+            m_data, m0 = n, n0
+        d_fa = frame(f, m_data) @ frame(f0, m0).T
+        self.set_role(fa, d_fa, self.chain_head(fa))
+        if hand_bone is not None:
+            self.solve_hand(side)
+
+    def solve_hand(self, side: str) -> None:
+        role = f"{side}_hand"
+        if role not in self.map:
+            return
+        if not self.hand_seen(side):
+            parent = role_parent(role, self.map)
+            if parent in self.delta:
+                self.set_role(role, self.delta[parent], self.chain_head(role))
+            self.report.append(f"{side} hand keypoints never seen: the hand follows the forearm")
+            return
+        along, radial, _ = palm_frame(self.J, side)
+        along, radial = along @ self.M.T, radial @ self.M.T
+        palm = self.rest_palm(side)
+        if palm is None:
+            a0 = self.rig.effective_direction(self.map[role])
+            r0 = self.forward
+        else:
+            a0, r0 = palm
+        d = frame(along, radial) @ frame(a0, r0).T
+        self.set_role(role, d, self.chain_head(role))
+        if self.opt.fingers:
+            for finger in FINGERS:
+                self.solve_finger(side, finger)
+
+    def solve_finger(self, side: str, finger: str) -> None:
+        root = HAND_START[side]
+        chain = [root + k for k in FINGER_CHAINS[finger]]
+        points = [root] + chain          # wrist, then the finger's 4 points
+        roles = [f"{side}_{finger}_{k}" for k in range(5)]
+        for k, role in enumerate(roles):
+            if role not in self.map:
+                continue
+            parent = role_parent(role, self.map)
+            d_prev = self.delta.get(parent) if parent else None
+            if d_prev is None:
+                continue
+            if k == 4:   # tip bone: no data direction, follows its parent
+                self.set_role(role, d_prev, self.chain_head(role))
+                continue
+            toward = self.next_bone(roles[k + 1:])
+            e0 = self.rig.effective_direction(self.map[role], toward=toward)
+            target = self.dirs(points[k], points[k + 1])
+            inherited = np.einsum("tij,j->ti", d_prev, e0)
+            d = rotation_between(inherited, target) @ d_prev
+            self.set_role(role, d, self.chain_head(role))
+
+    # ---- contacts ----
+    def contact_targets(self) -> dict[str, np.ndarray] | None:
+        """Wrist targets that make the rig's hands touch where the signer's do."""
+        lw, rw = ARM_JOINTS["left"][2], ARM_JOINTS["right"][2]
+        if not (self.seen[lw] and self.seen[rw]):
+            return None
+        gap = np.linalg.norm(self.J[:, lw] - self.J[:, rw], axis=-1)
+        near = self.opt.contact_distance
+        weight = np.clip((2 * near - gap) / near, 0.0, 1.0)[:, None]
+        if not weight.any():
+            return None
+        fitted = {}
+        for side in SIDES:
+            s_j, e_j, w_j = ARM_JOINTS[side]
+            ua = self.map.get(f"{side}_upper_arm")
+            if ua is None:
+                return None
+            fitted[side] = self.head.get(f"{side}_hand")
+        if any(v is None for v in fitted.values()):
+            return None
+        mid = (fitted["left"] + fitted["right"]) / 2
+        data_mid = (self.J[:, lw] + self.J[:, rw]) / 2
+        out = {}
+        for side in SIDES:
+            touching = mid + ((self.J[:, ARM_JOINTS[side][2]] - data_mid) @ self.M.T) * self.scale
+            out[side] = (1 - weight) * fitted[side] + weight * touching
+        self.report.append(f"hand contact kept in {int((weight[:, 0] > 0).sum())} frames")
+        return out
+
+    # ---- output ----
+    def fitted_joints(self) -> np.ndarray:
+        """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
+        self.fk.invalidate()
+        heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
+        out = np.empty((self.T, NUM_JOINTS, 3))
+        neck = self.centre
+        out[:] = neck + ((self.J - self.J[:, NECK:NECK + 1]) @ self.M.T) * self.scale
+
+        def place(joint: int, role: str) -> None:
+            if role in heads:
+                out[:, joint] = heads[role]
+
+        for side in SIDES:
+            s_j, e_j, w_j = ARM_JOINTS[side]
+            place(s_j, f"{side}_upper_arm")
+            place(e_j, f"{side}_forearm")
+            place(w_j, f"{side}_hand")
+            root = HAND_START[side]
+            if f"{side}_hand" in heads:
+                out[:, root] = heads[f"{side}_hand"]
+            elif f"{side}_forearm" in heads and f"{side}_forearm" in self.delta:
+                fa = self.map[f"{side}_forearm"]
+                end = self.rig.effective_end(fa) - self.rig.bones[fa].head
+                out[:, w_j] = heads[f"{side}_forearm"] + np.einsum("tij,j->ti", self.delta[f"{side}_forearm"], end)
+                out[:, root] = out[:, w_j]
+            wrist = out[:, root].copy()
+            for k in range(1, HAND_SIZE):   # hand points without bones: data shape on the wrist
+                out[:, root + k] = wrist + (self.J[:, root + k] - self.J[:, root]) @ self.M.T * self.scale
+            for finger in FINGERS:
+                chain = [root + k for k in FINGER_CHAINS[finger]]
+                roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
+                for k, role in enumerate(roles):
+                    place(chain[k], role)
+                last = next((r for r in reversed(roles) if r in heads and r in self.delta), None)
+                if last is not None:
+                    b = self.map[last]
+                    tip = self.map.get(f"{side}_{finger}_4")
+                    end = self.rig.effective_end(b, tip) - self.rig.bones[b].head
+                    idx = roles.index(last) + 1
+                    out[:, chain[idx]] = heads[last] + np.einsum("tij,j->ti", self.delta[last], end)
+        return out
+
+    def run(self) -> RetargetResult:
+        self.solve_head()
+        for side in SIDES:
+            self.solve_clavicle(side)
+        for side in SIDES:
+            if f"{side}_upper_arm" in self.map:
+                self.solve_arm(side)
+            elif f"{side}_hand" in self.map:
+                self.solve_hand(side)   # hand-only rig
+        if self.opt.keep_contacts:
+            targets = self.contact_targets()
+            if targets is not None:
+                for side in SIDES:
+                    self.solve_arm(side, wrist_targets=targets[side])
+        if self.clamped:
+            self.report.append(f"joint limits clamped {self.clamped} bone-frames")
+        rotations: dict[str, np.ndarray] = {}
+        locations: dict[str, np.ndarray] = {}
+        tol = 1e-5 * max(self.width, 1e-6)
+        for role, name in self.map.items():
+            if role not in self.delta:
+                continue
+            basis = self.basis[name]
+            rotations[name] = continuous_quaternions(matrix_to_quaternion(basis[:, :3, :3]))
+            loc = basis[:, :3, 3]
+            if np.abs(loc).max() > tol:
+                locations[name] = loc.copy()
+        unposed = [r for r in self.map if r not in self.delta]
+        if unposed:
+            self.report.append(f"roles mapped but not animated: {', '.join(unposed)}")
+        big = [n for n, q in rotations.items()
+               if len(q) > 1 and np.degrees(rotation_angle(quaternion_pairs(q))).max() > 90]
+        if big:
+            self.report.append(f"fast turns (> 90 deg between frames) on: {', '.join(big)}")
+        fitted = self.rig.to_world(self.fitted_joints())
+        return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
+                              report=self.report, fitted_joints=fitted, locations=locations,
+                              bone_map=dict(self.map))
+
+
+def quaternion_pairs(q: np.ndarray) -> np.ndarray:
+    """(T-1, 3, 3) relative rotations between neighbouring wxyz quaternions (for checks)."""
+    from .ik import quaternion_to_matrix
+    m = quaternion_to_matrix(q)
+    return np.swapaxes(m[:-1], -1, -2) @ m[1:]
+
+
+def retarget(seq: KeypointSequence, rig: Rig, bone_map: Mapping[str, str], *,
+             options: RetargetOptions | None = None,
+             bone_properties: Mapping[str, Mapping[str, float]] | None = None) -> RetargetResult:
+    """Retarget `seq` onto `rig` with `bone_map` (role -> bone name, e.g. Detection.mapped).
+
+    bone_properties: custom pose-bone properties the baker should set (a preset's
+    `set_properties`, e.g. Rigify's IK_FK switch); passed through to the result."""
+    if not isinstance(seq, KeypointSequence):
+        raise TypeError("retarget expects a core.sequence.KeypointSequence")
+    mapping = _validate_map(rig, bone_map)
+    if not mapping:
+        raise RigError(f"rig {rig.name!r}: the bone map is empty, nothing to animate")
+    result = _Solver(seq, rig, mapping, options or RetargetOptions()).run()
+    result.fps = float(seq.fps)
+    result.bone_properties = {b: dict(p) for b, p in (bone_properties or {}).items()
+                              if b in rig.bones}
+    return result

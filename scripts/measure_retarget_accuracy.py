@@ -1,0 +1,275 @@
+"""Measure how faithfully the retargeter puts real signing onto real rigs, in Blender.
+
+    .venv/bin/python scripts/measure_retarget_accuracy.py [--rig FILE|rigify ...]
+        [--keypoints FILE ...] [--frames 40] [--sequences 2] [--bake] [--json OUT]
+
+For every rig (default: every .glb/.blend in ../shared/rigs and Blender's own generated
+Rigify human) and every keypoint file (default: PHOENIX14T dev .skels and two DGS .pose
+files), it detects the preset, retargets, applies the rotations to the pose bones frame by
+frame (or bakes them with rigs.bake with --bake), lets Blender evaluate the rig (constraints
+included) and compares with the source:
+  * bone direction error (degrees) of every mapped arm and finger bone: the posed bone's
+    head -> next joint in world space against the keypoint segment, mapped canonical ->
+    Blender (core.skeleton.canonical_to_blender) and turned by the armature object's rotation;
+  * wrist error: the posed wrist against shoulder + the source arm directions at the rig's
+    bone lengths, relative to the arm length (upper arm + forearm).
+The last line printed is one JSON object with the numbers per rig.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import signgen_bootstrap  # noqa: E402
+
+signgen_bootstrap.load_package()
+
+import bpy  # noqa: E402
+
+from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.core.sequence import KeypointSequence  # noqa: E402
+from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START,  # noqa: E402
+                                   SIDES, canonical_to_blender)
+from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.rigs.presets import detect_preset  # noqa: E402
+from signgen.rigs.solver import RetargetOptions, RetargetResult, retarget  # noqa: E402
+
+RIGS = signgen_bootstrap.SHARED / "rigs"
+DATA = signgen_bootstrap.SHARED / "data"
+DEFAULT_KEYPOINTS = [DATA / "phoenix14t_pt50" / "dev.skels"]
+
+
+def default_rigs() -> list[str]:
+    return sorted(str(p) for p in RIGS.glob("*.glb")) + sorted(
+        str(p) for p in RIGS.glob("*.blend")) + ["rigify"]
+
+
+def default_keypoints() -> list[Path]:
+    files = list(DEFAULT_KEYPOINTS)
+    files += sorted((DATA / "dgs_corpus_sample" / "test").glob("*.pose"))[:1]
+    return files
+
+
+# ---------------------------------------------------------------- loading rigs in bpy
+
+def load_rig(spec: str) -> Any:
+    """Load a rig into a fresh factory scene and return its armature object."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if spec == "rigify":
+        import addon_utils
+        addon_utils.enable("rigify", default_set=True)
+        bpy.ops.object.armature_human_metarig_add()
+        bpy.ops.pose.rigify_generate()
+        return bpy.data.objects["rig"]
+    path = Path(spec)
+    if path.suffix.lower() in (".glb", ".gltf"):
+        bpy.ops.import_scene.gltf(filepath=str(path))
+    elif path.suffix.lower() == ".blend":
+        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
+            dst.objects = list(src.objects)
+        for ob in dst.objects:
+            if ob is not None:
+                bpy.context.scene.collection.objects.link(ob)
+    else:
+        raise SystemExit(f"{spec}: unsupported rig file (use .glb, .gltf, .blend or 'rigify')")
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    if not arms:
+        raise SystemExit(f"{spec}: no armature in the file")
+    return max(arms, key=lambda o: len(o.data.bones))
+
+
+# ---------------------------------------------------------------- applying and evaluating
+
+def apply_and_evaluate(obj: Any, result: RetargetResult, bake: bool = False
+                       ) -> dict[str, np.ndarray]:
+    """(T, 4, 4) evaluated world matrices (obj.matrix_world @ pose_bone.matrix) of every
+    bone the result poses, plus 'DEF-' partners of Rigify controls when present."""
+    for bone, props in result.bone_properties.items():
+        for key, value in props.items():
+            obj.pose.bones[bone][key] = value
+    names = list(result.rotations)
+    T = result.num_frames
+    out = {n: np.empty((T, 4, 4)) for n in names}
+    extra = [n for n in obj.pose.bones.keys() if n.startswith("DEF-")]
+    out.update({n: np.empty((T, 4, 4)) for n in extra})
+    world = np.array(obj.matrix_world)
+    pbs = obj.pose.bones
+    for n in names:
+        pbs[n].rotation_mode = "QUATERNION"
+    if bake:
+        from signgen.rigs.bake import bake_result
+        bpy.context.scene.render.fps = int(round(result.fps))
+        bpy.context.scene.render.fps_base = 1.0
+        bake_result(obj, result, action_name="measure", start_frame=1)
+    for t in range(T):
+        if bake:
+            bpy.context.scene.frame_set(t + 1)
+        else:
+            for n in names:
+                pbs[n].rotation_quaternion = result.rotations[n][t]
+                if n in result.locations:
+                    pbs[n].location = result.locations[n][t]
+            bpy.context.view_layer.update()
+        for n in out:
+            out[n][t] = world @ np.array(pbs[n].matrix)
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = False,
+            options: RetargetOptions | None = None) -> dict[str, Any]:
+    """Errors of one sequence (first `frames` frames) on one armature object."""
+    seq = seq.slice_frames(0, min(frames, seq.num_frames))
+    rig = rig_from_armature(obj)
+    detection = detect_preset(rig)
+    if detection.preset is None:
+        raise SystemExit(detection.message)
+    result = retarget(seq, rig, detection.mapped, options=options,
+                      bone_properties=detection.preset.set_properties)
+    posed = apply_and_evaluate(obj, result, bake=bake)
+    mw = np.array(obj.matrix_world)
+    u, _, vt = np.linalg.svd(mw[:3, :3])
+    obj_rot = u @ vt                     # the object's rotation without its scale
+    src = canonical_to_blender(seq.joints.astype(np.float64)) @ obj_rot.T
+    mask = seq.mask
+    m = detection.mapped
+
+    def posed_point(bone: str, rest_point: np.ndarray) -> np.ndarray:
+        rest = rig.bones[bone].matrix
+        local = np.linalg.inv(rest) @ np.append(rest_point, 1.0)
+        return (posed[bone] @ local)[:, :3]
+
+    def segments() -> list[tuple[str, str, str | None, int, int, str]]:
+        """(kind, role, next role or None, joint a, joint b) for every measured bone."""
+        segs = []
+        for side in SIDES:
+            s, e, w = ARM_JOINTS[side]
+            hand = f"{side}_hand" if f"{side}_hand" in m else None
+            segs.append(("arm", f"{side}_upper_arm", f"{side}_forearm", s, e))
+            segs.append(("arm", f"{side}_forearm", hand, e, w))
+            root = HAND_START[side]
+            for finger in FINGERS:
+                pts = [root] + [root + k for k in FINGER_CHAINS[finger]]
+                roles = [f"{side}_{finger}_{k}" for k in range(5)]
+                for k in range(4):
+                    nxt = next((r for r in roles[k + 1:] if r in m), None)
+                    segs.append(("finger", roles[k], nxt, pts[k], pts[k + 1]))
+        return [x for x in segs if x[1] in m]
+
+    errors: dict[str, list[np.ndarray]] = {"arm": [], "finger": []}
+    per_bone = {}
+    for kind, role, nxt, a, b in segments():
+        bone = m[role]
+        end_rest = rig.effective_end(bone, m[nxt] if nxt else None)
+        head = posed[bone][:, :3, 3]
+        end = posed_point(bone, end_rest)
+        want = _unit(src[:, b] - src[:, a])
+        got = _unit(end - head)
+        ang = np.degrees(np.arccos(np.clip(np.sum(want * got, -1), -1, 1)))
+        ok = mask[:, a] & mask[:, b]
+        if ok.any():
+            errors[kind].append(ang[ok])
+            per_bone[role] = float(np.median(ang[ok]))
+    wrist_err = []
+    for side in SIDES:
+        ua, fa, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
+        if ua not in m or fa not in m:
+            continue
+        s, e, w = ARM_JOINTS[side]
+        l1 = np.linalg.norm(rig.effective_end(m[ua], m[fa]) - rig.bones[m[ua]].head)
+        l2 = np.linalg.norm(rig.effective_end(m[fa], m.get(hand)) - rig.bones[m[fa]].head)
+        scale = np.linalg.norm(mw[:3, :3] @ np.array([1.0, 0, 0]))  # uniform object scale
+        shoulder = posed[m[ua]][:, :3, 3]
+        wrist = posed_point(m[fa], rig.effective_end(m[fa], m.get(hand)))
+        expect = shoulder + scale * (l1 * _unit(src[:, e] - src[:, s]) + l2 * _unit(src[:, w] - src[:, e]))
+        ok = mask[:, s] & mask[:, e] & mask[:, w]
+        wrist_err.append(np.linalg.norm(wrist - expect, axis=-1)[ok] / (scale * (l1 + l2)))
+    summary: dict[str, Any] = {"preset": detection.preset.name, "score": round(detection.score, 3),
+                               "frames": seq.num_frames, "report": result.report}
+    for kind, vals in errors.items():
+        if vals:
+            v = np.concatenate(vals)
+            summary[f"{kind}_median_deg"] = round(float(np.median(v)), 3)
+            summary[f"{kind}_p95_deg"] = round(float(np.percentile(v, 95)), 3)
+            summary[f"{kind}_n"] = int(v.size)
+    if wrist_err:
+        v = np.concatenate(wrist_err)
+        summary["wrist_median_rel"] = round(float(np.median(v)), 4)
+        summary["wrist_p95_rel"] = round(float(np.percentile(v, 95)), 4)
+    all_dirs = [x for vals in errors.values() for x in vals]
+    if all_dirs:
+        v = np.concatenate(all_dirs)
+        summary["median_deg"] = round(float(np.median(v)), 3)
+        summary["p95_deg"] = round(float(np.percentile(v, 95)), 3)
+    summary["per_bone_median_deg"] = {k: round(v, 2) for k, v in per_bone.items()}
+    deform = {n: posed[n] for n in posed if n.startswith("DEF-")}
+    if deform and detection.preset.set_properties:
+        summary["deform_check"] = deform_check(rig, posed, m)
+    return summary
+
+
+def deform_check(rig: Any, posed: dict[str, np.ndarray], m: dict[str, str]) -> dict[str, float]:
+    """Rigify: do the deform bones (what moves the mesh) follow the keyed FK controls?
+    Angle between each control and its DEF- partner's direction, and their head distance."""
+    angles, dists = [], []
+    for role, bone in m.items():
+        base = bone.replace("_fk", "")
+        partner = f"DEF-{base}"
+        if partner not in posed:
+            continue
+        a = _unit(posed[bone][:, :3, 1])
+        b = _unit(posed[partner][:, :3, 1])
+        angles.append(np.degrees(np.arccos(np.clip(np.sum(a * b, -1), -1, 1))))
+        dists.append(np.linalg.norm(posed[bone][:, :3, 3] - posed[partner][:, :3, 3], axis=-1))
+    if not angles:
+        return {}
+    return {"bones": len(angles), "median_deg": round(float(np.median(np.concatenate(angles))), 3),
+            "max_head_distance": round(float(np.max(np.concatenate(dists))), 5)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rig", action="append", help="rig file (.glb/.blend) or 'rigify'")
+    ap.add_argument("--keypoints", action="append", type=Path, help="keypoint file")
+    ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--sequences", type=int, default=2, help="sequences per keypoint file")
+    ap.add_argument("--bake", action="store_true", help="bake with rigs.bake and frame_set")
+    ap.add_argument("--arm-mode", default="direction", choices=("direction", "reach"))
+    ap.add_argument("--json", type=Path, help="also write the results here")
+    args = ap.parse_args(argv)
+    seqs: list[KeypointSequence] = []
+    for path in args.keypoints or default_keypoints():
+        seqs += load_keypoints(path)[: args.sequences]
+    results: dict[str, Any] = {}
+    for spec in args.rig or default_rigs():
+        per_seq = []
+        for seq in seqs:
+            obj = load_rig(spec)
+            r = measure(obj, seq, frames=args.frames, bake=args.bake,
+                        options=RetargetOptions(arm_mode=args.arm_mode))
+            r["sequence"] = str(seq.meta.get("id") or seq.meta.get("source"))
+            per_seq.append(r)
+            print(f"{Path(spec).name:32s} {r['preset'][:28]:28s} {r['sequence'][-30:]:30s} "
+                  f"arm {r.get('arm_median_deg', '-')}/{r.get('arm_p95_deg', '-')} "
+                  f"finger {r.get('finger_median_deg', '-')}/{r.get('finger_p95_deg', '-')} "
+                  f"wrist {r.get('wrist_median_rel', '-')}", flush=True)
+        results[Path(spec).name] = per_seq
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+    print(json.dumps({k: [{x: v[x] for x in v if x not in ("per_bone_median_deg", "report")}
+                          for v in vals] for k, vals in results.items()}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
