@@ -75,6 +75,7 @@ def _load(path: Path) -> Any:
     except Exception as exc:  # pose-format raises struct/Value/Index errors on broken bytes
         raise KeypointError(f"{path}: not a readable .pose file "
                             f"(truncated or corrupt: {type(exc).__name__}: {exc})") from exc
+    _check_body_size(data, path)
     total = sum(len(c.points) for c in pose.header.components)
     if body.ndim != 4 or body.shape[2] != total or confidence.shape != body.shape[:3]:
         raise KeypointError(f"{path}: body shape {body.shape} does not match the header's "
@@ -84,6 +85,41 @@ def _load(path: Path) -> Any:
     if body.shape[1] == 0:
         raise KeypointError(f"{path}: the file has no person")
     return pose, body, confidence
+
+
+def _check_body_size(data: bytes, path: Path) -> None:
+    """Refuse truncated files: pose-format 0.1 infers the frame count from the bytes left and
+    so silently reads half a file (with confidence taken from coordinate bytes)."""
+    from pose_format.pose_header import PoseHeader
+    from pose_format.utils.reader import BufferReader, ConstStructs
+
+    reader = BufferReader(data)
+    try:
+        header = PoseHeader.read(reader)
+        version = round(float(header.version), 3)
+        points = sum(len(c.points) for c in header.components)
+        dims = header.num_dims()
+        if version < 0.1:
+            return  # legacy per-frame layout: pose-format's own reader checks it
+        if version < 0.2:
+            _fps, frames = reader.unpack(ConstStructs.double_ushort)
+        else:
+            _fps = reader.unpack(ConstStructs.float)
+            frames = reader.unpack(ConstStructs.uint)
+        people = reader.unpack(ConstStructs.ushort)
+    except Exception as exc:
+        raise KeypointError(f"{path}: not a readable .pose file (header: {exc})") from exc
+    per_frame = people * points * (dims + 1) * 4
+    left = len(data) - reader.read_offset
+    if per_frame == 0 or left % per_frame:
+        raise KeypointError(f"{path}: truncated or corrupt .pose body ({left} bytes is not a "
+                            f"whole number of {per_frame}-byte frames)")
+    stored = left // per_frame
+    # 0.1 stores the frame count as a 16-bit number, which long files overflow
+    expected_ok = stored % 65536 == frames if version < 0.2 else stored == frames
+    if not expected_ok:
+        raise KeypointError(f"{path}: truncated .pose body: the header says {frames} frames, "
+                            f"the file holds {stored}")
 
 
 class _Points:
