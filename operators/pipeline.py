@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Any
 
 import bpy
@@ -60,6 +61,7 @@ class RigMatch:
     preset_name: str
     detected_name: str              # what detection found (may differ from preset_name)
     message: str
+    bone_properties: dict = dataclasses.field(default_factory=dict)  # preset.set_properties
 
 
 @dataclasses.dataclass
@@ -130,13 +132,15 @@ def match_rig(obj: bpy.types.Object, preset: str = "AUTO", default_preset: str =
     if not chosen and not detected and default_preset not in ("", "AUTO"):
         chosen = default_preset
     if chosen:
-        bone_map, _prefix = _find_preset(chosen, presets).resolve(rig)
+        chosen_preset = _find_preset(chosen, presets)
+        bone_map, _prefix = chosen_preset.resolve(rig)
         message = f"preset '{chosen}' (override; detected: {detected or 'none'})"
         preset_name = chosen
     else:
         if detection.preset is None:
             raise SignGenError(f"'{obj.name}' does not look like a humanoid rig: "
                                f"{detection.message}")
+        chosen_preset = detection.preset
         bone_map = dict(detection.mapped)
         message = detection.message
         preset_name = detected
@@ -145,8 +149,10 @@ def match_rig(obj: bpy.types.Object, preset: str = "AUTO", default_preset: str =
     if len(missing) == 6:
         raise SignGenError(f"'{obj.name}' has no arm or hand bones SignGen can drive with preset "
                            f"'{preset_name}': it is not a humanoid rig, or pick the right preset")
+    props = {bone: dict(values) for bone, values in
+             (getattr(chosen_preset, "set_properties", None) or {}).items()}
     return RigMatch(rig=rig, bone_map=bone_map, preset_name=preset_name,
-                    detected_name=detected, message=str(message))
+                    detected_name=detected, message=str(message), bone_properties=props)
 
 
 def joint_bones(bone_map: dict[str, str]) -> dict[str, str]:
@@ -183,38 +189,54 @@ _GENERATORS: dict[tuple[str, str], Any] = {}
 
 def get_generator(checkpoint: str = "", backend: str = "auto") -> Any:
     """The generator for a checkpoint/backend, loaded once per session."""
-    from ..model.inference import Generator, GeneratorError
     key = (checkpoint or "", backend or "auto")
-    if key not in _GENERATORS:
-        try:
-            _GENERATORS[key] = Generator.load(path=checkpoint or None, backend=backend or "auto")
-        except GeneratorError as exc:
-            raise SignGenError(f"Cannot load the generator: {exc}") from exc
-        except FileNotFoundError as exc:
-            raise SignGenError(f"Checkpoint not found: {checkpoint or exc}") from exc
-        except Exception as exc:  # noqa: BLE001 - corrupt files raise anything; say which file
-            raise SignGenError(f"Checkpoint {checkpoint or '(bundled)'} is unusable: "
-                               f"{type(exc).__name__}: {exc}") from exc
+    if key in _GENERATORS:
+        return _GENERATORS[key]
+    if checkpoint and not os.path.isfile(checkpoint):
+        raise SignGenError(f"Checkpoint not found: {checkpoint} (fix the path in the add-on "
+                           "preferences, or clear it to use the bundled model)")
+    try:
+        from ..model.inference import Generator, GeneratorError
+    except ImportError as exc:
+        raise SignGenError(f"The neural generator is not available in this build ({exc})"
+                           ) from exc
+    try:
+        _GENERATORS[key] = Generator.load(path=checkpoint or None, backend=backend or "auto")
+    except GeneratorError as exc:
+        raise SignGenError(f"Cannot load the generator: {exc}") from exc
+    except FileNotFoundError as exc:
+        raise SignGenError(f"Checkpoint not found: {checkpoint or exc}") from exc
+    except Exception as exc:  # noqa: BLE001 - corrupt files raise anything; say which file
+        raise SignGenError(f"Checkpoint {checkpoint or '(bundled)'} is unusable: "
+                           f"{type(exc).__name__}: {exc}") from exc
     return _GENERATORS[key]
+
+
+def _generator_installed() -> bool:
+    import importlib.util
+    return importlib.util.find_spec(f"{__package__.rsplit('.', 1)[0]}.model.inference") is not None
 
 
 def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language: str = "de",
                        seed: int = 0, speed: float = 1.0, checkpoint: str = "",
                        backend: str = "auto", lexicon_dirs: tuple[str, ...] = ()
                        ) -> tuple[KeypointSequence, list[tuple[str, str]]]:
-    """Keypoints for `text`: the lexicon planner when it is installed, else the generator.
-    Returns the sequence and the planner's (word, kind) list (empty from the generator)."""
+    """Keypoints for `text`: the lexicon planner (lexicon signs, fingerspelling, generated
+    phrases) when it is installed, else the generator alone. Returns the sequence and the
+    planner's (word, kind) list (empty from the generator alone)."""
     text = (text or "").strip()
     if not text:
         raise SignGenError("The sentence is empty: type a sentence (or pick a Text datablock "
                            "that holds one)")
-    generator = get_generator(checkpoint, backend)
     try:
         from ..model import planner
     except ImportError:
         planner = None
+    # Without the neural generator the planner still fingerspells and uses its lexicon.
+    generator = get_generator(checkpoint, backend) if (
+        checkpoint or planner is None or _generator_installed()) else None
     try:
-        if planner is not None and hasattr(planner, "plan_and_generate"):
+        if planner is not None:
             planned = planner.plan_and_generate(
                 text, sign_language=sign_language, generator=generator,
                 lexicon_dirs=list(lexicon_dirs) or None, seed=seed, speed=speed)
@@ -224,7 +246,7 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language
                                             speed=speed), []
     except SignGenError:
         raise
-    except Exception as exc:  # noqa: BLE001 - GeneratorError and friends, shown in words
+    except Exception as exc:  # noqa: BLE001 - GeneratorError, PlanError ..., shown in words
         raise SignGenError(f"Generation failed: {exc}") from exc
     seq.meta.setdefault("source", "generator")
     seq.meta["sign_language"] = sign_language
@@ -236,7 +258,6 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language
 def load_keypoint_file(path: str, index: int = 0) -> tuple[KeypointSequence, int]:
     """Clip `index` of a keypoint file/folder (.pose, .skels, OpenPose folder, .npz) and the
     number of clips the file holds."""
-    import os
     from ..core.io import load_keypoints
     from ..core.sequence import KeypointError
     if not path or not os.path.exists(path):
@@ -353,7 +374,7 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     step = progress or (lambda _v: None)
     step(0.1)
     try:
-        result = retarget(seq, match.rig, match.bone_map)
+        result = retarget(seq, match.rig, match.bone_map, bone_properties=match.bone_properties)
     except Exception as exc:  # noqa: BLE001 - the solver's own messages, in words
         raise SignGenError(f"Retargeting onto '{obj.name}' failed: {exc}") from exc
     step(0.6)
