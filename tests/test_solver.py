@@ -1,0 +1,254 @@
+"""Pure tests of rigs.solver on a synthetic humanoid rig and real PHOENIX14T keypoints."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from signgen.core.io import load_keypoints
+from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
+from signgen.rigs.ik import matrix_to_euler_xyz, quaternion_to_matrix, rotation_angle, two_bone_ik
+from signgen.rigs.rig_model import Rig, RigError, axis_angle_matrix
+from signgen.rigs.solver import RetargetOptions, fill_masked, quaternion_pairs, retarget
+
+FINGERS = ("thumb", "index", "middle", "ring", "pinky")
+
+
+def synthetic_rig(arm_drop_deg: float = 40.0, roll: float = 0.3) -> tuple[Rig, dict[str, str]]:
+    """A small human: spine, neck, head, clavicles, arms dropped `arm_drop_deg` below
+    horizontal (A-pose), 3-bone fingers; bones rolled so rolls matter. Facing -Y, Z up."""
+    bones, bone_map = [], {}
+
+    def add(name, parent, head, tail, role=None):
+        bones.append({"name": name, "parent": parent, "head": list(head), "tail": list(tail),
+                      "roll": roll})
+        if role:
+            bone_map[role] = name
+
+    add("hips", None, (0, 0, 1.0), (0, 0, 1.2))
+    add("chest", "hips", (0, 0, 1.2), (0, 0, 1.45))
+    add("neck", "chest", (0, 0, 1.45), (0, -0.02, 1.55), "neck")
+    add("head", "neck", (0, -0.02, 1.55), (0, -0.02, 1.75), "head")
+    drop = np.radians(arm_drop_deg)
+    for side, sx in (("left", 1.0), ("right", -1.0)):
+        s = side[0].upper()
+        arm = np.array([sx * np.cos(drop), 0.0, -np.sin(drop)])
+        sh = np.array([sx * 0.18, 0.0, 1.42])
+        add(f"clav.{s}", "chest", (sx * 0.02, 0, 1.42), sh, f"{side}_shoulder")
+        el = sh + 0.28 * arm + np.array([0, 0.02, 0])
+        wr = el + 0.25 * arm
+        add(f"uarm.{s}", f"clav.{s}", sh, el, f"{side}_upper_arm")
+        add(f"farm.{s}", f"uarm.{s}", el, wr, f"{side}_forearm")
+        # invented tail (not at the knuckles) like glTF importers do
+        add(f"hand.{s}", f"farm.{s}", wr, wr + 0.03 * arm, f"{side}_hand")
+        side_dir = np.array([0, -1.0, 0])     # palm down: thumb forward (-Y)
+        for k, finger in enumerate(FINGERS):
+            offset = (1.5 - k) * 0.02 * side_dir
+            base = wr + (0.04 if finger == "thumb" else 0.09) * arm + offset * (2 if finger == "thumb" else 1)
+            parent = f"hand.{s}"
+            for j in range(1, 4):
+                tip = base + 0.03 * arm
+                add(f"{finger}{j}.{s}", parent, base, tip, f"{side}_{finger}_{j}")
+                parent, base = f"{finger}{j}.{s}", tip
+    return Rig.from_dict({"name": "synthetic", "bones": bones}), bone_map
+
+
+@pytest.fixture(scope="module")
+def phoenix(shared_data):
+    return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:2]
+
+
+def _segments():
+    for side in ("left", "right"):
+        s, e, w = ARM_JOINTS[side]
+        yield f"{side}_upper_arm", f"{side}_forearm", s, e
+        yield f"{side}_forearm", f"{side}_hand", e, w
+        root = HAND_START[side]
+        for finger in FINGERS:
+            pts = [root + k for k in FINGER_CHAINS[finger]]
+            yield f"{side}_{finger}_1", f"{side}_{finger}_2", pts[0], pts[1]
+            yield f"{side}_{finger}_2", f"{side}_{finger}_3", pts[1], pts[2]
+            yield f"{side}_{finger}_3", None, pts[2], pts[3]
+
+
+def _basis(result, rig):
+    out = {}
+    for name, q in result.rotations.items():
+        m = np.tile(np.eye(4), (len(q), 1, 1))
+        m[:, :3, :3] = quaternion_to_matrix(q)
+        if name in result.locations:
+            m[:, :3, 3] = result.locations[name]
+        out[name] = m
+    return out
+
+
+def direction_errors(rig, bone_map, seq, result):
+    """Degrees between each posed bone (FK of the result) and its keypoint segment."""
+    posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
+    src = canonical_to_blender(seq.joints)
+    errs = []
+    for role, nxt, a, b in _segments():
+        bone = bone_map[role]
+        rest = rig.bones[bone]
+        end_rest = rig.effective_end(bone, bone_map.get(nxt) if nxt else None)
+        local = np.linalg.inv(rest.matrix) @ np.append(end_rest, 1)
+        end = (posed[bone] @ local)[:, :3]
+        got = end - posed[bone][:, :3, 3]
+        want = src[:, b] - src[:, a]
+        cos = np.sum(got * want, -1) / np.linalg.norm(got, axis=-1) / np.linalg.norm(want, axis=-1)
+        errs.append(np.degrees(np.arccos(np.clip(cos, -1, 1))))
+    return np.concatenate(errs)
+
+
+def test_bone_directions_match_the_data_exactly(phoenix):
+    rig, bone_map = synthetic_rig()
+    for seq in phoenix:
+        result = retarget(seq, rig, bone_map)
+        err = direction_errors(rig, bone_map, seq, result)
+        assert np.median(err) < 0.5 and np.percentile(err, 95) < 2.0, (np.median(err), err.max())
+        assert result.fitted_joints.shape == (seq.num_frames, 50, 3)
+        for q in result.rotations.values():
+            assert np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+            assert (np.sum(q[1:] * q[:-1], axis=1) >= 0).all(), "quaternions must be sign-continuous"
+        assert not result.locations, "a proper hierarchy needs no bone locations"
+
+
+def test_fitted_arm_has_the_rig_lengths(phoenix):
+    rig, bone_map = synthetic_rig()
+    result = retarget(phoenix[0], rig, bone_map)
+    j = result.fitted_joints
+    s, e, w = ARM_JOINTS["left"]
+    upper = np.linalg.norm(j[:, e] - j[:, s], axis=-1)
+    rest = np.linalg.norm(rig.bones["farm.L"].head - rig.bones["uarm.L"].head)
+    assert np.allclose(upper, rest, rtol=1e-6)
+    # shoulders stay on the rig's shoulders (clavicles only shrug a little)
+    assert np.linalg.norm(j[:, s] - rig.bones["uarm.L"].head, axis=-1).max() < 0.1
+
+
+def _rigid(rig: Rig, g: np.ndarray, world: np.ndarray) -> Rig:
+    data = rig.to_dict()
+    for b in data["bones"]:
+        m = g @ np.array(b["matrix"])
+        b["matrix"] = m.tolist()
+        b["head"] = (g[:3, :3] @ np.array(b["head"]) + g[:3, 3]).tolist()
+        b["tail"] = (g[:3, :3] @ np.array(b["tail"]) + g[:3, 3]).tolist()
+    data["world_matrix"] = world.tolist()
+    return Rig.from_dict(data)
+
+
+def test_rotations_do_not_depend_on_facing_object_scale_or_rotation(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 30)
+    ref = retarget(seq, rig, bone_map)
+    # The same rig facing +Y in armature space, inside an object scaled 0.01 and turned
+    # back by 180 degrees (an FBX-style import): the local rotations must not change.
+    g = np.eye(4)
+    g[:3, :3] = axis_angle_matrix(np.array([0, 0, 1.0]), np.pi)
+    world = np.eye(4)
+    world[:3, :3] = 0.01 * axis_angle_matrix(np.array([0, 0, 1.0]), np.pi)
+    turned = _rigid(rig, g, world)
+    other = retarget(seq, turned, bone_map)
+    for name, q in ref.rotations.items():
+        assert np.allclose(np.abs(np.sum(q * other.rotations[name], axis=1)), 1.0, atol=1e-6), name
+    # the fitted joints come out in world space: same place, since the object turns it back
+    assert np.allclose(other.fitted_joints, ref.fitted_joints * 0.01, atol=1e-6)
+
+
+def test_masked_hand_is_interpolated_not_wild(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 40)
+    conf = seq.confidence.copy()
+    conf[10:20, 29:50] = 0.0              # right hand lost for 10 frames
+    joints = seq.joints.copy()
+    joints[10:20, 29:50] = 0.0             # placeholders must not be trusted
+    masked = seq.copy(joints=joints, confidence=conf)
+    result = retarget(masked, rig, bone_map)
+    jump = np.degrees(rotation_angle(quaternion_pairs(result.rotations["hand.R"])))
+    clean = np.degrees(rotation_angle(quaternion_pairs(retarget(seq, rig, bone_map).rotations["hand.R"])))
+    assert jump[9:20].max() <= max(30.0, clean.max()), jump[9:20]
+    assert any("masked" in line for line in result.report)
+    filled, seen = fill_masked(joints, conf > 0)
+    assert seen.all()
+    assert np.isclose(filled[15, 29, 0], np.interp(15, [9, 20], [joints[9, 29, 0], joints[20, 29, 0]]))
+
+
+def test_body_only_and_hand_only_maps(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 20)
+    body = {r: b for r, b in bone_map.items() if not any(f"_{f}_" in r for f in FINGERS)}
+    result = retarget(seq, rig, body)
+    assert "thumb1.L" not in result.rotations and "hand.L" in result.rotations
+    hand = {r: b for r, b in bone_map.items() if r.startswith("right_") and (r == "right_hand" or any(f"_{f}_" in r for f in FINGERS))}
+    only = retarget(seq, rig, hand)
+    assert set(only.rotations) == set(hand.values())
+
+
+def test_reach_mode_places_the_wrist_like_the_signer(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 30)
+    result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="reach", clavicles=False))
+    j = result.fitted_joints
+    s, e, w = ARM_JOINTS["right"]
+    scale = np.linalg.norm(rig.bones["uarm.L"].head - rig.bones["uarm.R"].head)
+    want = j[:, s] + canonical_to_blender(seq.joints[:, w] - seq.joints[:, s]) * scale
+    reach = 0.53
+    ok = np.linalg.norm(want - j[:, s], axis=-1) < reach * 0.98
+    assert ok.any()
+    assert np.linalg.norm(j[ok, w] - want[ok], axis=-1).max() < 1e-3
+
+
+def test_two_bone_ik_reaches_and_keeps_the_pole_side():
+    rng = np.random.default_rng(0)
+    root = np.zeros((50, 3))
+    target = rng.normal(size=(50, 3)) * 0.3
+    pole = rng.normal(size=(50, 3))
+    elbow, wrist = two_bone_ik(root, target, pole, 0.3, 0.25)
+    assert np.allclose(np.linalg.norm(elbow - root, axis=1), 0.3, atol=1e-6)
+    assert np.allclose(np.linalg.norm(wrist - elbow, axis=1), 0.25, atol=1e-6)
+    reachable = np.linalg.norm(target, axis=1) < 0.549
+    assert np.allclose(wrist[reachable], target[reachable], atol=1e-6)
+    axis = target / np.linalg.norm(target, axis=1, keepdims=True)
+    side = np.sum(np.cross(axis, elbow) * np.cross(axis, pole), axis=1)
+    assert (side >= -1e-9).all(), "the elbow must stay on the pole's side"
+
+
+def test_joint_limits_clamp(phoenix):
+    rig, bone_map = synthetic_rig()
+    rig.bones["farm.L"].rotation_limits = {"x": (-0.1, 0.1), "y": (-0.1, 0.1), "z": (-0.1, 0.1)}
+    result = retarget(phoenix[0].slice_frames(0, 30), rig, bone_map,
+                      options=RetargetOptions(joint_limits=True))
+    euler = matrix_to_euler_xyz(quaternion_to_matrix(result.rotations["farm.L"]))
+    assert np.abs(euler).max() <= 0.1 + 1e-6
+    free = retarget(phoenix[0].slice_frames(0, 30), rig, bone_map)
+    assert np.abs(matrix_to_euler_xyz(quaternion_to_matrix(free.rotations["farm.L"]))).max() > 0.2
+    assert any("clamped" in line for line in result.report)
+
+
+def test_contacts_bring_hands_together(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 30)
+    joints = seq.joints.copy()
+    lw, rw = ARM_JOINTS["left"][2], ARM_JOINTS["right"][2]
+    # make the signer clap: wrists 0.05 apart in front of the chest
+    for t in range(30):
+        mid = (joints[t, lw] + joints[t, rw]) / 2
+        joints[t, 8:29] += mid + [0.025, 0, 0] - joints[t, lw]
+        joints[t, lw] = mid + [0.025, 0, 0]
+        joints[t, 29:50] += mid - [0.025, 0, 0] - joints[t, rw]
+        joints[t, rw] = mid - [0.025, 0, 0]
+    clap = seq.copy(joints=joints)
+    plain = retarget(clap, rig, bone_map)
+    kept = retarget(clap, rig, bone_map, options=RetargetOptions(keep_contacts=True))
+    gap = lambda r: np.linalg.norm(r.fitted_joints[:, lw] - r.fitted_joints[:, rw], axis=-1)
+    scale = np.linalg.norm(rig.bones["uarm.L"].head - rig.bones["uarm.R"].head)
+    assert np.median(gap(kept)) < 0.06 * scale + 1e-3
+    assert np.median(gap(kept)) < np.median(gap(plain))
+
+
+def test_bad_bone_map_is_refused(phoenix):
+    rig, bone_map = synthetic_rig()
+    with pytest.raises(RigError, match="no bones"):
+        retarget(phoenix[0], rig, {"left_hand": "nope"})
+    with pytest.raises(RigError, match="unknown roles"):
+        retarget(phoenix[0], rig, {"left_paw": "hand.L"})
+    with pytest.raises(RigError, match="two roles"):
+        retarget(phoenix[0], rig, {"left_hand": "hand.L", "right_hand": "hand.L"})
