@@ -1,0 +1,107 @@
+"""Preset files: validation of untrusted JSON, and detection on synthetic name sets."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from signgen.rigs.presets import (ROLES, PresetError, detect_preset, load_preset, load_presets,
+                                  preset_from_dict, role_parent)
+from signgen.rigs.rig_model import Rig
+
+
+def test_builtin_presets_load_and_cover_the_arms():
+    presets = load_presets()
+    names = {p.name for p in presets}
+    assert len(presets) >= 13
+    for expected in ("Mixamo", "Rigify (generated rig, FK controls)", "Rigify metarig",
+                     "Rigify deform bones (DEF-)", "OpenPose body", "VRM humanoid",
+                     "3ds Max Biped", "CMU / MotionBuilder", "WebXR hand (left)"):
+        assert expected in names
+    for p in presets:
+        assert set(p.bone_map) <= set(ROLES)
+        if not p.name.startswith("WebXR"):
+            assert {"left_upper_arm", "right_forearm"} <= set(p.bone_map), p.name
+
+
+@pytest.mark.parametrize("data, problem", [
+    ([], "top level"),
+    ({"name": "x"}, "bone_map"),
+    ({"name": "x", "bone_map": {"left_paw": "a"}}, "unknown role"),
+    ({"name": "x", "bone_map": {"left_hand": 3}}, "expected a bone name"),
+    ({"name": "x", "bone_map": {"left_hand": [""]}}, "non-empty string"),
+    ({"name": "x", "bone_map": {"left_hand": "a" * 64}}, "longer than"),
+    ({"name": "x", "bone_map": {"left_hand": ["a"] * 9}}, "up to 8"),
+    ({"name": "x", "bone_map": {"left_hand": "a"}, "match": {"required": ["left_forearm"]}}, "required role"),
+    ({"name": "x", "bone_map": {"left_hand": "a"}, "extra": 1}, "unknown keys"),
+    ({"name": "x", "bone_map": {"left_hand": "a"}, "set_properties": {"b": {"p": "on"}}}, "numbers"),
+])
+def test_bad_presets_are_refused_with_the_problem(data, problem):
+    with pytest.raises(PresetError, match=problem):
+        preset_from_dict(data, "user.json")
+
+
+def test_bad_files(tmp_path):
+    bad = tmp_path / "broken.json"
+    bad.write_text("{not json")
+    with pytest.raises(PresetError, match="broken.json"):
+        load_preset(bad)
+    big = tmp_path / "big.json"
+    big.write_text(" " * 300_000)
+    with pytest.raises(PresetError, match="bytes"):
+        load_preset(big)
+    with pytest.raises(PresetError, match="does not exist"):
+        load_presets([tmp_path / "missing"])
+
+
+def test_user_folder_adds_presets(tmp_path):
+    (tmp_path / "mine.json").write_text(json.dumps({
+        "name": "My rig", "bone_map": {"left_upper_arm": "ArmL", "left_forearm": "ElbowL"}}))
+    presets = load_presets([tmp_path])
+    assert presets[-1].name == "My rig" and presets[-1].bone_map["left_upper_arm"] == ("ArmL",)
+
+
+def _chain_rig(names_parents: list[tuple[str, str | None]]) -> Rig:
+    bones = []
+    for i, (n, p) in enumerate(names_parents):
+        head = np.array([0.01 * i, 0.0, 1.0])
+        bones.append({"name": n, "parent": p, "head": head, "tail": head + [0, 0, 0.05]})
+    return Rig.from_dict({"name": "names", "bones": bones})
+
+
+def test_detects_prefixed_mixamo_and_reports_missing_fingers():
+    pre = "mixamorig1:"
+    names = [(pre + "Hips", None), (pre + "Spine", pre + "Hips"), (pre + "Spine2", pre + "Spine"),
+             (pre + "Neck", pre + "Spine2"), (pre + "Head", pre + "Neck")]
+    for s in ("Left", "Right"):
+        names += [(pre + f"{s}Shoulder", pre + "Spine2"), (pre + f"{s}Arm", pre + f"{s}Shoulder"),
+                  (pre + f"{s}ForeArm", pre + f"{s}Arm"), (pre + f"{s}Hand", pre + f"{s}ForeArm")]
+    det = detect_preset(_chain_rig(names))
+    assert det.preset is not None and det.preset.name == "Mixamo"
+    assert det.mapped["left_upper_arm"] == "mixamorig1:LeftArm"
+    assert "body only" in det.message
+    assert "left_index_1" in det.unmapped
+
+
+def test_hierarchy_breaks_ties():
+    # Unreal names but the forearm is not under the upper arm: less consistent, lower score.
+    good = [("spine_03", None), ("clavicle_l", "spine_03"), ("upperarm_l", "clavicle_l"),
+            ("lowerarm_l", "upperarm_l"), ("clavicle_r", "spine_03"), ("upperarm_r", "clavicle_r"),
+            ("lowerarm_r", "upperarm_r")]
+    bad = [(n, None) for n, _ in good]
+    assert detect_preset(_chain_rig(good)).score > detect_preset(_chain_rig(bad)).score
+
+
+def test_unknown_rig_lists_what_is_missing():
+    det = detect_preset(_chain_rig([("Bone", None), ("Bone.001", "Bone")]))
+    assert det.preset is None and det.mapped == {}
+    assert "no preset fits" in det.message and "left_upper_arm" in det.message
+
+
+def test_role_parent_skips_missing_roles():
+    assert role_parent("left_index_2", {"left_index_1", "left_hand"}) == "left_index_1"
+    assert role_parent("left_index_1", {"left_index_0", "left_hand"}) == "left_index_0"
+    assert role_parent("left_index_1", {"left_hand"}) == "left_hand"
+    assert role_parent("left_upper_arm", {"left_shoulder"}) == "left_shoulder"
+    assert role_parent("head", {"neck"}) == "neck"
