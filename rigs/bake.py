@@ -228,6 +228,20 @@ def bake_result(obj: Any, result: RetargetLike, *, action_name: str, start_frame
         if root_name and obj.pose.bones.get(root_name) is None:
             raise BakeError(f"rig {obj.name!r} has no root bone {root_name!r}")
 
+    locations = {rigify_control(obj, b) if rigify else b: np.asarray(v, dtype=np.float64)
+                 for b, v in (getattr(result, "locations", None) or {}).items()}
+    for bone, loc in locations.items():
+        if obj.pose.bones.get(bone) is None:
+            raise BakeError(f"rig {obj.name!r} has no pose bone {bone!r} (bone location track)")
+        if loc.shape != (num_frames, 3) or not np.isfinite(loc).all():
+            raise BakeError(f"bone {bone!r}: locations must be finite ({num_frames}, 3), got "
+                            f"{loc.shape}")
+    properties = dict(getattr(result, "bone_properties", None) or {})
+    for bone in properties:
+        if obj.pose.bones.get(bone) is None:
+            raise BakeError(f"rig {obj.name!r} has no pose bone {bone!r} (custom property "
+                            "switch of the preset)")
+
     positions = resample_times(num_frames, src_fps, float(scene_fps))
     frames = start_frame + np.arange(len(positions), dtype=np.float64)
 
@@ -263,14 +277,29 @@ def bake_result(obj: Any, result: RetargetLike, *, action_name: str, start_frame
         for k in range(3):
             act.write_keys(writer.fcurve(path, k, group=group), frames, loc[:, k], interpolation)
 
+    for bone, loc in locations.items():
+        loc = resample_linear(loc, positions)
+        for k in range(3):
+            act.write_keys(writer.fcurve(_bone_path(bone, "location"), k, group=bone), frames,
+                           loc[:, k], interpolation)
+
+    # Switches the preset asks for (`result.bone_properties`): set, and keyed for the take.
+    switches: dict[tuple[str, str], float] = {}
     if rigify:
-        # Rigify limbs blend ORG bones between IK and FK by `IK_FK` (1.0 = FK); key FK for
-        # the whole take so the FK controls baked above drive the deform bones.
         for pose_bone in obj.pose.bones:
             if "IK_FK" in pose_bone.keys():
-                act.write_keys(writer.fcurve(_bone_prop_path(pose_bone.name, "IK_FK"), 0,
-                                             group=pose_bone.name),
-                               frames[:1], np.array([1.0]), "CONSTANT")
+                switches[(pose_bone.name, "IK_FK")] = 1.0
+    for bone, props in properties.items():
+        for key, value in props.items():
+            switches[(bone, key)] = float(value)
+    # Rigify limbs blend ORG bones between IK and FK by `IK_FK` (1.0 = FK): FK for the whole
+    # take, so the FK controls baked above drive the deform bones.
+    for (bone, key), value in switches.items():
+        pose_bone = obj.pose.bones[bone]
+        if key not in pose_bone.keys():  # the F-curve needs a property to animate
+            pose_bone[key] = value
+        act.write_keys(writer.fcurve(_bone_prop_path(bone, key), 0, group=bone),
+                       frames[:1], np.array([value]), "CONSTANT")
 
     action["signgen_source_fps"] = src_fps
     action["signgen_scene_fps"] = float(scene_fps)

@@ -281,3 +281,28 @@ def test_bulk_bake_is_fast(mpfb):
     elapsed = time.perf_counter() - t0
     assert len(act.action_fcurves(action)) == 4 * len(bones)
     assert elapsed < 2.0, f"bake of 50 bones x 500 frames took {elapsed:.2f} s"
+
+
+def test_bone_locations_and_preset_switches_are_keyed(shared_rigs):
+    # The WebXR hand is flat (every bone a root): the solver moves its bones by location.
+    obj = _import_glb(shared_rigs / "webxr_generic_hand_left.glb")
+    bones = [b.name for b in obj.pose.bones][:3]
+    rotations = _swept_rotations(bones, 12, seed=9, turns=0.2)
+    locations = {b: np.stack([np.linspace(0, 0.01 * (i + 1), 12)] * 3, axis=1)
+                 for i, b in enumerate(bones)}
+    res = _result(rotations)
+    res.locations = locations
+    res.bone_properties = {bones[0]: {"my_switch": 1.0}}
+    action = bake.bake_result(obj, res, action_name="flat", scene_fps=25)
+    for bone in bones:
+        path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"].location'
+        np.testing.assert_allclose(_curve_values(action, path, 3), locations[bone], atol=1e-6)
+    switch = act.find_fcurve(action, f'pose.bones["{bones[0]}"]["my_switch"]')
+    assert switch is not None and switch.evaluate(5) == 1.0
+    bpy.context.scene.frame_set(6)
+    np.testing.assert_allclose(obj.pose.bones[bones[1]].location, locations[bones[1]][5],
+                               atol=1e-6)
+    with pytest.raises(bake.BakeError, match="no pose bone 'nope'"):
+        res.bone_properties = {"nope": {"IK_FK": 1.0}}
+        bake.bake_result(obj, res, action_name="bad", scene_fps=25)
+    _fresh()
