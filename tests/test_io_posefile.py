@@ -188,3 +188,15 @@ def test_nan_in_detected_points(pose_files: dict[str, list[Path]], tmp_path: Pat
         pose.write(handle)
     with pytest.raises(KeypointError, match="NaN"):
         read_pose(tmp_path / "nan.pose")
+
+
+def test_text_from_sidecars(shared_data: Path) -> None:
+    dgs = read_pose(shared_data / "dgs_corpus_sample" / "train" / "train_10_original.pose")[0]
+    assert dgs.text == "Ich hatte dann nicht sofort einen Beruf gefunden."
+    assert dgs.gloss.split()[0] == "ICH1" and dgs.meta["dataset"] == "dgs_corpus"
+    assert dgs.meta["split"] == "train" and dgs.meta["english"].startswith("I couldn")
+    word = read_pose(shared_data / "lexicon_sgg" / "sgg" / "kinder.pose")[0]
+    assert (word.text, word.gloss, word.meta["signed_language"]) == ("kinder", "Kinder", "sgg")
+    letter = read_pose(shared_data / "fingerspelling" / "ase"
+                       / "fs-stse28e9ac023b0e29ca0a3acc12dc46540.pose")[0]
+    assert letter.text == "A" and letter.meta["dataset"] == "fingerspelling"

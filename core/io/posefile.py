@@ -19,6 +19,8 @@ wrist, so the hand root and the arm wrist coincide as the primal skeleton wants.
 """
 from __future__ import annotations
 
+import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -249,6 +251,37 @@ def _from_mediapipe(points: _Points, width: float) -> tuple[np.ndarray, np.ndarr
     return joints, conf, info
 
 
+def _sidecar(path: Path) -> tuple[str, str, dict[str, Any]]:
+    """Text, gloss and meta from files that ship beside .pose files, when present:
+    a DGS-Corpus-style `<name>_metadata.json`, or an `index.csv` (path, words, glosses, ...)
+    up to two folders above, as in the sign.mt lexicon / fingerspelling sets."""
+    meta: dict[str, Any] = {"id": path.stem}
+    sidecar = path.with_name(path.stem.removesuffix("_original") + "_metadata.json")
+    if sidecar.exists():
+        try:
+            info = json.loads(sidecar.read_text(encoding="utf-8"))
+            sentence = info["sentence"]
+            glosses = sentence.get("glosses", {}).get("gloss", [])
+            meta.update(dataset="dgs_corpus", split=path.parent.name, id=str(info.get("id", path.stem)),
+                        english=str(sentence.get("english", "")), document_id=info.get("document_id"))
+            return str(sentence.get("german", "")), " ".join(map(str, glosses)), meta
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+            raise KeypointError(f"{sidecar}: unreadable sentence metadata ({exc})") from exc
+    for folder in (path.parent, path.parent.parent):
+        index = folder / "index.csv"
+        if not index.exists():
+            continue
+        relative = path.relative_to(folder).as_posix()
+        with index.open(encoding="utf-8", newline="") as handle:
+            for row in csv.DictReader(handle):
+                if row.get("path") == relative:
+                    meta.update(signed_language=row.get("signed_language", ""),
+                                spoken_language=row.get("spoken_language", ""),
+                                dataset=folder.name)
+                    return row.get("words", ""), row.get("glosses", ""), meta
+    return "", "", meta
+
+
 def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSequence]:
     """The first person of a `.pose` file as one canonical sequence (in a list, like every
     reader). Raises KeypointError for unreadable files and unknown layouts."""
@@ -270,8 +303,10 @@ def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSeque
     fps = float(pose.body.fps)
     if not (np.isfinite(fps) and fps > 0):
         raise KeypointError(f"{path}: the file's fps is {fps}")
+    text, gloss, extra = _sidecar(path)
+    meta.update(extra)
     return [build_sequence(joints, conf, fps=round(fps, 3), source=path, fmt="pose",
-                           normalise=normalise, meta=meta)]
+                           normalise=normalise, text=text, gloss=gloss, meta=meta)]
 
 
 def _component(name: str, point_names: list[str], start: int, stop: int) -> Any:
