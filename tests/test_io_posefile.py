@@ -200,3 +200,89 @@ def test_text_from_sidecars(shared_data: Path) -> None:
     letter = read_pose(shared_data / "fingerspelling" / "ase"
                        / "fs-stse28e9ac023b0e29ca0a3acc12dc46540.pose")[0]
     assert letter.text == "A" and letter.meta["dataset"] == "fingerspelling"
+
+
+def _rewrite(source: Path, target: Path, order: list[str], face_points: int = 0,
+             drop_z: bool = False) -> None:
+    """A copy of `source` with its components reordered (and optionally a synthetic face mesh
+    of `face_points` named points, or 2-D points), to check the mapping goes by names."""
+    from pose_format import Pose
+    from pose_format.numpy.pose_body import NumPyPoseBody
+    from pose_format.pose_header import PoseHeader, PoseHeaderComponent
+
+    pose = Pose.read(source.read_bytes())
+    data = np.ma.getdata(pose.body.data)
+    conf = np.asarray(pose.body.confidence)
+    parts, offset = {}, 0
+    for c in pose.header.components:
+        parts[c.name] = (c, data[:, :, offset:offset + len(c.points)],
+                         conf[:, :, offset:offset + len(c.points)])
+        offset += len(c.points)
+    if face_points:
+        pose_xyz = parts["POSE_LANDMARKS"][1]
+        nose = pose_xyz[:, :, parts["POSE_LANDMARKS"][0].points.index("NOSE")]
+        face = np.repeat(nose[:, :, None], face_points, axis=2) + 1.0  # nose tip = point "1"
+        face[:, :, 1] = nose
+        face_c = np.ones(face.shape[:3], np.float32)
+        parts["FACE_LANDMARKS"] = (PoseHeaderComponent("FACE_LANDMARKS", [str(k) for k in range(face_points)],
+                                                       [], [(255, 255, 255)], "XYZC"), face, face_c)
+    comps, arrays, confs = [], [], []
+    for name in order:
+        c, d, k = parts[name]
+        fmt = "XYC" if drop_z else "XYZC"
+        comps.append(PoseHeaderComponent(c.name, list(c.points), list(c.limbs), list(c.colors), fmt))
+        arrays.append(d[..., :2] if drop_z else d)
+        confs.append(k)
+    body = NumPyPoseBody(pose.body.fps, np.concatenate(arrays, axis=2).astype(np.float32),
+                         np.concatenate(confs, axis=2).astype(np.float32))
+    with target.open("wb") as handle:
+        Pose(PoseHeader(0.2, pose.header.dimensions, comps), body).write(handle)
+
+
+def test_mapping_goes_by_names_not_offsets(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+    source = pose_files["fingerspelling"][0]  # POSE_LANDMARKS 33 + both hands
+    original = read_pose(source)[0]
+    target = tmp_path / "reordered.pose"
+    _rewrite(source, target, ["RIGHT_HAND_LANDMARKS", "LEFT_HAND_LANDMARKS", "POSE_LANDMARKS"])
+    again = read_pose(target)[0]
+    np.testing.assert_allclose(again.joints, original.joints, atol=1e-5)
+    np.testing.assert_array_equal(again.mask, original.mask)
+
+
+def test_full_holistic_with_face_mesh(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+    source = pose_files["fingerspelling"][0]
+    target = tmp_path / "holistic.pose"
+    _rewrite(source, target, ["POSE_LANDMARKS", "FACE_LANDMARKS", "LEFT_HAND_LANDMARKS",
+                              "RIGHT_HAND_LANDMARKS"], face_points=468)
+    seq = read_pose(target)[0]
+    assert seq.meta["nose_from"] == "pose NOSE"  # the pose's own nose wins over the mesh
+    np.testing.assert_allclose(seq.joints, read_pose(source)[0].joints, atol=1e-5)
+
+
+def test_two_dimensional_pose_file(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+    source = pose_files["fingerspelling"][0]
+    target = tmp_path / "flat.pose"
+    _rewrite(source, target, ["POSE_LANDMARKS", "LEFT_HAND_LANDMARKS", "RIGHT_HAND_LANDMARKS"],
+             drop_z=True)
+    seq = read_pose(target)[0]
+    assert seq.meta["is_2d"] is True and np.all(seq.joints[..., 2] == 0)
+    assert (seq.joints[seq.mask[:, L_SHOULDER], L_SHOULDER, 0] > 0).all()
+
+
+def test_nose_from_face_mesh_tip(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+    """Without a pose NOSE, the face mesh's nose tip (point "1") is the nose, at neck depth."""
+    from pose_format import Pose
+
+    source = pose_files["dgs"][0]
+    pose = Pose.read(source.read_bytes())
+    face = next(c for c in pose.header.components if c.name == "FACE_LANDMARKS")
+    face.points[face.points.index("4") if "4" in face.points else 3] = "1"
+    target = tmp_path / "tip.pose"
+    with target.open("wb") as handle:
+        pose.write(handle)
+    seq = read_pose(target, normalise=False)[0]
+    assert seq.meta["nose_from"] == "face mesh point 1"
+    names = [(c.name, p) for c in pose.header.components for p in c.points]
+    raw = np.ma.getdata(pose.body.data[:, 0, names.index(("FACE_LANDMARKS", "1"))])
+    np.testing.assert_allclose(seq.joints[:, NOSE, :2], raw[:, :2] * [1, -1], atol=1e-3)
+    np.testing.assert_allclose(seq.joints[:, NOSE, 2], seq.joints[:, NECK, 2])
