@@ -27,6 +27,24 @@ def _copy_sources(obj: Any, pose_bone: Any) -> tuple[str, ...]:
     return tuple(sources)
 
 
+def _copy_rotations(obj: Any, pose_bone: Any) -> tuple[tuple[str, float], ...]:
+    """World-space, replace-mode COPY_ROTATION sources with their current influence."""
+    out = []
+    for con in pose_bone.constraints:
+        if con.type != "COPY_ROTATION" or con.mute or not getattr(con, "enabled", True):
+            continue
+        if getattr(con, "target", None) is not obj or not con.subtarget or con.influence <= 0:
+            continue
+        if con.owner_space != "WORLD" or con.target_space != "WORLD":
+            continue
+        if getattr(con, "mix_mode", "REPLACE") != "REPLACE" or not (con.use_x and con.use_y and con.use_z):
+            continue
+        if con.invert_x or con.invert_y or con.invert_z:
+            continue
+        out.append((con.subtarget, float(con.influence)))
+    return tuple(out)
+
+
 def _rotation_limits(pose_bone: Any) -> dict[str, tuple[float, float]] | None:
     limits: dict[str, tuple[float, float]] = {}
     for axis in "xyz":
@@ -61,6 +79,7 @@ def rig_from_armature(obj: Any) -> Rig:
             tail=np.array(b.tail_local, dtype=np.float64),
             matrix=_matrix(b.matrix_local),
             copy_sources=_copy_sources(obj, pb) if pb is not None else (),
+            copy_rotations=_copy_rotations(obj, pb) if pb is not None else (),
             rotation_limits=_rotation_limits(pb) if pb is not None else None,
         )
     if not bones:

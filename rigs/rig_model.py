@@ -32,6 +32,8 @@ class RigBone:
             are the bone's X, Y (head -> tail), Z axes, column 3 the head.
     copy_sources: bones this one copies in world space (COPY_TRANSFORMS, enabled), in
             constraint order; the FK model follows the first one that leads to a posed bone.
+    copy_rotations: world-space COPY_ROTATION (replace) sources with their influence, in
+            order: Rigify's head and neck follow the torso's rotation this way.
     rotation_limits: optional {"x"|"y"|"z": (min_rad, max_rad)} in the bone's local frame
             (Blender IK limits / LIMIT_ROTATION), used only by the optional joint-limit clamp.
     """
@@ -43,6 +45,7 @@ class RigBone:
     matrix: np.ndarray
     children: list[str] = dataclasses.field(default_factory=list)
     copy_sources: tuple[str, ...] = ()
+    copy_rotations: tuple[tuple[str, float], ...] = ()
     rotation_limits: dict[str, tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
@@ -126,6 +129,7 @@ class Rig:
             bones[b["name"]] = RigBone(
                 name=b["name"], parent=b.get("parent"), head=head, tail=tail, matrix=matrix,
                 copy_sources=tuple(b.get("copy_sources", ())),
+                copy_rotations=tuple((str(n), float(w)) for n, w in b.get("copy_rotations", ())),
                 rotation_limits={k: tuple(v) for k, v in limits.items()} if limits else None)
         return cls(name=data.get("name", "rig"), bones=bones,
                    world_matrix=np.asarray(data.get("world_matrix", np.eye(4)), float))
@@ -134,6 +138,7 @@ class Rig:
         return {"name": self.name, "world_matrix": self.world_matrix.tolist(), "bones": [
             {"name": b.name, "parent": b.parent, "head": b.head.tolist(), "tail": b.tail.tolist(),
              "matrix": b.matrix.tolist(), "copy_sources": list(b.copy_sources),
+             "copy_rotations": [list(c) for c in b.copy_rotations],
              "rotation_limits": b.rotation_limits} for b in self.bones.values()]}
 
     # ---- rest geometry ----
@@ -157,7 +162,8 @@ class Rig:
         todo = [name]
         while todo:
             bone = self.bones[todo.pop()]
-            for n in ((bone.parent,) if bone.parent else ()) + bone.copy_sources:
+            sources = bone.copy_sources + tuple(n for n, _ in bone.copy_rotations)
+            for n in ((bone.parent,) if bone.parent else ()) + sources:
                 if n in self.bones and n not in out:
                     out.add(n)
                     todo.append(n)
@@ -247,6 +253,22 @@ class PoseEvaluator:
                 return s
         return None
 
+    def _copy_rotations(self, bone: RigBone, local: np.ndarray, depth: int) -> np.ndarray:
+        """Apply world COPY_ROTATION constraints (replace mode) to the parent-derived matrix."""
+        if not bone.copy_rotations:
+            return local
+        out = np.array(local)
+        for source, weight in bone.copy_rotations:
+            if source not in self.rig.bones or source == bone.name or weight <= 0:
+                continue
+            src = self.matrix(source, depth + 1)[:, :3, :3]
+            src = src / np.linalg.norm(src, axis=-2, keepdims=True)
+            scale = np.linalg.norm(out[:, :3, :3], axis=-2, keepdims=True)
+            cur = out[:, :3, :3] / scale
+            rot = src if weight >= 0.999 else _slerp_matrices(cur, src, weight)
+            out[:, :3, :3] = rot * scale
+        return out
+
     def matrix(self, name: str, depth: int = 0) -> np.ndarray:
         if name in self._cache:
             return self._cache[name]
@@ -263,10 +285,21 @@ class PoseEvaluator:
                 parent = self.rig.bones[bone.parent]
                 rel = np.linalg.inv(parent.matrix) @ bone.matrix
                 local = self.matrix(bone.parent, depth + 1) @ rel
+            local = self._copy_rotations(bone, local, depth)
             b = self.basis.get(name)
             posed = local @ b if b is not None else np.array(local)
         self._cache[name] = posed
         return posed
+
+
+def _slerp_matrices(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
+    """Rotation w of the way from a to b, (T, 3, 3)."""
+    rel = np.swapaxes(a, -1, -2) @ b
+    angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
+    axis = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                     rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
+    axis = _unit(axis)
+    return a @ axis_angle_matrix(axis, angle * w)
 
 
 def rest_matrix_from_head_tail(head: np.ndarray, tail: np.ndarray, roll: float = 0.0) -> np.ndarray:

@@ -35,6 +35,8 @@ from .presets import ROLES, role_parent
 from .rig_model import PoseEvaluator, Rig, RigError
 
 _DEG = np.pi / 180.0
+# Mapped for detection and for the baker's reference, never rotated: the data has no torso.
+_TORSO_ROLES = ("hips", "spine", "chest")
 
 
 @dataclasses.dataclass
@@ -459,7 +461,7 @@ class _Solver:
             loc = basis[:, :3, 3]
             if np.abs(loc).max() > tol:
                 locations[name] = loc.copy()
-        unposed = [r for r in self.map if r not in self.delta]
+        unposed = [r for r in self.map if r not in self.delta and r not in _TORSO_ROLES]
         if unposed:
             self.report.append(f"roles mapped but not animated: {', '.join(unposed)}")
         big = [n for n, q in rotations.items()

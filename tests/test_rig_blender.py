@@ -1,0 +1,167 @@
+"""bpy tests: reading real rigs, the FK model against Blender's own evaluation, detection
+on every rig in ../shared/rigs and Blender's generated Rigify human, and measured accuracy."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.rigs.ik import quaternion_to_matrix  # noqa: E402
+from signgen.rigs.presets import detect_preset  # noqa: E402
+from signgen.rigs.rig_model import RigError, axis_angle_matrix  # noqa: E402
+from signgen.rigs.solver import retarget  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location(
+    "measure_retarget_accuracy", ROOT / "scripts" / "measure_retarget_accuracy.py")
+measure_mod = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(measure_mod)
+
+RIG_FILES = ["mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb", "mpfb_mixamo.glb",
+             "mpfb_openpose.glb", "mpfb_rigify.blend", "webxr_generic_hand_left.glb",
+             "webxr_generic_hand_right.glb"]
+EXPECTED = {
+    "mpfb_game_engine.glb": "Unreal (UE4/UE5 mannequin, MPFB game engine)",
+    "mpfb_game_engine_tpose.glb": "Unreal (UE4/UE5 mannequin, MPFB game engine)",
+    "mpfb_mixamo.glb": "Mixamo",
+    "mpfb_openpose.glb": "OpenPose body",
+    "mpfb_rigify.blend": "Rigify (generated rig, FK controls)",
+    "webxr_generic_hand_left.glb": "WebXR hand (left)",
+    "webxr_generic_hand_right.glb": "WebXR hand (right)",
+    "rigify": "Rigify (generated rig, FK controls)",
+    "metarig": "Rigify metarig",
+}
+FULL_FINGERS = {"mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb", "mpfb_mixamo.glb",
+                "mpfb_rigify.blend", "rigify", "webxr_generic_hand_left.glb",
+                "webxr_generic_hand_right.glb"}
+
+
+def load(spec: str, shared_rigs: Path):
+    if spec == "metarig":
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        import addon_utils
+        addon_utils.enable("rigify", default_set=True)
+        bpy.ops.object.armature_human_metarig_add()
+        return bpy.context.object
+    return measure_mod.load_rig(spec if spec == "rigify" else str(shared_rigs / spec))
+
+
+@pytest.fixture(scope="module")
+def sequences(shared_data):
+    phoenix = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:1]
+    dgs = sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose"))[:1]
+    return phoenix + load_keypoints(dgs[0])
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _clean():
+    yield
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.mark.parametrize("spec", RIG_FILES + ["rigify", "metarig"])
+def test_detects_the_right_preset(spec, shared_rigs):
+    rig = rig_from_armature(load(spec, shared_rigs))
+    det = detect_preset(rig)
+    assert det.preset is not None and det.preset.name == EXPECTED[spec], det.message
+    assert det.score >= 0.8, det.message
+    if spec == "mpfb_openpose.glb":
+        assert "body only" in det.message
+    if spec.startswith("webxr"):
+        assert "hands only" in det.message and len(det.mapped) == 25
+
+
+def test_rigify_deform_bones_are_not_chosen_over_controls(shared_rigs):
+    det = detect_preset(rig_from_armature(load("mpfb_rigify.blend", shared_rigs)))
+    ranking = dict(det.ranking)
+    assert ranking["Rigify (generated rig, FK controls)"] > ranking["Rigify deform bones (DEF-)"]
+    assert det.mapped["left_upper_arm"] == "upper_arm_fk.L"
+
+
+def test_reader_refuses_non_armatures():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_cube_add()
+    with pytest.raises(RigError, match="not an armature"):
+        rig_from_armature(bpy.context.object)
+
+
+@pytest.mark.parametrize("spec", ["mpfb_game_engine.glb", "rigify"])
+def test_fk_model_matches_blender(spec, shared_rigs):
+    """Random rotations on the mapped bones: the pure FK model and Blender agree, Rigify's
+    constraint chains (DEF- bones copying the FK controls) included."""
+    obj = load(spec, shared_rigs)
+    rig = rig_from_armature(obj)
+    det = detect_preset(rig)
+    for bone, props in det.preset.set_properties.items():
+        for k, v in props.items():
+            obj.pose.bones[bone][k] = v
+    rng = np.random.default_rng(1)
+    basis = {}
+    for role, name in det.mapped.items():
+        if role in ("hips", "spine", "chest"):
+            continue   # torso controls drive Rigify's spine through partial constraints
+        axis = rng.normal(size=3)
+        m = np.eye(4)
+        m[:3, :3] = axis_angle_matrix(axis / np.linalg.norm(axis), rng.uniform(0.1, 0.6))
+        basis[name] = m[None]
+        pb = obj.pose.bones[name]
+        pb.rotation_mode = "QUATERNION"
+        from signgen.rigs.ik import matrix_to_quaternion
+        pb.rotation_quaternion = matrix_to_quaternion(m[:3, :3])
+    bpy.context.view_layer.update()
+    check = list(basis)
+    check += [n for n in ("DEF-hand.L", "DEF-f_index.02.L", "DEF-forearm.L") if n in rig.bones]
+    posed = rig.pose(basis, names=check, frames=1)
+    for name in check:
+        blender = np.array(obj.pose.bones[name].matrix)
+        assert np.allclose(posed[name][0][:3, 3], blender[:3, 3], atol=1e-4), name
+        assert np.allclose(posed[name][0][:3, 1], blender[:3, 1] / np.linalg.norm(blender[:3, 1]), atol=1e-3), name
+
+
+@pytest.mark.parametrize("spec", RIG_FILES + ["rigify"])
+def test_measured_accuracy(spec, shared_rigs, sequences):
+    """Applied in Blender and evaluated there: direction errors and wrist error."""
+    for seq in sequences:
+        obj = load(spec, shared_rigs)
+        r = measure_mod.measure(obj, seq, frames=24)
+        directions = [r[k] for k in ("arm_median_deg", "finger_median_deg") if k in r]
+        assert directions, r
+        assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
+        if spec in FULL_FINGERS:
+            assert r["finger_n"] > 0 and r["finger_p95_deg"] <= 15.0, r
+        if "wrist_median_rel" in r:
+            assert r["wrist_p95_rel"] <= 0.05, r
+        if spec in ("rigify", "mpfb_rigify.blend"):
+            # the deform bones (what moves the mesh) follow the keyed FK controls
+            assert r["deform_check"]["median_deg"] < 1.0, r["deform_check"]
+
+
+def test_scaled_and_turned_object(shared_rigs, sequences):
+    """An armature object scaled 0.01 and turned 90 degrees: same local rotations, and the
+    posed rig still matches the data in the object's own facing."""
+    seq = sequences[0].slice_frames(0, 12)
+    obj = load("mpfb_game_engine.glb", shared_rigs)
+    ref = retarget(seq, rig_from_armature(obj), detect_preset(rig_from_armature(obj)).mapped)
+    obj.rotation_euler = (0.0, 0.0, np.pi / 2)
+    obj.scale = (0.01, 0.01, 0.01)
+    bpy.context.view_layer.update()
+    rig = rig_from_armature(obj)
+    assert np.isclose(abs(np.linalg.det(rig.world_matrix[:3, :3])), 1e-6)
+    turned = retarget(seq, rig, detect_preset(rig).mapped)
+    for name, q in ref.rotations.items():
+        assert np.allclose(np.abs(np.sum(q * turned.rotations[name], axis=1)), 1, atol=1e-6)
+    r = measure_mod.measure(obj, seq, frames=12)
+    assert r["median_deg"] <= 5.0 and r["wrist_p95_rel"] <= 0.05, r
+
+
+def test_bake_module_reproduces_the_pose(shared_rigs, sequences):
+    """Baked through rigs.bake (F-curves, frame_set) the rig shows the same pose."""
+    obj = load("mpfb_mixamo.glb", shared_rigs)
+    r = measure_mod.measure(obj, sequences[0], frames=12, bake=True)
+    assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
