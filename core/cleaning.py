@@ -59,7 +59,8 @@ def _runs(missing: np.ndarray) -> list[tuple[int, int]]:
     return [(int(s), int(e) - 1) for s, e in zip(changes[::2], changes[1::2])]
 
 
-def fill_gaps(seq: KeypointSequence, max_gap_frames: int = 10) -> tuple[KeypointSequence, GapReport]:
+def fill_gaps(seq: KeypointSequence,
+              max_gap_frames: int = 10) -> tuple[KeypointSequence, GapReport]:
     """Linearly interpolate every missing run of a joint up to `max_gap_frames` long.
 
     Longer runs, and runs touching the first or last frame (nothing to interpolate from),
@@ -156,7 +157,8 @@ def normalise(seq: KeypointSequence) -> KeypointSequence:
     flat = across[shoulders_ok][:, [0, 2]]
     flat = flat / np.maximum(np.linalg.norm(flat, axis=-1, keepdims=True), 1e-12)
     direction = flat.mean(axis=0)
-    angle = float(np.arctan2(direction[1], direction[0])) if np.linalg.norm(direction) > 1e-9 else 0.0
+    angle = (float(np.arctan2(direction[1], direction[0]))
+             if np.linalg.norm(direction) > 1e-9 else 0.0)
     # Rotation about +Y by `angle` takes (cos a, 0, sin a) to +X.
     c, s = np.cos(angle), np.sin(angle)
     rotation = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])

@@ -125,7 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     for index, seq in enumerate(sequences):
         print("\n".join(describe(seq, index)))
         stem = _safe(str(seq.meta.get("id") or f"{args.file.stem}_{index}"))
-        written = [save_keypoints(seq, args.out / f"{stem}{suffix}") for suffix in (".pose", ".bvh")]
+        written = [save_keypoints(seq, args.out / f"{stem}{suffix}")
+                   for suffix in (".pose", ".bvh")]
         print("wrote " + ", ".join(str(p) for p in written))
     return 0
 

@@ -86,7 +86,8 @@ def test_normalise_is_invariant_to_position_scale_and_yaw(shared_data: Path) -> 
     seq = read_skels(shared_data / "phoenix14t_pt50" / "train", normalise=False)[2]
     base = normalise(seq)
     angle = np.radians(35.0)
-    rot = np.array([[np.cos(angle), 0, np.sin(angle)], [0, 1, 0], [-np.sin(angle), 0, np.cos(angle)]])
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
     moved = seq.copy(joints=(seq.joints @ rot.T) * 3.7 + np.array([5.0, -2.0, 1.0]))
     again = normalise(moved)
     np.testing.assert_allclose(again.joints, base.joints, atol=1e-4)
@@ -117,7 +118,8 @@ def test_smooth_keeps_polynomials_and_reduces_noise(shared_data: Path) -> None:
     np.testing.assert_allclose(smooth(seq).joints, seq.joints, atol=1e-4)
     real = read_skels(shared_data / "phoenix14t_pt50" / "dev")[1]
     rng = np.random.default_rng(0)
-    noisy = real.copy(joints=real.joints + rng.normal(0, 0.02, real.joints.shape).astype(np.float32))
+    noise = rng.normal(0, 0.02, real.joints.shape).astype(np.float32)
+    noisy = real.copy(joints=real.joints + noise)
     assert jerk(smooth(noisy).joints) < 0.5 * jerk(noisy.joints)
     with pytest.raises(ValueError):
         smooth(seq, window=4)

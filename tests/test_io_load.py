@@ -69,8 +69,8 @@ def test_bad_paths(tmp_path: Path) -> None:
             load_keypoints(path)
         assert str(path) in str(info.value)
     with pytest.raises(KeypointError, match="cannot write"):
-        save_keypoints(load_keypoints(ROOT.parent / "shared" / "data" / "phoenix14t_pt50" / "dev")[0],
-                       tmp_path / "x.csv")
+        seq = load_keypoints(ROOT.parent / "shared" / "data" / "phoenix14t_pt50" / "dev")[0]
+        save_keypoints(seq, tmp_path / "x.csv")
 
 
 def test_inspect_script(shared_data: Path, tmp_path: Path) -> None:
@@ -90,7 +90,8 @@ def test_inspect_script(shared_data: Path, tmp_path: Path) -> None:
 
 def test_inspect_script_phoenix_and_errors(shared_data: Path, tmp_path: Path) -> None:
     run = subprocess.run([sys.executable, str(ROOT / "scripts" / "signgen_inspect.py"),
-                          str(shared_data / "phoenix14t_pt50" / "dev.skels"), "--out", str(tmp_path)],
+                          str(shared_data / "phoenix14t_pt50" / "dev.skels"),
+                          "--out", str(tmp_path)],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert "sequences: 5" in run.stdout and "text: tiefer luftdruck" in run.stdout

@@ -39,7 +39,8 @@ def test_npz_refuses_pickles_and_bad_content(tmp_path: Path) -> None:
     cases = {
         "pickle": dict(good, meta=np.array([{"evil": 1}], dtype=object)),
         "shape": dict(good, joints=np.zeros((4, 49, 3), np.float32)),
-        "nan": dict(good, joints=np.where(np.arange(50)[None, :, None] == 3, np.nan, good["joints"])),
+        "nan": dict(good, joints=np.where(np.arange(50)[None, :, None] == 3, np.nan,
+                                          good["joints"])),
         "conf": dict(good, confidence=np.full((4, 50), 2.0, np.float32)),
         "missing": {"joints": good["joints"]},
         "meta": dict(good, meta=np.str_("{not json")),
@@ -86,7 +87,8 @@ def _bvh_joints(path: Path) -> np.ndarray:
     return positions[:, [names.index(n) for n in JOINT_NAMES]]
 
 
-def test_bvh_reproduces_rigid_motion_exactly(phoenix: list[KeypointSequence], tmp_path: Path) -> None:
+def test_bvh_reproduces_rigid_motion_exactly(phoenix: list[KeypointSequence],
+                                             tmp_path: Path) -> None:
     seq = _rigid(phoenix[1])
     write_bvh(seq, tmp_path / "r.bvh")
     error = np.linalg.norm(_bvh_joints(tmp_path / "r.bvh") - seq.joints, axis=-1)
@@ -116,7 +118,8 @@ def test_bvh_with_a_hand_never_seen(shared_data: Path, tmp_path: Path) -> None:
     offsets = rest_offsets(seq)
     assert np.isfinite(offsets).all()
     # the unseen left hand borrows the right hand's mirrored rest shape
-    left, right = JOINT_NAMES.index("left_hand_index_mcp"), JOINT_NAMES.index("right_hand_index_mcp")
+    left = JOINT_NAMES.index("left_hand_index_mcp")
+    right = JOINT_NAMES.index("right_hand_index_mcp")
     np.testing.assert_allclose(offsets[left] * [-1, 1, 1], offsets[right])
     fk = _bvh_joints(write_bvh(seq, tmp_path / "k.bvh"))
     assert np.isfinite(fk).all()

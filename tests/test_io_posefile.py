@@ -24,7 +24,8 @@ def _files(shared_data: Path) -> dict[str, list[Path]]:
 @pytest.fixture(scope="module")
 def pose_files(shared_data: Path) -> dict[str, list[Path]]:
     files = _files(shared_data)
-    assert len(files["dgs"]) == 32 and len(files["lexicon"]) == 4 and len(files["fingerspelling"]) > 10
+    assert len(files["dgs"]) == 32 and len(files["lexicon"]) == 4
+    assert len(files["fingerspelling"]) > 10
     return files
 
 
@@ -53,7 +54,8 @@ def test_anatomy(pose_files: dict[str, list[Path]]) -> None:
         for path in files:
             seq = read_pose(path)[0]
             j, m = seq.joints, seq.mask
-            assert _frac(j[:, L_SHOULDER, 0] > 0, m[:, L_SHOULDER]) == 1.0, path  # person's left = +X
+            # the person's left is +X
+            assert _frac(j[:, L_SHOULDER, 0] > 0, m[:, L_SHOULDER]) == 1.0, path
             assert _frac(j[:, R_SHOULDER, 0] < 0, m[:, R_SHOULDER]) == 1.0, path
             assert _frac(j[:, NOSE, 1] > j[:, NECK, 1], m[:, NOSE]) == 1.0, path  # up = +Y
             for elbow, shoulder in ((L_ELBOW, L_SHOULDER), (R_ELBOW, R_SHOULDER)):
@@ -130,7 +132,8 @@ def test_round_trip_is_exact(pose_files: dict[str, list[Path]], kind: str, tmp_p
     np.testing.assert_allclose(third.joints, second.joints, atol=2e-6)
 
 
-def test_written_header_opens_in_pose_format(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+def test_written_header_opens_in_pose_format(pose_files: dict[str, list[Path]],
+                                             tmp_path: Path) -> None:
     from pose_format import Pose
 
     seq = read_pose(pose_files["dgs"][0])[0]
@@ -224,13 +227,15 @@ def _rewrite(source: Path, target: Path, order: list[str], face_points: int = 0,
         face = np.repeat(nose[:, :, None], face_points, axis=2) + 1.0  # nose tip = point "1"
         face[:, :, 1] = nose
         face_c = np.ones(face.shape[:3], np.float32)
-        parts["FACE_LANDMARKS"] = (PoseHeaderComponent("FACE_LANDMARKS", [str(k) for k in range(face_points)],
-                                                       [], [(255, 255, 255)], "XYZC"), face, face_c)
+        header = PoseHeaderComponent("FACE_LANDMARKS", [str(k) for k in range(face_points)],
+                                     [], [(255, 255, 255)], "XYZC")
+        parts["FACE_LANDMARKS"] = (header, face, face_c)
     comps, arrays, confs = [], [], []
     for name in order:
         c, d, k = parts[name]
         fmt = "XYC" if drop_z else "XYZC"
-        comps.append(PoseHeaderComponent(c.name, list(c.points), list(c.limbs), list(c.colors), fmt))
+        comps.append(PoseHeaderComponent(c.name, list(c.points), list(c.limbs), list(c.colors),
+                                         fmt))
         arrays.append(d[..., :2] if drop_z else d)
         confs.append(k)
     body = NumPyPoseBody(pose.body.fps, np.concatenate(arrays, axis=2).astype(np.float32),
@@ -239,7 +244,8 @@ def _rewrite(source: Path, target: Path, order: list[str], face_points: int = 0,
         Pose(PoseHeader(0.2, pose.header.dimensions, comps), body).write(handle)
 
 
-def test_mapping_goes_by_names_not_offsets(pose_files: dict[str, list[Path]], tmp_path: Path) -> None:
+def test_mapping_goes_by_names_not_offsets(pose_files: dict[str, list[Path]],
+                                           tmp_path: Path) -> None:
     source = pose_files["fingerspelling"][0]  # POSE_LANDMARKS 33 + both hands
     original = read_pose(source)[0]
     target = tmp_path / "reordered.pose"

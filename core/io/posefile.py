@@ -55,7 +55,7 @@ _MP_FINGER = {"thumb": "THUMB", "index": "INDEX_FINGER", "middle": "MIDDLE_FINGE
 
 
 def _mp_hand_point(name: str) -> str:
-    """MediaPipe hand point name of one of our HAND_POINT_NAMES (`index_mcp` -> INDEX_FINGER_MCP)."""
+    """MediaPipe name of one of our HAND_POINT_NAMES (`index_mcp` -> INDEX_FINGER_MCP)."""
     if name == "wrist":
         return "WRIST"
     finger, joint = name.split("_")
@@ -262,8 +262,10 @@ def _sidecar(path: Path) -> tuple[str, str, dict[str, Any]]:
             info = json.loads(sidecar.read_text(encoding="utf-8"))
             sentence = info["sentence"]
             glosses = sentence.get("glosses", {}).get("gloss", [])
-            meta.update(dataset="dgs_corpus", split=path.parent.name, id=str(info.get("id", path.stem)),
-                        english=str(sentence.get("english", "")), document_id=info.get("document_id"))
+            meta.update(dataset="dgs_corpus", split=path.parent.name,
+                        id=str(info.get("id", path.stem)),
+                        english=str(sentence.get("english", "")),
+                        document_id=info.get("document_id"))
             return str(sentence.get("german", "")), " ".join(map(str, glosses)), meta
         except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise KeypointError(f"{sidecar}: unreadable sentence metadata ({exc})") from exc

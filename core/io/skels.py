@@ -58,7 +58,8 @@ def _parse_line(line: str, path: Path, number: int) -> np.ndarray:
     if values.size % FLOATS_PER_FRAME:
         raise KeypointError(
             f"{path}: line {number} has {values.size} numbers, not a multiple of "
-            f"{FLOATS_PER_FRAME} (50 joints x 3 + counter): truncated or not the PT 50-joint layout")
+            f"{FLOATS_PER_FRAME} (50 joints x 3 + counter): truncated or not the PT 50-joint "
+            "layout")
     frames = values.reshape(-1, FLOATS_PER_FRAME)
     if not np.isfinite(frames).all():
         raise KeypointError(f"{path}: line {number} contains NaN or infinite values")
