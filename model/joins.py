@@ -212,7 +212,8 @@ class FitReport:
 
 
 def fit_to_reference(seq: KeypointSequence, lengths: np.ndarray = REFERENCE_BONE_LENGTHS,
-                     *, min_seen: float = 0.5) -> tuple[KeypointSequence, FitReport]:
+                     *, min_seen: float = 0.5, follow_forearm: bool = False
+                     ) -> tuple[KeypointSequence, FitReport]:
     """The clip with every bone at the reference length and no missing joint.
 
     A group of bones (see GROUPS) seen in fewer than `min_seen` of the frames takes the rest
@@ -228,7 +229,7 @@ def fit_to_reference(seq: KeypointSequence, lengths: np.ndarray = REFERENCE_BONE
     if seq.meta.get("depth") == "image-plane":
         source = directions.copy()
         directions[:, LIFTED_BONES] = _lift(vectors[:, LIFTED_BONES], lengths[LIFTED_BONES])
-        for side in SIDES:  # the hand turns with its lifted forearm: wrist angles are kept
+        for side in SIDES if follow_forearm else ():  # the hand turns with its lifted forearm
             forearm = _CHILD_BONE[ARM_JOINTS[side][2]]
             rot = _rotation_between(source[:, forearm], directions[:, forearm])
             hand = GROUPS[f"{side}_hand"]

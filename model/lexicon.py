@@ -181,7 +181,7 @@ class Lexicon:
 
     letters: `{language: {match_key: [entries, best first]}}` from alphabet folders
     words:   `{language: {match_key: [entries, best first]}}` from word folders
-    Best first = higher `priority`, then earlier row.
+    Best first = higher `priority`, then the earlier folder in `folders`, then the earlier row.
     """
 
     def __init__(self, folders: Iterable[str | os.PathLike | LexiconFolder] | None = None,
@@ -194,6 +194,7 @@ class Lexicon:
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.letters: dict[str, dict[str, list[LexiconEntry]]] = {}
         self.words: dict[str, dict[str, list[LexiconEntry]]] = {}
+        order = {folder.root: k for k, folder in enumerate(self.folders)}
         for folder in self.folders:
             table = self.letters if folder.kind == "letters" else self.words
             for entry in folder.entries:
@@ -202,7 +203,7 @@ class Lexicon:
         for table in (self.letters, self.words):
             for by_key in table.values():
                 for group in by_key.values():
-                    group.sort(key=lambda e: (-e.priority, str(e.folder), e.row))
+                    group.sort(key=lambda e: (-e.priority, order[e.folder], e.row))
         self._memory: dict[str, KeypointSequence] = {}
 
     # ----- what is available -------------------------------------------------------------
@@ -359,6 +360,7 @@ def read_pose_primal(path: Path) -> KeypointSequence:
         raise KeypointError(f"{path}: the shoulders coincide, cannot normalise the scale")
     joints = (joints - neck[:, None, :]) / scale
     joints[~mask] = 0.0
+    joints[:, NECK] = 0.0  # by construction, also where a shoulder was missed
     confidence = seq.confidence.copy()
     confidence[:, NECK] = np.maximum(confidence[:, NECK], 1.0)  # interpolated where unseen
     meta = dict(seq.meta, normalise_scale=scale, depth="image-plane")

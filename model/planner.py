@@ -249,7 +249,8 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};
     meta["joins"]: [{start, stop, kals: [rules violated]}] for every in-between.
-    `lexicon` (a loaded Lexicon) overrides `lexicon_dirs` and is reused across calls.
+    `lexicon_dirs` are extra lexicon folders (a user's own signs), searched before the default
+    ones (lexicon.default_lexicon_dirs); `lexicon` (a loaded Lexicon) replaces both.
     """
     if not (np.isfinite(speed) and 0.25 <= speed <= 4.0):
         raise PlanError(f"speed must be between 0.25 and 4, got {speed}")
@@ -323,7 +324,8 @@ _LEXICONS: dict[tuple[str, ...], Lexicon] = {}
 def _cached_lexicon(dirs: Iterable[str | os.PathLike] | None) -> Lexicon:
     """One Lexicon (with its clip cache) per folder list; index.csv changes reload it."""
     from .lexicon import default_lexicon_dirs
-    chosen = [str(os.path.abspath(os.fspath(d))) for d in (default_lexicon_dirs() if dirs is None else dirs)]
+    chosen = [str(os.path.abspath(os.fspath(d))) for d in [*(dirs or []), *default_lexicon_dirs()]]
+    chosen = list(dict.fromkeys(chosen))
     stamp = []
     for d in chosen:
         index = os.path.join(d, "index.csv")
