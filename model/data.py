@@ -31,7 +31,7 @@ import numpy as np
 
 from ..core import cleaning
 from ..core.sequence import KeypointError, KeypointSequence
-from ..core.skeleton import FPS
+from ..core.skeleton import FPS, PARENTS, ZERO_LENGTH_LINKS
 from .text import normalize_text, split_phrases
 
 SPLITS: tuple[str, ...] = ("train", "dev", "test")
@@ -71,13 +71,71 @@ def _load_keypoints(path: Path) -> list[KeypointSequence]:
 # ---------------------------------------------------------------- preprocessing
 
 
+def _topological_order() -> list[int]:
+    order, frontier = [], [int(np.flatnonzero(PARENTS < 0)[0])]
+    while frontier:
+        j = frontier.pop(0)
+        order.append(j)
+        frontier += [int(c) for c in np.flatnonzero(PARENTS == j)]
+    return order
+
+
+_ORDER = _topological_order()
+
+
+def _smooth_track(values: np.ndarray, valid: np.ndarray, window: int) -> np.ndarray:
+    """Savitzky-Golay (order 2) over each valid run of a 1-D signal, runs shorter than the
+    window left as they are."""
+    from scipy.signal import savgol_filter
+
+    out = values.copy()
+    padded = np.concatenate([[False], valid, [False]]).astype(np.int8)
+    edges = np.flatnonzero(np.diff(padded))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        if stop - start >= window:
+            out[start:stop] = savgol_filter(values[start:stop], window, 2)
+    return np.maximum(out, 0.0)
+
+
+def smooth_keep_bones(seq: KeypointSequence, window: int = 5) -> KeypointSequence:
+    """Savitzky-Golay smoothing of bone directions and bone lengths separately.
+
+    Plain per-joint smoothing (core.cleaning.smooth) shortens fast-moving fingertip bones:
+    on PHOENIX it pushed 90 % of frames past the 5 % bone tolerance. Here the smoothed
+    joints only give each bone's direction; each bone's length is its own length track,
+    smoothed with the same filter, and the skeleton is rebuilt outwards from the neck."""
+    smoothed = cleaning.smooth(seq, window=window).joints.astype(np.float64)
+    original = seq.joints.astype(np.float64)
+    out = smoothed.copy()
+    mask = seq.mask
+    for j in _ORDER:
+        p = int(PARENTS[j])
+        if p < 0:
+            continue
+        ok = mask[:, j] & mask[:, p]
+        if (p, j) in ZERO_LENGTH_LINKS:
+            # hand root vs arm wrist: two detectors' guesses of one point, no bone direction
+            out[ok, j] = out[ok, p] + (smoothed[ok, j] - smoothed[ok, p])
+            continue
+        length = _smooth_track(np.linalg.norm(original[:, j] - original[:, p], axis=-1), ok, window)
+        direction = smoothed[:, j] - smoothed[:, p]
+        norm = np.linalg.norm(direction, axis=-1)
+        use = ok & (norm > 1e-9) & (length > 1e-9)
+        out[use, j] = out[use, p] + direction[use] / norm[use, None] * length[use, None]
+        keep = ok & ~use  # zero-length links (hand root on the wrist) stay on their parent
+        out[keep, j] = out[keep, p] + (original[keep, j] - original[keep, p])
+    out[~mask] = 0.0
+    return seq.copy(joints=out.astype(np.float32))
+
+
 def preprocess(seq: KeypointSequence, *, fps: float = FPS, smooth_window: int = 5) -> KeypointSequence:
-    """Resample to `fps`, normalise (unless the reader already did), Savitzky-Golay smooth."""
+    """Resample to `fps`, normalise (unless the reader already did), Savitzky-Golay smooth
+    (bone-length preserving, `smooth_keep_bones`)."""
     out = cleaning.resample(seq, fps)
     if not out.meta.get("normalised"):
         out = cleaning.normalise(out)
     if smooth_window and out.num_frames >= smooth_window:
-        out = cleaning.smooth(out, window=smooth_window)
+        out = smooth_keep_bones(out, window=smooth_window)
     out.meta["preprocessed"] = {"fps": float(fps), "smooth_window": int(smooth_window)}
     return out
 

@@ -200,3 +200,32 @@ def test_augment_corpus_reports_qc(train_3d: list) -> None:
     assert report.kept + report.dropped == 2 * len(train_3d)
     assert report.dropped > 0 and all("bone length" in r or "angles" in r for r in report.reasons)
     assert len(noisy) == report.kept
+
+
+def _bone_bad_fraction(seq) -> float:
+    from signgen.core import kals
+
+    result = kals.check(seq.joints, seq.mask)
+    return float((np.abs(np.nan_to_num(result.bone_error)) > 0.05).any(axis=1).mean())
+
+
+def test_smoothing_keeps_bone_lengths(shared_data: Path) -> None:
+    from signgen.core import cleaning
+
+    raw = data.load_corpus(shared_data, sources=("phoenix14t", "dgs_corpus"), process=False)
+    done = data.load_corpus(shared_data, sources=("phoenix14t", "dgs_corpus"))
+    for before, after in zip(raw["test"], done["test"]):
+        assert before.meta["id"] == after.meta["id"]
+        assert not np.allclose(after.joints, before.joints)  # it did smooth
+        # no frame gains a bone-length violation (MediaPipe DGS has them everywhere already)
+        assert _bone_bad_fraction(after) <= _bone_bad_fraction(before) + 1e-9
+        if before.meta["dataset"] == "phoenix14t":
+            assert kin.jerk(after.joints) < 0.7 * kin.jerk(before.joints)
+            seen = kin.bone_mask(before.mask)
+            change = np.abs(kin.bone_lengths(after.joints)[seen]
+                            / kin.bone_lengths(before.joints)[seen] - 1.0)
+            assert np.median(change) < 0.01
+    # plain per-joint Savitzky-Golay would have bent PHOENIX fingertip bones past 5 %
+    phoenix = raw["test"][0]
+    plain = cleaning.smooth(phoenix, window=5)
+    assert _bone_bad_fraction(plain) > 0.5 > _bone_bad_fraction(phoenix)
