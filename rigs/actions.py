@@ -101,12 +101,9 @@ def write_keys(curve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
     co = np.empty(2 * n, dtype=np.float32)
     co[0::2], co[1::2] = frames, values
     points.foreach_set("co", co)
-    # Handles on the key itself, so Bezier keys added in bulk stay flat before `update()`.
-    points.foreach_set("handle_left", co)
-    points.foreach_set("handle_right", co)
     points.foreach_set("interpolation",
                        np.full(n, INTERPOLATION_VALUES[interpolation], dtype=np.int32))
-    curve.update()
+    curve.update()  # sorts and recomputes the (auto) handles from the new keys
 
 
 def read_keys(curve: bpy.types.FCurve) -> tuple[np.ndarray, np.ndarray]:

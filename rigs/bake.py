@@ -38,30 +38,32 @@ class RetargetLike(Protocol):
 # ---------------------------------------------------------------- pure numpy helpers
 
 def quaternion_continuity(q: np.ndarray) -> np.ndarray:
-    """Normalise (T, 4) quaternions and flip signs so consecutive ones lie in one hemisphere."""
+    """Normalise (..., T, 4) quaternions and flip signs so consecutive ones lie in one
+    hemisphere (along T; leading axes, e.g. bones, are independent)."""
     q = np.asarray(q, dtype=np.float64)
-    norms = np.linalg.norm(q, axis=1, keepdims=True)
+    norms = np.linalg.norm(q, axis=-1, keepdims=True)
     q = q / np.where(norms > 0, norms, 1.0)
-    if len(q) < 2:
+    if q.shape[-2] < 2:
         return q
-    step = np.sign(np.einsum("ij,ij->i", q[1:], q[:-1]))
+    step = np.sign(np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1))
     step[step == 0] = 1.0
-    signs = np.concatenate([[1.0], np.cumprod(step)])
-    return q * signs[:, None]
+    ones = np.ones(q.shape[:-2] + (1,))
+    signs = np.concatenate([ones, np.cumprod(step, axis=-1)], axis=-1)
+    return q * signs[..., None]
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Row-wise spherical interpolation of (N, 4) unit quaternions at fractions (N,)."""
-    dot = np.einsum("ij,ij->i", q0, q1)
-    q1 = np.where(dot[:, None] < 0, -q1, q1)
+    """Spherical interpolation of (..., N, 4) unit quaternions at fractions (N,)."""
+    dot = np.sum(q0 * q1, axis=-1)
+    q1 = np.where(dot[..., None] < 0, -q1, q1)
     dot = np.abs(dot).clip(-1.0, 1.0)
     theta = np.arccos(dot)
     small = theta < 1e-6
     sin_t = np.where(small, 1.0, np.sin(theta))
     w0 = np.where(small, 1.0 - u, np.sin((1.0 - u) * theta) / sin_t)
     w1 = np.where(small, u, np.sin(u * theta) / sin_t)
-    out = w0[:, None] * q0 + w1[:, None] * q1
-    return out / np.linalg.norm(out, axis=1, keepdims=True)
+    out = w0[..., None] * q0 + w1[..., None] * q1
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 def resample_times(num_frames: int, src_fps: float, dst_fps: float) -> np.ndarray:
@@ -76,10 +78,14 @@ def resample_times(num_frames: int, src_fps: float, dst_fps: float) -> np.ndarra
 
 
 def resample_quaternions(q: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(..., T, 4) -> (..., len(positions), 4): slerp at fractional source frames."""
     q = quaternion_continuity(q)
-    lo = np.clip(np.floor(positions).astype(int), 0, len(q) - 1)
-    hi = np.clip(lo + 1, 0, len(q) - 1)
-    return quaternion_continuity(slerp(q[lo], q[hi], positions - lo))
+    n = q.shape[-2]
+    if positions.shape[0] == n and np.array_equal(positions, np.arange(n)):
+        return q  # same rate: nothing to interpolate
+    lo = np.clip(np.floor(positions).astype(int), 0, n - 1)
+    hi = np.clip(lo + 1, 0, n - 1)
+    return quaternion_continuity(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
 
 
 def resample_linear(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -252,9 +258,10 @@ def bake_result(obj: Any, result: RetargetLike, *, action_name: str, start_frame
     action = bpy.data.actions.new(act.unique_action_name(action_name))
     writer = act.ActionWriter(action, obj)
 
-    for bone, quats in targets.items():
+    names = list(targets)
+    resampled = resample_quaternions(np.stack([targets[n] for n in names]), positions)
+    for bone, q in zip(names, resampled):
         pose_bone = obj.pose.bones[bone]
-        q = resample_quaternions(quats, positions)
         mode = pose_bone.rotation_mode
         if mode == "QUATERNION":
             path, channels = _bone_path(bone, "rotation_quaternion"), q

@@ -1,0 +1,161 @@
+"""Retarget + bake one real keypoint sequence onto a real rig two ways, and compare them.
+
+    .venv/bin/python bench/bench_retarget.py [--rig FILE.glb|FILE.blend] [--keypoints FILE]
+                                             [--index N] [--repeat K]
+
+ours:    rigs.blender_rig.rig_from_armature + rigs.presets.detect_preset + rigs.solver.retarget
+         + rigs.bake.bake_result
+blender: bench/blender_route.py (keyed empties, IK + pole on the arms, Damped Track on clavicles,
+         hands and fingers, bpy.ops.nla.bake with visual keying)
+Both are timed from keypoints in memory to a baked action on a fresh copy of the rig (rig and
+keypoint loading not timed), and both are measured the same way: per-bone direction error
+(degrees) of the evaluated baked rig against the keypoints, over every mapped arm/hand/finger
+bone and frame. Default: PHOENIX14T dev sequence 1 on Blender's generated Rigify human.
+The last line is one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+import signgen_bootstrap  # noqa: E402
+
+signgen_bootstrap.load_package()
+
+import bpy  # noqa: E402
+import numpy as np  # noqa: E402
+
+import blender_route as route  # noqa: E402
+from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.rigs.bake import bake_result  # noqa: E402
+from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.rigs.presets import detect_preset  # noqa: E402
+
+DEFAULT_KEYPOINTS = signgen_bootstrap.SHARED / "data" / "phoenix14t_pt50" / "dev.skels"
+RIGIFY = "blender-rigify-human"
+
+
+def load_rig(spec: str) -> bpy.types.Object:
+    """A fresh scene holding the rig: Blender's generated Rigify human, a .glb/.gltf/.fbx, or
+    the first armature of a .blend (appended)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if spec == RIGIFY:
+        import addon_utils
+        addon_utils.enable("rigify", default_set=True)
+        bpy.ops.object.armature_human_metarig_add()
+        metarig = bpy.context.object
+        bpy.ops.pose.rigify_generate()
+        rig = bpy.context.object
+        bpy.data.objects.remove(metarig)
+        return rig
+    path = Path(spec)
+    if not path.is_file():
+        raise SystemExit(f"--rig {spec}: no such file")
+    suffix = path.suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        bpy.ops.import_scene.gltf(filepath=str(path))
+    elif suffix == ".fbx":
+        bpy.ops.import_scene.fbx(filepath=str(path))
+    elif suffix == ".blend":
+        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
+            dst.objects = list(src.objects)
+        for obj in dst.objects:
+            if obj is not None:
+                bpy.context.scene.collection.objects.link(obj)
+    else:
+        raise SystemExit(f"--rig {spec}: expected .glb, .gltf, .fbx or .blend")
+    arms = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.library is None]
+    if not arms:
+        raise SystemExit(f"--rig {spec}: no armature in the file")
+    return max(arms, key=lambda o: len(o.data.bones))
+
+
+def stats(errors: np.ndarray) -> tuple[float, float]:
+    valid = errors[np.isfinite(errors)]
+    return float(np.median(valid)), float(np.percentile(valid, 95))
+
+
+def run_ours(rig_spec: str, seq) -> tuple[float, np.ndarray, list[str], dict]:
+    from signgen.rigs.solver import retarget
+    obj = load_rig(rig_spec)
+    bpy.context.scene.render.fps = 25
+    t0 = time.perf_counter()
+    rig = rig_from_armature(obj)
+    detection = detect_preset(rig)
+    if detection.preset is None:
+        raise SystemExit(f"no preset fits the rig: {detection.message}")
+    result = retarget(seq, rig, detection.mapped)
+    bake_result(obj, result, action_name="bench ours", scene_fps=25.0)
+    elapsed = time.perf_counter() - t0
+    errors, roles = route.direction_errors(obj, detection.mapped, seq)
+    return elapsed, errors, roles, detection.mapped
+
+
+def run_blender(rig_spec: str, seq, bone_map: dict) -> tuple[float, np.ndarray, list[str]]:
+    obj = load_rig(rig_spec)
+    bpy.context.scene.render.fps = 25
+    t0 = time.perf_counter()
+    route.blender_route(seq, obj, bone_map)
+    elapsed = time.perf_counter() - t0
+    errors, roles = route.direction_errors(obj, bone_map, seq)
+    return elapsed, errors, roles
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--rig", default=RIGIFY,
+                        help=f"rig file (.glb/.gltf/.fbx/.blend) or {RIGIFY!r} (default)")
+    parser.add_argument("--keypoints", default=str(DEFAULT_KEYPOINTS),
+                        help="keypoint file (default: PHOENIX14T dev.skels)")
+    parser.add_argument("--index", type=int, default=1, help="sequence number in the file")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="timed runs per route (the best is reported)")
+    args = parser.parse_args(argv)
+
+    sequences = load_keypoints(args.keypoints)
+    if not 0 <= args.index < len(sequences):
+        raise SystemExit(f"{args.keypoints}: has {len(sequences)} sequences, no --index "
+                         f"{args.index}")
+    seq = sequences[args.index]
+    frames = seq.num_frames
+    name = f"{Path(args.keypoints).name}#{args.index} ({frames} frames)"
+    print(f"sequence {name}: {seq.text!r}")
+    print(f"rig {args.rig}")
+
+    ours_times, blender_times = [], []
+    for _ in range(max(1, args.repeat)):
+        t, ours_err, ours_roles, bone_map = run_ours(args.rig, seq)
+        ours_times.append(t)
+    for _ in range(max(1, args.repeat)):
+        t, blender_err, blender_roles = run_blender(args.rig, seq, bone_map)
+        blender_times.append(t)
+    ours_fps, blender_fps = frames / min(ours_times), frames / min(blender_times)
+    om, op = stats(ours_err)
+    bm, bp = stats(blender_err)
+    print(f"ours    : {ours_fps:9.1f} frames/s  ({min(ours_times) * 1000:.1f} ms), direction "
+          f"error median {om:.2f} deg, p95 {op:.2f} deg over {len(ours_roles)} bones")
+    print(f"blender : {blender_fps:9.1f} frames/s  ({min(blender_times) * 1000:.1f} ms), "
+          f"direction error median {bm:.2f} deg, p95 {bp:.2f} deg over {len(blender_roles)} bones")
+    print(f"ratio (ours / blender frames per second): {ours_fps / blender_fps:.1f}x")
+    worst = np.nanmedian(ours_err, axis=0)
+    order = np.argsort(-np.nan_to_num(worst))[:5]
+    print("ours, worst bones (median deg): " + ", ".join(
+        f"{ours_roles[i]} {worst[i]:.1f}" for i in order))
+    summary = {"ours_frames_per_s": round(ours_fps, 2), "blender_frames_per_s": round(blender_fps, 2),
+               "ratio": round(ours_fps / blender_fps, 2), "ours_median_deg": round(om, 3),
+               "ours_p95_deg": round(op, 3), "blender_median_deg": round(bm, 3),
+               "blender_p95_deg": round(bp, 3), "rig": args.rig, "sequence": name,
+               "frames": frames, "bones_measured": len(ours_roles),
+               "baseline": "bpy.ops.nla.bake visual keying of IK(+pole)/Damped Track on keyed empties"}
+    print(json.dumps(summary))
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,226 @@
+"""Blender's own retarget route, the baseline `bench_retarget.py` compares against.
+
+What a Blender user does by hand to put keypoints on a rig:
+  1. one empty per keypoint, its location keyed on every frame (written in bulk, to be fair),
+  2. an IK constraint on each forearm (chain through the upper arm) aiming at the wrist empty,
+     with the elbow empty as pole target and the pole angle that keeps the rest pose,
+  3. Damped Track on the clavicle (to the shoulder empty), the hand (to the middle-finger root)
+     and every finger bone (to the next finger joint),
+  4. `bpy.ops.nla.bake(visual_keying=True, clear_constraints=True)` into a new action.
+Also the measurement both routes share: per-bone direction error against the keypoints.
+"""
+from __future__ import annotations
+
+import math
+import re
+from typing import Any
+
+import bpy
+import mathutils
+import numpy as np
+
+from signgen.core.sequence import KeypointSequence
+from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, L_SHOULDER, NECK, R_SHOULDER,
+                                   canonical_to_blender, hand_joint)
+from signgen.rigs import actions as act
+
+
+def role_joints(role: str) -> tuple[int, int] | None:
+    """(from, to) primal joints whose direction the bone of `role` should point along."""
+    m = re.fullmatch(r"(left|right)_(shoulder|upper_arm|forearm|hand)", role)
+    if m:
+        side, part = m.groups()
+        shoulder, elbow, wrist = ARM_JOINTS[side]
+        return {"shoulder": (NECK, shoulder), "upper_arm": (shoulder, elbow),
+                "forearm": (elbow, wrist), "hand": (wrist, hand_joint(side, 9))}[part]
+    m = re.fullmatch(r"(left|right)_(thumb|index|middle|ring|pinky)_(\d)", role)
+    if m:
+        side, finger, k = m.group(1), m.group(2), int(m.group(3))
+        chain = (0,) + FINGER_CHAINS[finger]  # wrist, root .. tip (local indices)
+        if k >= len(chain) - 1:
+            return None
+        return hand_joint(side, chain[k]), hand_joint(side, chain[k + 1])
+    return None
+
+
+def rig_frame(obj: Any, bone_map: dict[str, str]) -> tuple[np.ndarray, np.ndarray, float]:
+    """(anchor, rotation, scale) placing canonical keypoints on the rig in world space: anchor
+    = mid-point of the rig's shoulder joints (upper-arm heads), rotation = canonical axes turned
+    to the rig's facing (its left shoulder along canonical +X), scale = its shoulder width."""
+    world = obj.matrix_world
+    left = np.array(world @ obj.data.bones[bone_map["left_upper_arm"]].head_local)
+    right = np.array(world @ obj.data.bones[bone_map["right_upper_arm"]].head_local)
+    across = left - right
+    yaw = math.atan2(across[1], across[0])
+    c, s = math.cos(yaw), math.sin(yaw)
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return (left + right) / 2, turn, float(np.linalg.norm(across))
+
+
+def keypoints_world(seq: KeypointSequence, obj: Any, bone_map: dict[str, str]) -> np.ndarray:
+    """(T, 50, 3) world positions of the keypoints on the rig (mid-shoulders on the rig's)."""
+    anchor, turn, scale = rig_frame(obj, bone_map)
+    joints = seq.joints.astype(np.float64)
+    mid = (joints[:, L_SHOULDER] + joints[:, R_SHOULDER]) / 2
+    width = np.nanmedian(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER], axis=1))
+    local = canonical_to_blender(joints - mid[:, None]) @ turn.T
+    return anchor + local * (scale / max(float(width), 1e-9))
+
+
+def _make_empties(points: np.ndarray, start_frame: int) -> list[Any]:
+    collection = bpy.data.collections.new("Blender route keypoints")
+    bpy.context.scene.collection.children.link(collection)
+    frames = start_frame + np.arange(points.shape[0], dtype=np.float64)
+    empties = []
+    for j in range(points.shape[1]):
+        empty = bpy.data.objects.new(f"kp_{j:02d}", None)
+        empty.empty_display_size = 0.01
+        collection.objects.link(empty)
+        action = bpy.data.actions.new(f"kp_{j:02d}")
+        writer = act.ActionWriter(action, empty)
+        for k in range(3):
+            act.write_keys(writer.fcurve("location", k), frames, points[:, j, k], "LINEAR")
+        act.assign_action(empty, action, writer.slot)
+        empties.append(empty)
+    return empties
+
+
+def _signed_angle(u: mathutils.Vector, v: mathutils.Vector, normal: mathutils.Vector) -> float:
+    angle = u.angle(v)
+    # Blender's pole angle turns the other way round the chain axis than u -> v
+    return -angle if normal.dot(u.cross(v)) > 0 else angle
+
+
+def pole_angle(obj: Any, upper: str, lower: str) -> float:
+    """The IK pole angle that leaves the rest pose as it is when the pole sits on the elbow."""
+    base, ik = obj.data.bones[upper], obj.data.bones[lower]
+    chain = ik.tail_local - base.head_local
+    pole_normal = chain.cross(ik.head_local - base.head_local)
+    if pole_normal.length < 1e-8:  # straight rest arm: the usual -90 degrees
+        return -math.pi / 2
+    projected = pole_normal.cross(base.tail_local - base.head_local)
+    base_x = base.matrix_local.to_3x3().col[0]
+    return _signed_angle(base_x, projected, base.tail_local - base.head_local)
+
+
+def _ik_chain_count(obj: Any, upper: str, lower: str) -> int:
+    count, bone = 1, obj.data.bones[lower]
+    while bone.parent is not None and bone.name != upper:
+        bone, count = bone.parent, count + 1
+    if bone.name != upper:
+        raise RuntimeError(f"{upper!r} is no ancestor of {lower!r}: no IK chain")
+    return count
+
+
+def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any]) -> list[str]:
+    """IK + pole on the arms, Damped Track elsewhere; returns the constrained bones."""
+    constrained = []
+    for side in ("left", "right"):
+        shoulder, elbow, wrist = ARM_JOINTS[side]
+        upper, lower = bone_map.get(f"{side}_upper_arm"), bone_map.get(f"{side}_forearm")
+        if upper and lower:
+            ik = obj.pose.bones[lower].constraints.new("IK")
+            ik.target, ik.pole_target = empties[wrist], empties[elbow]
+            ik.pole_angle = pole_angle(obj, upper, lower)
+            ik.chain_count = _ik_chain_count(obj, upper, lower)
+            constrained += [upper, lower]
+    for role, bone in bone_map.items():
+        if role.endswith(("_upper_arm", "_forearm")):
+            continue
+        joints = role_joints(role)
+        if joints is None or bone not in obj.pose.bones:
+            continue
+        track = obj.pose.bones[bone].constraints.new("DAMPED_TRACK")
+        track.target = empties[joints[1]]
+        constrained.append(bone)
+    return constrained
+
+
+def bake_visual(obj: Any, bones: list[str], frame_start: int, frame_end: int) -> Any:
+    """`bpy.ops.nla.bake` of the constrained bones, visual keying, constraints removed."""
+    view_layer = bpy.context.view_layer
+    for other in view_layer.objects.selected[:]:
+        other.select_set(False)
+    obj.select_set(True)
+    view_layer.objects.active = obj
+    with bpy.context.temp_override(active_object=obj, object=obj, selected_objects=[obj]):
+        bpy.ops.object.mode_set(mode="POSE")
+        for pose_bone in obj.pose.bones:
+            # 5.0 selects pose bones; 4.x selects the armature's bones
+            owner = pose_bone if hasattr(pose_bone, "select") else pose_bone.bone
+            owner.select = pose_bone.name in bones
+        bpy.ops.nla.bake(frame_start=frame_start, frame_end=frame_end, only_selected=True,
+                         visual_keying=True, clear_constraints=True, use_current_action=False,
+                         bake_types={"POSE"})
+        bpy.ops.object.mode_set(mode="OBJECT")
+    return obj.animation_data.action
+
+
+def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
+                  start_frame: int = 1) -> Any:
+    """The whole baseline, keypoints in memory -> baked action on `obj`."""
+    for pose_bone in obj.pose.bones:  # Rigify: drive the FK controls (IK_FK = 1 is FK)
+        if "IK_FK" in pose_bone.keys():
+            pose_bone["IK_FK"] = 1.0
+    points = keypoints_world(seq, obj, bone_map)
+    empties = _make_empties(points, start_frame)
+    bones = add_constraints(obj, bone_map, empties)
+    return bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
+
+
+def measured_segments(bone_map: dict[str, str]) -> list[tuple[str, str | None, int, int]]:
+    """(role, next mapped role or None, joint a, joint b) of every measured bone: upper arms,
+    forearms and finger bones, as scripts/measure_retarget_accuracy.py (RIG-SOLVER) defines
+    them, so both numbers mean the same thing."""
+    segs = []
+    for side in ("left", "right"):
+        s, e, w = ARM_JOINTS[side]
+        hand = f"{side}_hand" if f"{side}_hand" in bone_map else None
+        segs.append((f"{side}_upper_arm", f"{side}_forearm", s, e))
+        segs.append((f"{side}_forearm", hand, e, w))
+        for finger, chain in FINGER_CHAINS.items():
+            points = [hand_joint(side, 0)] + [hand_joint(side, k) for k in chain]
+            roles = [f"{side}_{finger}_{k}" for k in range(5)]
+            for k in range(4):
+                nxt = next((r for r in roles[k + 1:] if r in bone_map), None)
+                segs.append((roles[k], nxt, points[k], points[k + 1]))
+    return [x for x in segs if x[0] in bone_map]
+
+
+def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, *,
+                     start_frame: int = 1) -> tuple[np.ndarray, list[str]]:
+    """(T, R) degrees between each measured bone's direction on the evaluated rig and the
+    keypoint direction of its role (NaN where a keypoint is missing); and the R roles.
+
+    A bone's direction is its posed head -> its rest "effective end" (the head of the next
+    mapped bone of the chain, else its only offset child's head, else its tail: importers
+    invent tails) carried rigidly by the bone's own evaluated matrix."""
+    from signgen.rigs.blender_rig import rig_from_armature
+    rig = rig_from_armature(obj)
+    segs = measured_segments(bone_map)
+    ends = []
+    for role, nxt, _, _ in segs:
+        bone = bone_map[role]
+        end_rest = rig.effective_end(bone, bone_map[nxt] if nxt else None)
+        local = np.linalg.inv(rig.bones[bone].matrix) @ np.append(end_rest, 1.0)
+        ends.append(mathutils.Vector(local[:3]))
+    _, turn, _ = rig_frame(obj, bone_map)
+    target = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
+    mask = seq.mask
+    scene = bpy.context.scene
+    errors = np.full((seq.num_frames, len(segs)), np.nan)
+    for t in range(seq.num_frames):
+        scene.frame_set(start_frame + t)
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        world = evaluated.matrix_world
+        for r, (role, _, a, b) in enumerate(segs):
+            if not (mask[t, a] and mask[t, b]):
+                continue
+            matrix = world @ evaluated.pose.bones[bone_map[role]].matrix
+            have = np.array(matrix @ ends[r]) - np.array(matrix.translation)
+            want = target[t, b] - target[t, a]
+            denom = np.linalg.norm(have) * np.linalg.norm(want)
+            if denom > 1e-12:
+                errors[t, r] = math.degrees(math.acos(np.clip(np.dot(have, want) / denom,
+                                                              -1.0, 1.0)))
+    return errors, [role for role, *_ in segs]
