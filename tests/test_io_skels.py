@@ -32,6 +32,7 @@ def test_reads_every_split_with_sidecars(phoenix: Path) -> None:
             assert seq.meta["dataset"] == "phoenix14t" and seq.meta["split"] == split
             assert seq.meta["id"] == name.split("/")[-1] and seq.meta["format"] == "pt_skels"
             assert seq.fps == 25.0 and seq.mask.all()
+            assert seq.meta["signer"].startswith("Signer")  # from annotations/phoenix14t.*.tsv
             total += seq.num_frames
     assert total == 1942  # DATA.md: 1,942 frames
 

@@ -8,6 +8,7 @@ canonical frame (x left, y up, z forward) is (-x, -y, z).
 """
 from __future__ import annotations
 
+import csv
 import warnings
 from pathlib import Path
 
@@ -70,10 +71,26 @@ def _parse_line(line: str, path: Path, number: int) -> np.ndarray:
     return frames[:, :-1]
 
 
+def _signers(skels: Path, dataset: str, split: str) -> dict[str, str]:
+    """name -> signer from an annotation table `annotations/DATASET.SPLIT.tsv` (columns
+    `name`, `signer`) beside or one folder above the split, as the shared data has it."""
+    for folder in (skels.parent, skels.parent.parent):
+        table = folder / "annotations" / f"{dataset}.{split}.tsv"
+        if not table.exists():
+            continue
+        with table.open(encoding="utf-8", newline="") as handle:
+            rows = csv.DictReader(handle, delimiter="\t")
+            if not rows.fieldnames or not {"name", "signer"} <= set(rows.fieldnames):
+                return {}
+            return {row["name"]: row["signer"] for row in rows if row.get("name")}
+    return {}
+
+
 def read_skels(path: str | Path, *, normalise: bool = True, dataset: str = "phoenix14t",
                fps: float = 25.0) -> list[KeypointSequence]:
     """Every sequence of a PT split, in canonical axes, with text, gloss and id from the
-    sidecar files when they exist (they must then have one line per sequence)."""
+    sidecar files when they exist (they must then have one line per sequence), and the
+    signer from an annotation table when one is found (see `_signers`)."""
     skels = skels_path(path)
     require_file(skels)
     lines = _read_lines(skels)
@@ -89,6 +106,7 @@ def read_skels(path: str | Path, *, normalise: bool = True, dataset: str = "phoe
                                     f"{len(lines)} sequences")
             sidecars[kind] = [s.strip() for s in side_lines]
     split = skels.stem
+    signers = _signers(skels, dataset, split) if "files" in sidecars else {}
     out: list[KeypointSequence] = []
     for number, line in enumerate(lines, start=1):
         frames = _parse_line(line, skels, number)
@@ -98,6 +116,8 @@ def read_skels(path: str | Path, *, normalise: bool = True, dataset: str = "phoe
                 "id": name.split("/")[-1] if name else f"{split}-{number}"}
         if name:
             meta["file"] = name
+        if name in signers:
+            meta["signer"] = signers[name]
         out.append(build_sequence(
             joints, np.ones(joints.shape[:2]), fps=fps, source=skels, fmt="pt_skels",
             normalise=normalise, text=sidecars.get("text", [""] * len(lines))[number - 1],
