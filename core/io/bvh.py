@@ -126,25 +126,35 @@ def node_offsets(offsets: np.ndarray) -> np.ndarray:
 
 
 def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Smallest rotation matrix taking unit vector a to unit vector b."""
+    """(T, 3, 3) smallest rotations taking unit vectors a (T, 3) to unit vectors b (T, 3)."""
     v = np.cross(a, b)
-    c = float(np.dot(a, b))
-    if c < -1.0 + 1e-9:  # opposite: any perpendicular axis, 180 degrees
-        axis = np.cross(a, [1.0, 0.0, 0.0])
-        if np.linalg.norm(axis) < 1e-6:
-            axis = np.cross(a, [0.0, 1.0, 0.0])
-        axis /= np.linalg.norm(axis)
-        return 2.0 * np.outer(axis, axis) - np.eye(3)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    c = np.sum(a * b, axis=-1)
+    vx = np.zeros(a.shape[:-1] + (3, 3))
+    vx[..., 0, 1], vx[..., 0, 2], vx[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    vx[..., 1, 0], vx[..., 2, 0], vx[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    opposite = c < -1.0 + 1e-9
+    scale = 1.0 / np.where(opposite, 1.0, 1.0 + c)
+    out = np.eye(3) + vx + (vx @ vx) * scale[..., None, None]
+    if opposite.any():  # 180 degrees about any axis perpendicular to a
+        axis = np.cross(a[opposite], [1.0, 0.0, 0.0])
+        weak = np.linalg.norm(axis, axis=-1) < 1e-6
+        axis[weak] = np.cross(a[opposite][weak], [0.0, 1.0, 0.0])
+        axis = _unit(axis)
+        out[opposite] = 2.0 * axis[:, :, None] * axis[:, None, :] - np.eye(3)
+    return out
 
 
 def _kabsch(rest: np.ndarray, observed: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Rotation R minimising sum w_i |R rest_i - observed_i|^2 over (N, 3) unit vectors."""
-    h = (rest * weights[:, None]).T @ observed
+    """(T, 3, 3) rotations R minimising sum_i w_ti |R rest_i - observed_ti|^2.
+
+    rest (K, 3) and observed (T, K, 3) unit vectors, weights (T, K) (0 = child not seen)."""
+    h = np.einsum("tk,ki,tkj->tij", weights, rest, observed)
     u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    return vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    d = np.sign(np.linalg.det(np.swapaxes(vt, -1, -2) @ np.swapaxes(u, -1, -2)))
+    d[d == 0] = 1.0
+    fix = np.tile(np.eye(3), (h.shape[0], 1, 1))
+    fix[:, 2, 2] = d
+    return np.swapaxes(vt, -1, -2) @ fix @ np.swapaxes(u, -1, -2)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -152,48 +162,57 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(n, 1e-12)
 
 
+def _hold(local: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Frames without a measurement take the last measured local rotation (identity before)."""
+    index = np.where(valid, np.arange(len(valid)), -1)
+    index = np.maximum.accumulate(index)
+    held = np.tile(np.eye(3), (len(valid), 1, 1))
+    have = index >= 0
+    held[have] = local[index[have]]
+    return held
+
+
 def solve_rotations(seq: KeypointSequence, offsets: np.ndarray) -> np.ndarray:
     """(T, N, 3, 3) local rotation of every BVH node (in its parent's frame).
 
     A primal joint with one real child swings from its parent's frame onto the observed bone;
-    a fan joint takes the weighted best-fit rotation of its fan and each helper then swings
-    its own bone exactly; a wrist (only child the hand root on it) and leaves add nothing.
-    A node whose bone was not seen keeps its previous local rotation.
+    a fan joint takes the weighted best-fit rotation of its fan (needs two bones seen) and each
+    helper then swings its own bone exactly; a wrist (only child the hand root on it) and
+    leaves add nothing. A node whose bone was not seen keeps its previous local rotation.
+    Vectorised over frames, node by node in depth-first order.
     """
     joints = seq.joints.astype(np.float64)
     mask = seq.mask
     frames, count = seq.num_frames, len(NODES)
     local = np.tile(np.eye(3), (frames, count, 1, 1))
-    world = np.zeros((count, 3, 3))
+    world = np.zeros((frames, count, 3, 3))
     real = [np.linalg.norm(offsets[j]) > 1e-9 for j in range(NUM_JOINTS)]
-    for t in range(frames):
-        for k, node in enumerate(NODES):
-            parent_world = world[node.parent] if node.parent >= 0 else np.eye(3)
-            j = node.joint
-            if node.aims >= 0:
-                targets = [node.aims] if real[node.aims] else []
-            else:
-                targets = [c for c in CHILDREN[j] if real[c]]
-            seen = [c for c in targets if mask[t, c] and mask[t, j]
-                    and np.linalg.norm(joints[t, c] - joints[t, j]) > 1e-9]
-            if not targets:  # leaf or wrist: follows its parent
-                world[k] = parent_world
-                continue
-            if not seen:
-                local[t, k] = local[t - 1, k] if t > 0 else np.eye(3)
-                world[k] = parent_world @ local[t, k]
-                continue
-            observed = _unit(joints[t, seen] - joints[t, j])
-            if len(targets) == 1:
-                rest = parent_world @ _unit(offsets[seen[0]])
-                world[k] = _swing(rest, observed[0]) @ parent_world
-            elif len(seen) >= 2:
-                world[k] = _kabsch(_unit(offsets[seen]), observed, FAN_WEIGHTS[seen])
-            else:  # a fan with one bone seen: keep the orientation, its helper still aims it
-                local[t, k] = local[t - 1, k] if t > 0 else np.eye(3)
-                world[k] = parent_world @ local[t, k]
-                continue
-            local[t, k] = parent_world.T @ world[k]
+    for k, node in enumerate(NODES):
+        parent_world = world[:, node.parent] if node.parent >= 0 else np.tile(np.eye(3),
+                                                                               (frames, 1, 1))
+        j = node.joint
+        if node.aims >= 0:
+            targets = [node.aims] if real[node.aims] else []
+        else:
+            targets = [c for c in CHILDREN[j] if real[c]]
+        if not targets:  # leaf or wrist: follows its parent
+            world[:, k] = parent_world
+            continue
+        vectors = joints[:, targets] - joints[:, [j]]  # (T, K, 3)
+        seen = (mask[:, targets] & mask[:, [j]]) & (np.linalg.norm(vectors, axis=-1) > 1e-9)
+        observed = _unit(vectors)
+        measured = np.tile(np.eye(3), (frames, 1, 1))
+        if len(targets) == 1:
+            valid = seen[:, 0]
+            rest = np.einsum("tij,j->ti", parent_world, _unit(offsets[targets[0]]))
+            new_world = _swing(rest, observed[:, 0]) @ parent_world
+        else:
+            valid = seen.sum(axis=1) >= 2
+            weights = seen * FAN_WEIGHTS[targets][None, :]
+            new_world = _kabsch(_unit(offsets[targets]), observed, weights)
+        measured[valid] = np.swapaxes(parent_world[valid], -1, -2) @ new_world[valid]
+        local[:, k] = _hold(measured, valid)
+        world[:, k] = parent_world @ local[:, k]
     return local
 
 
