@@ -21,7 +21,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -127,8 +127,10 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = False,
-            options: RetargetOptions | None = None) -> dict[str, Any]:
-    """Errors of one sequence (first `frames` frames) on one armature object."""
+            options: RetargetOptions | None = None,
+            tamper: Callable[[RetargetResult], None] | None = None) -> dict[str, Any]:
+    """Errors of one sequence (first `frames` frames) on one armature object.
+    `tamper` may change the result before it is applied (tests check the check)."""
     seq = seq.slice_frames(0, min(frames, seq.num_frames))
     rig = rig_from_armature(obj)
     detection = detect_preset(rig)
@@ -136,6 +138,8 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         raise SystemExit(detection.message)
     result = retarget(seq, rig, detection.mapped, options=options,
                       bone_properties=detection.preset.set_properties)
+    if tamper is not None:
+        tamper(result)
     posed = apply_and_evaluate(obj, result, bake=bake)
     mw = np.array(obj.matrix_world)
     u, _, vt = np.linalg.svd(mw[:3, :3])
@@ -199,8 +203,8 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
     for kind, vals in errors.items():
         if vals:
             v = np.concatenate(vals)
-            summary[f"{kind}_median_deg"] = round(float(np.median(v)), 3)
-            summary[f"{kind}_p95_deg"] = round(float(np.percentile(v, 95)), 3)
+            summary[f"{kind}_median_deg"] = round(float(np.median(v)), 4)
+            summary[f"{kind}_p95_deg"] = round(float(np.percentile(v, 95)), 4)
             summary[f"{kind}_n"] = int(v.size)
     if wrist_err:
         v = np.concatenate(wrist_err)
@@ -209,13 +213,35 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
     all_dirs = [x for vals in errors.values() for x in vals]
     if all_dirs:
         v = np.concatenate(all_dirs)
-        summary["median_deg"] = round(float(np.median(v)), 3)
-        summary["p95_deg"] = round(float(np.percentile(v, 95)), 3)
+        summary["median_deg"] = round(float(np.median(v)), 4)
+        summary["p95_deg"] = round(float(np.percentile(v, 95)), 4)
     summary["per_bone_median_deg"] = {k: round(v, 2) for k, v in per_bone.items()}
+    summary["fk_model_max_deg"] = fk_consistency(rig, result, posed, mw)
     deform = {n: posed[n] for n in posed if n.startswith("DEF-")}
     if deform and detection.preset.set_properties:
         summary["deform_check"] = deform_check(rig, posed, m)
     return summary
+
+
+def fk_consistency(rig: Any, result: RetargetResult, posed: dict[str, np.ndarray],
+                   world: np.ndarray) -> float:
+    """Largest angle (degrees, any posed bone incl. neck/head, any frame) between the bone's
+    Y axis as Blender evaluated it and as the solver's FK model predicted it."""
+    from signgen.rigs.ik import quaternion_to_matrix
+    basis = {}
+    for n, q in result.rotations.items():
+        m = np.tile(np.eye(4), (len(q), 1, 1))
+        m[:, :3, :3] = quaternion_to_matrix(q)
+        if n in result.locations:
+            m[:, :3, 3] = result.locations[n]
+        basis[n] = m
+    model = rig.pose(basis, names=list(result.rotations), frames=result.num_frames)
+    worst = 0.0
+    for n in result.rotations:
+        a = _unit(model[n][:, :3, 1] @ world[:3, :3].T)
+        b = _unit(posed[n][:, :3, 1])
+        worst = max(worst, float(np.degrees(np.arccos(np.clip(np.sum(a * b, -1), -1, 1))).max()))
+    return round(worst, 4)
 
 
 def deform_check(rig: Any, posed: dict[str, np.ndarray], m: dict[str, str]) -> dict[str, float]:

@@ -133,6 +133,8 @@ def test_measured_accuracy(spec, shared_rigs, sequences):
         directions = [r[k] for k in ("arm_median_deg", "finger_median_deg") if k in r]
         assert directions, r
         assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
+        # neck, head and clavicles too: Blender shows what the solver meant
+        assert r["fk_model_max_deg"] < 0.5, r
         if spec in FULL_FINGERS:
             assert r["finger_n"] > 0 and r["finger_p95_deg"] <= 15.0, r
         if "wrist_median_rel" in r:
@@ -165,3 +167,16 @@ def test_bake_module_reproduces_the_pose(shared_rigs, sequences):
     obj = load("mpfb_mixamo.glb", shared_rigs)
     r = measure_mod.measure(obj, sequences[0], frames=12, bake=True)
     assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
+
+
+def test_the_measurement_sees_a_wrong_pose(shared_rigs, sequences):
+    """The accuracy check is not vacuous: leave the left index finger and right forearm at
+    rest and it reports large errors (and a wrist miss) for them."""
+    def tamper(result):
+        for bone in ("index_01_l", "index_02_l", "lowerarm_r"):
+            result.rotations[bone] = np.tile([1.0, 0, 0, 0], (result.num_frames, 1))
+    obj = load("mpfb_game_engine.glb", shared_rigs)
+    r = measure_mod.measure(obj, sequences[0], frames=12, tamper=tamper)
+    assert r["per_bone_median_deg"]["left_index_1"] > 10
+    assert r["per_bone_median_deg"]["right_forearm"] > 10
+    assert r["wrist_p95_rel"] > 0.05
