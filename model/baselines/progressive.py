@@ -107,41 +107,56 @@ class ProgressiveTransformerBaseline:
         start = np.mean([(s.joints[0].reshape(-1) - mean) / std for s in seqs], axis=0)
         net = PTNet(cfg, len(tok))
         model = cls(net, tok, mean, std, start)
-        data = []
-        for s in seqs:
-            frames = torch.from_numpy(((s.joints.reshape(s.num_frames, -1) - mean) / std)
-                                      [: cfg.max_frames].astype(np.float32))
-            t = frames.shape[0]
-            counter = torch.linspace(0.0, 1.0, t)[:, None] if t > 1 else torch.ones(1, 1)
-            ids = torch.tensor(tok.encode(s.text)[: cfg.max_tokens])
-            data.append((ids, torch.cat([frames, counter], -1)))
+        data = [model._example(s) for s in seqs]
         opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
         gen = torch.Generator().manual_seed(seed)
         net.train()
         for step in range(steps):
             picks = torch.randint(0, len(data), (min(batch, len(data)),), generator=gen)
-            ids = nn.utils.rnn.pad_sequence([data[i][0] for i in picks], batch_first=True)
-            target = nn.utils.rnn.pad_sequence([data[i][1] for i in picks], batch_first=True)
-            lengths = torch.tensor([data[i][1].shape[0] for i in picks])
-            first = torch.cat([model.start, torch.zeros(1)])[None, None].expand(len(picks), 1, -1)
-            inputs = torch.cat([first, target[:, :-1]], 1)
-            noise = cfg.input_noise * torch.randn(inputs.shape, generator=gen)
-            noise[..., -1] = 0.0
-            memory, mem_pad = net.encode(ids)
-            valid = torch.arange(target.shape[1])[None] < lengths[:, None]
-            pred = net.decode(inputs + noise, memory, mem_pad, ~valid)
-            err = ((pred - target) ** 2)
-            loss = (err[..., :FEAT].mean(-1) * valid).sum() / valid.sum() \
-                + (err[..., FEAT] * valid).sum() / valid.sum()
+            loss = model._loss([data[i] for i in picks], gen)
             opt.zero_grad()
             loss.backward()
             nn.utils.clip_grad_norm_(net.parameters(), 1.0)
             opt.step()
             if log_every and step % log_every == 0:
                 print(f"pt step {step} loss {loss.item():.4f}")
-        model.final_loss = float(loss.detach())
+        model.final_loss = float(loss.detach()) if steps > 0 else float("nan")
         net.eval()
         return model
+
+    def _example(self, s: KeypointSequence) -> tuple[torch.Tensor, torch.Tensor]:
+        """(token ids, (T, 151) standardised frames with their counter t/(T-1))."""
+        cfg = self.net.cfg
+        flat = s.joints.reshape(s.num_frames, -1)[: cfg.max_frames]
+        frames = (torch.from_numpy(flat.astype(np.float32)) - self.mean) / self.std
+        t = frames.shape[0]
+        counter = torch.linspace(0.0, 1.0, t)[:, None] if t > 1 else torch.ones(1, 1)
+        ids = torch.tensor(self.tokenizer.encode(s.text)[: cfg.max_tokens])
+        return ids, torch.cat([frames, counter], -1)
+
+    def _loss(self, items: list[tuple[torch.Tensor, torch.Tensor]],
+              gen: torch.Generator | None) -> torch.Tensor:
+        """Teacher-forced MSE of frames + counter (inputs noised when `gen` is given)."""
+        ids = nn.utils.rnn.pad_sequence([i for i, _ in items], batch_first=True)
+        target = nn.utils.rnn.pad_sequence([f for _, f in items], batch_first=True)
+        lengths = torch.tensor([f.shape[0] for _, f in items])
+        first = torch.cat([self.start, torch.zeros(1)])[None, None].expand(len(items), 1, -1)
+        inputs = torch.cat([first, target[:, :-1]], 1)
+        if gen is not None:
+            noise = self.net.cfg.input_noise * torch.randn(inputs.shape, generator=gen)
+            noise[..., -1] = 0.0
+            inputs = inputs + noise
+        memory, mem_pad = self.net.encode(ids)
+        valid = torch.arange(target.shape[1])[None] < lengths[:, None]
+        pred = self.net.decode(inputs, memory, mem_pad, ~valid)
+        err = (pred - target) ** 2
+        return ((err[..., :FEAT].mean(-1) * valid).sum() + (err[..., FEAT] * valid).sum()) \
+            / valid.sum()
+
+    @torch.no_grad()
+    def teacher_forced_loss(self, seqs: Sequence[KeypointSequence]) -> float:
+        self.net.eval()
+        return float(self._loss([self._example(s) for s in seqs if s.text.strip()], None))
 
     # ------------------------------------------------------------------ inference
     @torch.no_grad()
