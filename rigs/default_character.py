@@ -32,8 +32,9 @@ SEGMENTS = 10
 
 
 def _stem(bone_name: str) -> str:
+    """'DEF-forearm.L.001' -> 'forearm.001': the name without prefix and side."""
     name = bone_name[4:] if bone_name.startswith("DEF-") else bone_name
-    return name[:-2] if name.endswith((".L", ".R")) else name
+    return name.replace(".L", "").replace(".R", "")
 
 
 def _capsule(head: Vector, tail: Vector, radius: float) -> tuple[np.ndarray, list[tuple]]:

@@ -105,6 +105,18 @@ def _safe_id(text: str) -> str:
     return keep.strip("._")[:60] or "item"
 
 
+def _clip_count(path: str) -> int:
+    """How many clips a keypoint file holds (1 when it cannot be read: the item then fails
+    with the reader's own message)."""
+    if not path.lower().endswith(".skels"):
+        return 1
+    try:
+        from signgen.core.io import load_keypoints
+        return max(len(load_keypoints(path)), 1)
+    except Exception:  # noqa: BLE001 - reported per item later
+        return 1
+
+
 def read_items(args: argparse.Namespace) -> list[Item]:
     """Every item to produce, with unique ids, in input order."""
     items: list[Item] = [Item(id=f"text_{k + 1:03d}", text=t) for k, t in enumerate(args.text)]
@@ -127,7 +139,13 @@ def read_items(args: argparse.Namespace) -> list[Item]:
                 if line.strip():
                     items.append(Item(id=f"{path.stem}_{n:03d}", text=line.strip()))
     for kp in args.keypoints:
-        items.append(Item(id=_safe_id(Path(kp.rstrip("/\\")).stem), keypoints=kp))
+        stem = _safe_id(Path(kp.rstrip("/\\")).stem)
+        clips = _clip_count(kp)
+        if clips > 1:  # a .skels file holds one clip a line: one item each
+            items += [Item(id=f"{stem}_{k + 1:03d}", keypoints=kp, clip_index=k)
+                      for k in range(clips)]
+        else:
+            items.append(Item(id=stem, keypoints=kp))
     seen: dict[str, int] = {}
     for item in items:  # ids become file names: make them unique
         if item.id in seen:
@@ -293,8 +311,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv if argv is None else argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    items = read_items(args)
     bootstrap()
+    items = read_items(args)
     from signgen.operators.pipeline import SignGenError
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
