@@ -357,7 +357,9 @@ class _Solver:
                 continue
             toward = self.next_bone(roles[k + 1:])
             e0 = self.rig.effective_direction(self.map[role], toward=toward)
-            target = self.dirs(points[k], points[k + 1])
+            # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
+            last = k >= 1 and not any(r in self.map for r in roles[k + 1:4])
+            target = self.dirs(points[k], points[4] if last else points[k + 1])
             inherited = np.einsum("tij,j->ti", d_prev, e0)
             d = rotation_between(inherited, target) @ d_prev
             self.set_role(role, d, self.chain_head(role))

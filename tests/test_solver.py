@@ -252,3 +252,60 @@ def test_bad_bone_map_is_refused(phoenix):
         retarget(phoenix[0], rig, {"left_paw": "hand.L"})
     with pytest.raises(RigError, match="two roles"):
         retarget(phoenix[0], rig, {"left_hand": "hand.L", "right_hand": "hand.L"})
+
+
+def _finger_variant(rig: Rig, bone_map: dict[str, str], bones_per_finger: int,
+                    metacarpals: bool) -> tuple[Rig, dict[str, str]]:
+    """The synthetic rig with 2-bone fingers (the last bone reaching the tip) or with
+    metacarpal bones between the hand and the fingers."""
+    data = rig.to_dict()
+    by_name = {b["name"]: b for b in data["bones"]}
+    new_map = {r: b for r, b in bone_map.items() if not any(f"_{f}_" in r for f in FINGERS)}
+    for side in ("L", "R"):
+        role_side = "left" if side == "L" else "right"
+        for finger in FINGERS:
+            names = [f"{finger}{j}.{side}" for j in (1, 2, 3)]
+            if bones_per_finger == 2:
+                by_name[names[1]]["tail"] = by_name[names[2]]["tail"]
+                by_name[names[1]]["matrix"] = None
+                data["bones"] = [b for b in data["bones"] if b["name"] != names[2]]
+                names = names[:2]
+            for j, n in enumerate(names, start=1):
+                new_map[f"{role_side}_{finger}_{j}"] = n
+            if metacarpals and finger != "thumb":
+                hand = by_name[f"hand.{side}"]
+                meta = f"meta_{finger}.{side}"
+                data["bones"].append({"name": meta, "parent": hand["name"], "head": hand["head"],
+                                      "tail": by_name[names[0]]["head"]})
+                by_name[names[0]]["parent"] = meta
+                new_map[f"{role_side}_{finger}_0"] = meta
+    for b in data["bones"]:
+        if b.get("matrix") is None:
+            b.pop("matrix", None)
+    return Rig.from_dict(data), new_map
+
+
+@pytest.mark.parametrize("bones, metacarpals", [(2, False), (3, True)])
+def test_shorter_fingers_and_metacarpals(phoenix, bones, metacarpals):
+    rig, bone_map = _finger_variant(*synthetic_rig(), bones, metacarpals)
+    seq = phoenix[0].slice_frames(0, 30)
+    result = retarget(seq, rig, bone_map)
+    posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
+    src = canonical_to_blender(seq.joints)
+    root = HAND_START["left"]
+    for finger in FINGERS:
+        pts = [root] + [root + k for k in FINGER_CHAINS[finger]]
+        checks = [(1, pts[1], pts[2])]
+        if bones == 2:
+            checks.append((2, pts[2], pts[4]))      # the second bone points at the tip
+        if metacarpals and finger != "thumb":
+            checks.append((0, pts[0], pts[1]))
+        for k, a, b in checks:
+            bone = bone_map[f"left_{finger}_{k}"]
+            nxt = bone_map.get(f"left_{finger}_{k + 1}")
+            end_rest = rig.effective_end(bone, nxt)
+            end = (posed[bone] @ (np.linalg.inv(rig.bones[bone].matrix) @ np.append(end_rest, 1)))[:, :3]
+            got = end - posed[bone][:, :3, 3]
+            want = src[:, b] - src[:, a]
+            cos = np.sum(got * want, -1) / np.linalg.norm(got, axis=-1) / np.linalg.norm(want, axis=-1)
+            assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5, (finger, k)
