@@ -322,7 +322,8 @@ _LEXICONS: dict[tuple[str, ...], Lexicon] = {}
 
 
 def _cached_lexicon(dirs: Iterable[str | os.PathLike] | None) -> Lexicon:
-    """One Lexicon (with its clip cache) per folder list; index.csv changes reload it."""
+    """One Lexicon (with its clip cache) per folder list; index.csv changes reload it.
+    SIGNGEN_LEXICON_CACHE names a folder for the on-disk .npz clip cache."""
     from .lexicon import default_lexicon_dirs
     chosen = [str(os.path.abspath(os.fspath(d))) for d in [*(dirs or []), *default_lexicon_dirs()]]
     chosen = list(dict.fromkeys(chosen))
@@ -334,5 +335,6 @@ def _cached_lexicon(dirs: Iterable[str | os.PathLike] | None) -> Lexicon:
     if key not in _LEXICONS:
         if not chosen:
             raise LexiconError("no lexicon folders: pass lexicon_dirs or set SIGNGEN_LEXICON_DIRS")
-        _LEXICONS[key] = Lexicon(chosen)
+        cache = os.environ.get("SIGNGEN_LEXICON_CACHE", "").strip() or None
+        _LEXICONS[key] = Lexicon(chosen, cache_dir=cache)
     return _LEXICONS[key]
