@@ -169,14 +169,40 @@ def normalise(seq: KeypointSequence) -> KeypointSequence:
     return seq.copy(joints=out.astype(np.float32), meta=meta)
 
 
+def _savgol_numpy(values: np.ndarray, window: int, polyorder: int) -> np.ndarray:
+    """scipy.signal.savgol_filter(values, window, polyorder, axis=0) (mode "interp") in numpy,
+    for Blender's Python, which ships numpy but not scipy."""
+    half = window // 2
+    offsets = np.arange(-half, half + 1, dtype=np.float64)
+    centre = np.linalg.pinv(np.vander(offsets, polyorder + 1, increasing=True))[0]
+    out = np.empty_like(values)
+    n = values.shape[0]
+    for k in range(half, n - half):
+        out[k] = np.tensordot(centre, values[k - half:k + half + 1], axes=(0, 0))
+    # the ends: a polynomial fitted to the first / last window, evaluated inside it
+    fit = np.vander(np.arange(window, dtype=np.float64), polyorder + 1, increasing=True)
+    project = fit @ np.linalg.pinv(fit)  # (window, window): fitted values from samples
+    out[:half] = np.tensordot(project[:half], values[:window], axes=(1, 0))
+    out[n - half:] = np.tensordot(project[window - half:], values[n - window:], axes=(1, 0))
+    return out
+
+
+def savgol(values: np.ndarray, window: int, polyorder: int) -> np.ndarray:
+    """Savitzky-Golay along axis 0: scipy.signal.savgol_filter where scipy exists (plain
+    Python, training), the identical numpy version otherwise (inside Blender)."""
+    try:
+        from scipy.signal import savgol_filter
+    except ImportError:
+        return _savgol_numpy(np.asarray(values, dtype=np.float64), window, polyorder)
+    return savgol_filter(values, window, polyorder, axis=0)
+
+
 def smooth(seq: KeypointSequence, window: int = 5, polyorder: int = 2) -> KeypointSequence:
     """Savitzky-Golay smoothing of every joint track (scipy.signal.savgol_filter).
 
     Smoothed over each run of detected frames separately, so missing placeholders never
     leak into real data; runs shorter than the window are left as they are.
     """
-    from scipy.signal import savgol_filter  # scipy only where smoothing is asked for
-
     if window < 3 or window % 2 == 0:
         raise ValueError("window must be an odd number >= 3")
     if polyorder >= window:
@@ -185,6 +211,5 @@ def smooth(seq: KeypointSequence, window: int = 5, polyorder: int = 2) -> Keypoi
     for j in range(joints.shape[1]):
         for start, end in _runs(seq.mask[:, j]):
             if end - start + 1 >= window:
-                joints[start:end + 1, j] = savgol_filter(joints[start:end + 1, j], window,
-                                                         polyorder, axis=0)
+                joints[start:end + 1, j] = savgol(joints[start:end + 1, j], window, polyorder)
     return seq.copy(joints=joints.astype(np.float32))

@@ -134,3 +134,15 @@ def test_smooth_does_not_cross_gaps() -> None:
     out = smooth(seq.copy(joints=joints, confidence=conf))
     assert np.abs(out.joints[:8, 4] - seq.joints[:8, 4]).max() < 1e-3  # linear: unchanged
     assert (out.joints[8:10, 4] == 1000.0).all()
+
+
+@pytest.mark.parametrize("window,polyorder,length", [(5, 2, 40), (7, 3, 7), (5, 2, 5), (9, 2, 23)])
+def test_numpy_savgol_matches_scipy(window: int, polyorder: int, length: int) -> None:
+    """Blender has no scipy: the numpy fallback must give scipy's numbers."""
+    from scipy.signal import savgol_filter
+
+    from signgen.core.cleaning import _savgol_numpy
+
+    values = np.random.default_rng(window + length).normal(size=(length, 3))
+    np.testing.assert_allclose(_savgol_numpy(values, window, polyorder),
+                               savgol_filter(values, window, polyorder, axis=0), atol=1e-10)

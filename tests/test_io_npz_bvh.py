@@ -178,3 +178,17 @@ def test_meta_is_json(phoenix: list[KeypointSequence], tmp_path: Path) -> None:
     write_npz(seq, tmp_path / "m.npz")
     with np.load(tmp_path / "m.npz", allow_pickle=False) as archive:
         assert json.loads(str(archive["meta"]))["unusual"] == "x"
+
+
+def test_euler_matches_scipy_including_gimbal_lock() -> None:
+    """The closed-form ZXY Euler (no scipy in Blender) rebuilds every rotation exactly."""
+    from scipy.spatial.transform import Rotation
+
+    from signgen.core.io.bvh import _euler_zxy
+
+    rots = Rotation.random(500, random_state=3).as_matrix()
+    locked = Rotation.from_euler("ZXY", [[30, 90, 0], [-50, -90, 0]], degrees=True).as_matrix()
+    matrices = np.concatenate([rots, locked])
+    angles = _euler_zxy(matrices[:, None])[:, 0]
+    rebuilt = Rotation.from_euler("ZXY", angles, degrees=True).as_matrix()
+    np.testing.assert_allclose(rebuilt, matrices, atol=1e-6)

@@ -217,12 +217,18 @@ def solve_rotations(seq: KeypointSequence, offsets: np.ndarray) -> np.ndarray:
 
 
 def _euler_zxy(matrices: np.ndarray) -> np.ndarray:
-    """(..., 3) Z, X, Y angles in degrees with R = Rz @ Rx @ Ry, unwrapped along axis 0."""
-    from scipy.spatial.transform import Rotation
+    """(..., 3) Z, X, Y angles in degrees with R = Rz @ Rx @ Ry, unwrapped along axis 0.
 
-    shape = matrices.shape[:-2]
-    angles = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_euler(EULER_ORDER, degrees=True)
-    angles = angles.reshape(shape + (3,))
+    Closed form (no scipy, so it runs in Blender's Python): R[2,1] = sin x,
+    R[2,0] / R[2,2] = -tan y, R[0,1] / R[1,1] = -tan z; at gimbal lock (cos x ~ 0) y = 0.
+    """
+    r = np.asarray(matrices, dtype=np.float64)
+    x = np.arcsin(np.clip(r[..., 2, 1], -1.0, 1.0))
+    locked = np.abs(r[..., 2, 1]) > 1.0 - 1e-9
+    y = np.where(locked, 0.0, np.arctan2(-r[..., 2, 0], r[..., 2, 2]))
+    z = np.where(locked, np.arctan2(r[..., 1, 0], r[..., 0, 0]),
+                 np.arctan2(-r[..., 0, 1], r[..., 1, 1]))
+    angles = np.degrees(np.stack([z, x, y], axis=-1))
     return np.unwrap(angles, period=360.0, axis=0)
 
 
