@@ -65,8 +65,18 @@ def _mp_hand_point(name: str) -> str:
 MP_HAND_POINTS: tuple[str, ...] = tuple(_mp_hand_point(n) for n in HAND_POINT_NAMES)
 
 
+def _require_pose_format(path: Path) -> None:
+    """pose-format is imported only where .pose files are used; say so when it is missing."""
+    try:
+        import pose_format  # noqa: F401
+    except ImportError as exc:
+        raise KeypointError(f"{path}: reading/writing .pose needs the pose-format package "
+                            "(pip install pose-format==0.15.0), which is not installed") from exc
+
+
 def _load(path: Path) -> Any:
-    from pose_format import Pose  # imported here: only .pose users need pose-format
+    _require_pose_format(path)
+    from pose_format import Pose
 
     require_file(path)
     data = path.read_bytes()
@@ -332,10 +342,11 @@ def pose_header() -> Any:
 
 def write_pose(seq: KeypointSequence, path: str | Path) -> Path:
     """Write `seq` as a pose-format file of the 50 joints (readable back exactly by read_pose)."""
+    path = Path(path)
+    _require_pose_format(path)
     from pose_format import Pose
     from pose_format.numpy.pose_body import NumPyPoseBody
 
-    path = Path(path)
     seq.validate()
     pixels = seq.joints.astype(np.float64) * np.array([1.0, -1.0, -1.0]) * SG_SCALE + SG_CENTRE
     confidence = seq.confidence.astype(np.float32)
