@@ -56,6 +56,8 @@ class RetargetOptions:
     joint_limits: bool = False
     keep_contacts: bool = False
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
+    max_hand_turn_deg: float | None = None   # e.g. 60: palm turns faster per frame are
+    #                                          detector flips, re-filled from good frames
 
     def __post_init__(self) -> None:
         if self.arm_mode not in ("direction", "reach"):
@@ -116,10 +118,20 @@ class _Solver:
         self.rig, self.map, self.opt = rig, bone_map, options
         self.report: list[str] = []
         self.T = seq.num_frames
-        self.J, self.seen = fill_masked(seq.joints, seq.mask)
-        hidden = int((~seq.mask).sum())
+        mask = seq.mask.copy()
+        self.J, self.seen = fill_masked(seq.joints, mask)
+        hidden = int((~mask).sum())
         if hidden:
             self.report.append(f"{hidden} masked keypoints interpolated between good frames")
+        if options.max_hand_turn_deg is not None:
+            for side in SIDES:
+                bad = self._hand_flips(side, options.max_hand_turn_deg)
+                if bad.any():
+                    root = HAND_START[side]
+                    mask[bad, root + 1:root + HAND_SIZE] = False
+                    self.report.append(f"{side} hand: {int(bad.sum())} frames turned faster than "
+                                       f"{options.max_hand_turn_deg:g} deg/frame, re-filled")
+            self.J, self.seen = fill_masked(seq.joints, mask)
         # Identity bases for every mapped bone up front: copy constraints resolve to them.
         eye = np.broadcast_to(np.eye(4), (self.T, 4, 4))
         self.basis: dict[str, np.ndarray] = {b: np.array(eye) for b in bone_map.values()}
@@ -128,6 +140,27 @@ class _Solver:
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
         self._axes()
+
+    def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
+        """(T,) frames whose palm frame jumps away from the last good one faster than
+        `max_turn_deg` per frame; a new orientation held for `hold` frames is accepted."""
+        root = HAND_START[side]
+        bad = np.zeros(self.T, dtype=bool)
+        if not self.seen[root:root + HAND_SIZE].all():
+            return bad
+        along, radial, _ = palm_frame(self.J, side)
+        frames = frame(along, radial)
+        good = 0
+        for t in range(1, self.T):
+            gap = t - good
+            rel = frames[good].T @ frames[t]
+            angle = np.degrees(rotation_angle(rel))
+            if angle > max_turn_deg * gap and gap <= hold:
+                bad[t] = True
+            else:
+                good = t
+        # a run that reached `hold` was a real turn: keep it
+        return bad
 
     # ---- fitting frame ----
     def _axes(self) -> None:

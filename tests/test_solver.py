@@ -309,3 +309,31 @@ def test_shorter_fingers_and_metacarpals(phoenix, bones, metacarpals):
             want = src[:, b] - src[:, a]
             cos = np.sum(got * want, -1) / np.linalg.norm(got, axis=-1) / np.linalg.norm(want, axis=-1)
             assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 0.5, (finger, k)
+
+
+def _palm_turns(result) -> np.ndarray:
+    """Degrees the rig's posed palms (from the fitted joints) turn between frames."""
+    from signgen.core.kinematics import palm_frame
+    from signgen.rigs.ik import frame
+    out = []
+    for side in ("left", "right"):
+        along, radial, _ = palm_frame(result.fitted_joints, side)
+        f = frame(along, radial)
+        out.append(np.degrees(rotation_angle(np.swapaxes(f[:-1], -1, -2) @ f[1:])))
+    return np.concatenate(out)
+
+
+def test_hand_flip_gate_removes_impossible_turns(phoenix):
+    """PHOENIX's lifted 3-D hands flip now and then (palm turned > 90 deg in one frame);
+    the optional gate re-fills such frames from their good neighbours."""
+    rig, bone_map = synthetic_rig()
+    plain = [retarget(seq, rig, bone_map) for seq in phoenix]
+    gated = [retarget(seq, rig, bone_map, options=RetargetOptions(max_hand_turn_deg=60.0))
+             for seq in phoenix]
+    before = np.concatenate([_palm_turns(r) for r in plain])
+    after = np.concatenate([_palm_turns(r) for r in gated])
+    assert (before > 90).sum() >= 3, "these sequences have flips to remove"
+    assert (after > 90).sum() <= (before > 90).sum() // 2
+    assert any("re-filled" in line for r in gated for line in r.report)
+    # the arms are not touched by the gate
+    assert np.allclose(np.abs(np.sum(plain[0].rotations["uarm.R"] * gated[0].rotations["uarm.R"], 1)), 1, atol=1e-6)
