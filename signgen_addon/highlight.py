@@ -61,10 +61,12 @@ def _color_path(bone: str, field: str) -> str:
 # ---------------------------------------------------------------- frames
 
 def take_timing(obj: Any, start_frame: int | None, scene_fps: float | None,
-                source_fps: float | None) -> tuple[int, float, float]:
+                source_fps: float | None, action: Any = None) -> tuple[int, float, float]:
     """(start frame, scene fps, keypoint fps) of the take: arguments first, then what
-    `rigs.bake.bake_result` stored on the active action, then scene / 25 fps defaults."""
-    action = obj.animation_data.action if obj.animation_data else None
+    `rigs.bake.bake_result` stored on the take's action (`action`, else the active one),
+    then scene / 25 fps defaults."""
+    if action is None:
+        action = obj.animation_data.action if obj.animation_data else None
     stored = action if action is not None else {}
     render = bpy.context.scene.render
     start = start_frame if start_frame is not None else int(stored.get("signgen_start_frame", 1))
@@ -165,16 +167,38 @@ def _add_sphere(obj: Any, bone: str, frames: np.ndarray, values: np.ndarray,
 
 # ---------------------------------------------------------------- apply / clear
 
+def _slot_for(obj: Any, action: Any) -> Any:
+    """The slot of `action` that animates `obj`: the assigned one, the one an NLA strip of
+    `obj` uses, the one named after it, or the action's only slot (None on legacy actions)."""
+    if not act.has_slotted_actions():
+        return None
+    anim = obj.animation_data
+    if anim is not None:
+        if anim.action == action and getattr(anim, "action_slot", None) is not None:
+            return anim.action_slot
+        for track in anim.nla_tracks:
+            for strip in track.strips:
+                if strip.action == action and getattr(strip, "action_slot", None) is not None:
+                    return strip.action_slot
+    named = [s for s in action.slots if s.identifier == "OB" + obj.name]
+    if named:
+        return named[0]
+    return action.slots[0] if len(action.slots) == 1 else None
+
+
 def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, str], *,
                      start_frame: int | None = None, scene_fps: float | None = None,
                      source_fps: float | None = None, markers: bool = True,
-                     spheres: bool = False, report_path: str | Path | None = None) -> dict:
+                     spheres: bool = False, report_path: str | Path | None = None,
+                     action: Any = None) -> dict:
     """Highlight `kals_result.spans` on armature `obj` (joint name -> bone via `bone_for_joint`);
     returns the report dict (also written to `report_path` as JSON when given).
 
     Frames: keypoint frame i is scene frame `start + i * scene_fps / source_fps`, with the
-    timing of the take `rigs.bake.bake_result` made unless given. Earlier highlights on `obj`
-    are cleared first."""
+    timing of the take `rigs.bake.bake_result` made unless given. The keyed highlight curves go
+    into `action` (the take, e.g. when it plays from an NLA strip) or else the rig's active
+    action (a new "SignGen KALS" action when it has none). Earlier highlights on `obj` are
+    cleared first."""
     if obj is None or getattr(obj, "type", None) != "ARMATURE":
         raise HighlightError(f"{getattr(obj, 'name', obj)!r} is not an armature object")
     if obj.library is not None or obj.override_library is not None:
@@ -185,7 +209,7 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
             raise HighlightError(f"rig {obj.name!r} has no bone {bone!r} (mapped from joint "
                                  f"{joint!r})")
     clear_highlights(obj)
-    start, fps, src = take_timing(obj, start_frame, scene_fps, source_fps)
+    start, fps, src = take_timing(obj, start_frame, scene_fps, source_fps, action)
     ratio = fps / src
     spans = list(getattr(kals_result, "spans", []))
     num_frames = int(np.asarray(kals_result.joint_flags).shape[0])
@@ -216,7 +240,12 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
 
     if per_bone:
         anim = obj.animation_data or obj.animation_data_create()
-        if anim.action is None:
+        if action is not None:
+            slot = _slot_for(obj, action)
+            if act.has_slotted_actions() and slot is None:
+                raise HighlightError(f"action {action.name!r} has no slot for rig {obj.name!r}")
+            writer = act.ActionWriter(action, obj, slot=slot)
+        elif anim.action is None:
             action = bpy.data.actions.new(f"SignGen KALS {obj.name}")
             writer = act.ActionWriter(action, obj)
             act.assign_action(obj, action, writer.slot)

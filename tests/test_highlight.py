@@ -226,3 +226,28 @@ def test_overlay_lists_violating_bones_per_frame_and_stays_off_in_background(rig
     overlay.unregister_overlay()  # harmless when nothing was registered
     hl.clear_highlights(rig)
     assert overlay.violating_segments(scene) == []
+
+
+def test_highlights_go_into_a_take_playing_from_the_nla(rig, phoenix):
+    seq, result = phoenix
+    take = _take(rig, seq.num_frames, scene_fps=25.0, start_frame=11)
+    # The take moves to an NLA strip; the rig gets an unrelated active action back.
+    anim = rig.animation_data
+    slot = anim.action_slot
+    track = anim.nla_tracks.new()
+    strip = track.strips.new(take.name, 11, take)
+    strip.action_slot = slot
+    anim.action = None
+    before = _snapshot(rig)
+    take_curves = len(act.action_fcurves(take))
+    report = hl.apply_highlights(rig, result, _bone_for_joint(), action=take)
+    assert report["start_frame"] == 11 and report["action"] == take.name
+    assert rig.animation_data.action is None
+    assert len(act.action_fcurves(take)) > take_curves
+    flags = _bone_flags(result, _bone_for_joint(), "hand_l")
+    t = int(np.argmax(flags))
+    bpy.context.scene.frame_set(11 + t)  # evaluated through the NLA strip
+    assert rig.pose.bones["hand_l"][hl.PROP] == 1
+    hl.clear_highlights(rig)
+    assert len(act.action_fcurves(take)) == take_curves
+    assert _snapshot(rig) == before
