@@ -292,3 +292,20 @@ def test_nose_from_face_mesh_tip(pose_files: dict[str, list[Path]], tmp_path: Pa
     raw = np.ma.getdata(pose.body.data[:, 0, names.index(("FACE_LANDMARKS", "1"))])
     np.testing.assert_allclose(seq.joints[:, NOSE, :2], raw[:, :2] * [1, -1], atol=1e-3)
     np.testing.assert_allclose(seq.joints[:, NOSE, 2], seq.joints[:, NECK, 2])
+
+
+def test_wrong_point_dimension(tmp_path: Path) -> None:
+    from pose_format import Pose
+    from pose_format.numpy.pose_body import NumPyPoseBody
+    from pose_format.pose_header import PoseHeader, PoseHeaderComponent, PoseHeaderDimensions
+
+    names = ["LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_ELBOW", "RIGHT_ELBOW", "LEFT_WRIST",
+             "RIGHT_WRIST"]
+    component = PoseHeaderComponent("POSE_LANDMARKS", names, [], [(255, 0, 0)], "XYZWC")
+    header = PoseHeader(0.2, PoseHeaderDimensions(100, 100, 0), [component])
+    body = NumPyPoseBody(25.0, np.ones((3, 1, 6, 4), np.float32), np.ones((3, 1, 6), np.float32))
+    path = tmp_path / "four.pose"
+    with path.open("wb") as handle:
+        Pose(header, body).write(handle)
+    with pytest.raises(KeypointError, match="4 dimensions"):
+        read_pose(path)
