@@ -247,8 +247,21 @@ def _from_mediapipe(points: _Points, width: float) -> tuple[np.ndarray, np.ndarr
         arm_wrist = JOINT_INDEX[f"{side}_wrist"]
         wrist_xyz, wrist_c = points.get(component, "WRIST")
         seen = wrist_c > 0
-        # The hand detector's wrist replaces the pose wrist in x, y; depth stays the pose's.
-        joints[seen, arm_wrist, :2] = (wrist_xyz * flip)[seen, :2]
+        # The hand detector's wrist replaces the pose wrist in x, y (depth stays the pose's).
+        # Between hand detections the pose wrist is shifted by the interpolated difference of
+        # the two detectors, so the arm's wrist does not jump when the hand drops out (the pose
+        # wrist sits ~30 % of a forearm nearer the elbow in the lexicon files).
+        hand_xy = (wrist_xyz * flip)[:, :2]
+        both = seen & (conf[:, arm_wrist] > 0)
+        if both.any():
+            frames = np.arange(joints.shape[0])
+            shift = hand_xy[both] - joints[both, arm_wrist, :2]
+            offset = np.stack([np.interp(frames, np.flatnonzero(both), shift[:, a])
+                               for a in range(2)], axis=-1)
+            joints[~seen, arm_wrist, :2] += offset[~seen]
+            info.setdefault("wrist_shift_px", {})[side] = float(np.median(
+                np.linalg.norm(shift, axis=-1)))
+        joints[seen, arm_wrist, :2] = hand_xy[seen]
         conf[seen, arm_wrist] = np.maximum(conf[seen, arm_wrist], wrist_c[seen])
         for k, name in enumerate(MP_HAND_POINTS):
             xyz, c = points.get(component, name)
