@@ -52,7 +52,7 @@ def test_gap_filling_and_resampling_options(shared_data: Path) -> None:
     assert at25.fps == 25.0 and at25.num_frames == int((raw.num_frames - 1) / 24 * 25) + 1
 
 
-def test_bad_paths(tmp_path: Path) -> None:
+def test_bad_paths(shared_data: Path, tmp_path: Path) -> None:
     (tmp_path / "notes.txt").write_text("hello")
     (tmp_path / "frame.json").write_text("{}")
     (tmp_path / "empty_dir").mkdir()
@@ -69,7 +69,7 @@ def test_bad_paths(tmp_path: Path) -> None:
             load_keypoints(path)
         assert str(path) in str(info.value)
     with pytest.raises(KeypointError, match="cannot write"):
-        seq = load_keypoints(ROOT.parent / "shared" / "data" / "phoenix14t_pt50" / "dev")[0]
+        seq = load_keypoints(shared_data / "phoenix14t_pt50" / "dev")[0]
         save_keypoints(seq, tmp_path / "x.csv")
 
 
