@@ -27,9 +27,9 @@ ONNXRUNTIME = "onnxruntime==1.32.0"
 PYTHON_VERSION = "3.11"  # Blender 4.2 - 5.0 embed Python 3.11
 # pip platform tags of the wheels Blender's platforms need (one per platform).
 PLATFORMS = {
-    "linux-x64": "manylinux_2_27_x86_64",
+    "linux-x64": "manylinux_2_28_x86_64",
     "windows-x64": "win_amd64",
-    "macos-arm64": "macosx_13_0_arm64",
+    "macos-arm64": "macosx_14_0_arm64",  # onnxruntime 1.32 needs macOS 14+
 }
 # onnxruntime's runtime dependencies Blender does not bundle (numpy it does); pure Python.
 PURE_DEPENDENCIES = ("flatbuffers==25.12.19", "protobuf==7.37.0", "packaging==26.4")
@@ -114,7 +114,7 @@ def download_wheels(folder: Path, platforms: dict[str, str]) -> list[Path]:
            "--python-version", PYTHON_VERSION, "-d", str(folder)]
     for tag in platforms.values():
         run(pip + ["--platform", tag, ONNXRUNTIME])
-    run(pip + list(PURE_DEPENDENCIES))
+    run(pip + ["--platform", "any"] + list(PURE_DEPENDENCIES))  # py3-none-any only
     wheels = sorted(folder.glob("*.whl"))
     if not any(w.name.startswith("onnxruntime-") for w in wheels):
         raise BuildError(f"no onnxruntime wheel was downloaded into {folder}")
@@ -142,6 +142,8 @@ def add_wheels_to_manifest(manifest_path: Path, wheels: list[Path], stage: Path)
     text = manifest_path.read_text(encoding="utf-8")
     listed = ",\n".join(f'  "./{w.relative_to(stage).as_posix()}"' for w in wheels)
     block = f"wheels = [\n{listed},\n]\n"
+    if not re.search(r"^platforms\s*=", text, flags=re.M):  # the wheels' platforms, for Blender
+        block += "platforms = [" + ", ".join(f'"{p}"' for p in PLATFORMS) + "]\n"
     # Top-level keys must come before the first [table].
     first_table = re.search(r"^\[", text, flags=re.M)
     cut = first_table.start() if first_table else len(text)
