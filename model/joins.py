@@ -22,6 +22,7 @@ these blends; see docs/lexicon.md.
 from __future__ import annotations
 
 import dataclasses
+from typing import Sequence
 
 import numpy as np
 
@@ -324,23 +325,31 @@ def _frame_of(parent_dirs: np.ndarray) -> np.ndarray:
     return np.where(back[..., None, None], np.diag([1.0, -1.0, -1.0]), rot)
 
 
+def _bone_levels() -> list[np.ndarray]:
+    depth = np.zeros(NUM_BONES, dtype=np.int64)
+    for b, parent in enumerate(_PARENT_BONE):  # parents come first in BONES
+        depth[b] = 0 if parent < 0 else depth[parent] + 1
+    return [np.flatnonzero(depth == d) for d in range(1, int(depth.max()) + 1)]
+
+
+_LEVELS = _bone_levels()  # bones with a parent, grouped by depth (each level after its parents)
+_HAS_PARENT = np.flatnonzero(_PARENT_BONE >= 0)
+
+
 def to_local(directions: np.ndarray) -> np.ndarray:
     """(..., B, 3) each bone's direction in its parent bone's frame (world for neck bones)."""
     local = directions.copy()
-    for b, parent in enumerate(_PARENT_BONE):
-        if parent >= 0:
-            local[..., b, :] = np.einsum("...ji,...j->...i", _frame_of(directions[..., parent, :]),
-                                         directions[..., b, :])
+    frames = _frame_of(directions[..., _PARENT_BONE[_HAS_PARENT], :])
+    local[..., _HAS_PARENT, :] = np.einsum("...ji,...j->...i", frames, directions[..., _HAS_PARENT, :])
     return local
 
 
 def from_local(local: np.ndarray) -> np.ndarray:
-    """Inverse of `to_local` (BONES is ordered parents first)."""
+    """Inverse of `to_local`, one tree level at a time."""
     directions = local.copy()
-    for b, parent in enumerate(_PARENT_BONE):
-        if parent >= 0:
-            directions[..., b, :] = np.einsum("...ij,...j->...i", _frame_of(directions[..., parent, :]),
-                                              local[..., b, :])
+    for level in _LEVELS:
+        frames = _frame_of(directions[..., _PARENT_BONE[level], :])
+        directions[..., level, :] = np.einsum("...ij,...j->...i", frames, local[..., level, :])
     return directions
 
 
@@ -510,17 +519,24 @@ MAX_TRANSITION_FRAMES = 60  # 2.4 s: longer in-betweens would read as a pause
 class Joined:
     sequence: KeypointSequence
     items: list[tuple[int, int]]        # [start, stop) frame range of every clip in the output
-    transitions: list[tuple[int, int]]  # [start, stop) frames of the in-between before clip k+1
+    transitions: list[tuple[int, int]]  # [start, stop) frames of every in-between, in order
+    speeds: list[float]                 # the speed cap each in-between was made with
 
 
 def join_clips(clips: list[KeypointSequence], *, lengths: np.ndarray = REFERENCE_BONE_LENGTHS,
-               max_speed: float = 0.12, min_frames: int = 2, lead_in: bool = False) -> Joined:
+               max_speed: float = 0.12, min_frames: int = 2, lead_in: bool = False,
+               join_speeds: Sequence[float | None] | None = None) -> Joined:
     """Concatenate clips already fitted to `lengths` with generated in-betweens.
 
-    `lead_in` adds transitions from and to the rest pose at the start and end.
+    `lead_in` adds transitions from and to the rest pose at the start and end. No joint of an
+    in-between moves faster than `max_speed` (shoulder widths per frame), or than
+    `join_speeds[k]` for the join before clip k+1 where that is given (letters of one word).
     """
     if not clips:
         raise ValueError("join_clips needs at least one clip")
+    speeds = list(join_speeds) if join_speeds is not None else [None] * (len(clips) - 1)
+    if len(speeds) != len(clips) - 1:
+        raise ValueError(f"join_speeds needs {len(clips) - 1} values, got {len(speeds)}")
     dirs = [bone_directions(c.joints) for c in clips]
     confs = [c.confidence for c in clips]
     rest = REST_DIRECTIONS[None]
@@ -528,31 +544,34 @@ def join_clips(clips: list[KeypointSequence], *, lengths: np.ndarray = REFERENCE
     conf_pieces: list[np.ndarray] = []
     items: list[tuple[int, int]] = []
     transitions: list[tuple[int, int]] = []
+    caps: list[float] = []
     cursor = 0
 
-    def add_transition(before: np.ndarray, after: np.ndarray) -> None:
+    def add_transition(before: np.ndarray, after: np.ndarray, cap: float | None = None) -> None:
         nonlocal cursor
+        cap = max_speed if cap is None else cap
         n = transition_length(from_directions(before[-1:], lengths)[0],
                               from_directions(after[:1], lengths)[0],
-                              max_speed=max_speed, min_frames=min_frames)
+                              max_speed=cap, min_frames=min_frames)
         between = transition(before, after, n, lengths)
         for _ in range(4):  # arcs are longer than chords: lengthen until the cap holds
             path = from_directions(np.concatenate([before[-1:], between, after[:1]]), lengths)
             peak = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).max())
-            if peak <= max_speed * 1.02 or n >= MAX_TRANSITION_FRAMES:
+            if peak <= cap * 1.02 or n >= MAX_TRANSITION_FRAMES:
                 break
-            n = min(MAX_TRANSITION_FRAMES, int(np.ceil(n * peak / max_speed)) + 1)
+            n = min(MAX_TRANSITION_FRAMES, int(np.ceil(n * peak / cap)) + 1)
             between = transition(before, after, n, lengths)
         pieces.append(between)
         conf_pieces.append(np.ones((n, NUM_JOINTS), dtype=np.float32))
         transitions.append((cursor, cursor + n))
+        caps.append(cap)
         cursor += n
 
     if lead_in:
         add_transition(rest, dirs[0])
     for k, (d, c) in enumerate(zip(dirs, confs)):
         if k > 0:
-            add_transition(dirs[k - 1], d)
+            add_transition(dirs[k - 1], d, speeds[k - 1])
         pieces.append(d)
         conf_pieces.append(c)
         items.append((cursor, cursor + d.shape[0]))
@@ -562,7 +581,7 @@ def join_clips(clips: list[KeypointSequence], *, lengths: np.ndarray = REFERENCE
     joints = from_directions(np.concatenate(pieces), lengths)
     seq = KeypointSequence(joints=joints.astype(np.float32),
                            confidence=np.concatenate(conf_pieces).astype(np.float32), fps=FPS)
-    return Joined(seq, items, transitions)
+    return Joined(seq, items, transitions, caps)
 
 
 # ----- choosing what of a recording to use -----------------------------------------------------

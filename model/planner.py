@@ -29,6 +29,9 @@ from .lexicon import Lexicon, LexiconEntry, LexiconError, match_key
 
 KINDS = ("fingerspelled", "lexicon", "generated")
 LETTER_HOLD_S = 0.28          # how long a static letter's hand shape is held at speed 1
+JOIN_SPEED = 0.12             # in-between speed cap, shoulder widths/frame at speed 1 (3 per s)
+LETTER_JOIN_SPEED = 0.2       # between letters of one word: the hand shape changes, the arm
+                              # barely moves (the letter recordings raise the hand at 0.2-0.35)
 _NOUN_CAPITALISING = {"de"}   # spoken languages whose capitals do not mark names
 _NORMALISABLE = {"de", "en", "zh"}  # model.text spells numbers out in these
 _MARKUP = re.compile(r"\[([^\[\]]*)\]|#([^\W_][\w'’\-]*)|([^\s\[\]#]+)")
@@ -248,7 +251,8 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
 
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};
-    meta["joins"]: [{start, stop, kals: [rules violated]}] for every in-between.
+    meta["joins"]: [{start, stop, max_speed, kals: [rules violated inside], new_kals: [those
+    not already violated at the two poses it joins]}] for every in-between.
     `lexicon_dirs` are extra lexicon folders (a user's own signs), searched before the default
     ones (lexicon.default_lexicon_dirs); `lexicon` (a loaded Lexicon) replaces both.
     """
@@ -284,16 +288,20 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
             clips.append(seq)
             owners.append((index, {"source": "generator"}))
     fitted = [joins.fit_to_reference(c)[0] for c in clips]
-    joined = joins.join_clips(fitted, max_speed=0.12 * speed, lead_in=True)
+    same_word = [a[0] == b[0] and items[a[0]].kind == "fingerspelled"
+                 for a, b in zip(owners, owners[1:])]
+    joined = joins.join_clips(fitted, max_speed=JOIN_SPEED * speed, lead_in=True,
+                              join_speeds=[LETTER_JOIN_SPEED * speed if same else None
+                                           for same in same_word])
     out = joined.sequence
     plan = _plan_meta(items, owners, joined)
     result = kals.check(out.joints, reference_lengths=joins.REFERENCE_BONE_LENGTHS)
     joins_meta = []
-    for start, stop in joined.transitions:
+    for (start, stop), cap in zip(joined.transitions, joined.speeds):
         inside = {(s.rule, s.detail) for s in result.spans if s.start < stop and s.end >= start}
         edges = {(s.rule, s.detail) for s in result.spans
                  if s.start <= start - 1 <= s.end or s.start <= stop <= s.end}
-        joins_meta.append({"start": start, "stop": stop,
+        joins_meta.append({"start": start, "stop": stop, "max_speed": cap,
                            "kals": sorted({rule for rule, _ in inside}),
                            "new_kals": sorted(f"{rule}:{detail}" for rule, detail in inside - edges)})
     out.text = text

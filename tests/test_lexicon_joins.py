@@ -17,6 +17,7 @@ from signgen.model.lexicon import Lexicon
 from signgen.model.planner import LETTER_HOLD_S, plan_and_generate
 
 MAX_SPEED = 0.12  # planner's in-between speed cap at speed 1 (shoulder widths per frame)
+LETTER_SPEED = 0.2  # ... between the letters of one fingerspelled word
 
 
 @pytest.fixture(scope="module")
@@ -160,15 +161,16 @@ def test_joins_have_no_jumps(plans: dict[str, KeypointSequence]):
         for join in seq.meta["joins"]:
             start, stop = join["start"], join["stop"]
             across = steps[max(start - 1, 0):min(stop, steps.size)]  # into, through and out of it
-            assert across.max() <= 1.25 * MAX_SPEED, (name, join, across.round(3))
+            assert join["max_speed"] in (MAX_SPEED, LETTER_SPEED)
+            assert across.max() <= 1.25 * join["max_speed"], (name, join, across.round(3))
             if 0 < start and stop < seq.num_frames:
                 cut = np.linalg.norm(seq.joints[stop] - seq.joints[start - 1], axis=-1).max()
-                cut_jumps += cut > 2.5 * MAX_SPEED  # what cutting would have done
+                cut_jumps += cut > 2.5 * join["max_speed"]  # what cutting would have done
         # the in-betweens are no faster than the signing itself
         inside = np.ones(steps.size, dtype=bool)
         for join in seq.meta["joins"]:
             inside[max(join["start"] - 1, 0):join["stop"]] = False
-        assert steps[~inside].max() <= max(1.25 * MAX_SPEED, np.percentile(steps[inside], 99))
+        assert steps[~inside].max() <= max(1.25 * LETTER_SPEED, np.percentile(steps[inside], 99))
     assert cut_jumps >= 5  # the test sentences do need real in-betweens
 
 
