@@ -65,7 +65,35 @@ def _normalise_word(word: str, spoken: str) -> str:
     return unicodedata.normalize("NFC", word).lower()
 
 
+# Sign languages the generator may sign without any lexicon data here (the add-on offers them):
+# their words are generated; fingerspelling them needs an alphabet folder.
+GENERATOR_ONLY_LANGUAGES = {"bfi": "en", "csl": "zh"}
+
+
+def _check_language(lexicon: Lexicon, sign_language: str) -> str:
+    lang = sign_language.strip().lower()
+    if lang in GENERATOR_ONLY_LANGUAGES and lang not in lexicon.languages():
+        return lang
+    try:
+        return lexicon.check_language(lang)
+    except LexiconError:
+        raise LexiconError(
+            f"unknown sign language {sign_language!r}; available: {', '.join(lexicon.languages())}"
+            f" (lexicon folders), {', '.join(sorted(GENERATOR_ONLY_LANGUAGES))} (generator only)"
+        ) from None
+
+
+def _spell(lexicon: Lexicon, lang: str, word: str) -> list[LexiconEntry]:
+    if lang not in lexicon.letters:
+        raise PlanError(f"cannot fingerspell {word!r}: {lang} has no fingerspelling alphabet in the "
+                        f"lexicon folders (alphabets: {', '.join(sorted(lexicon.letters))}); "
+                        "add an alphabet folder or let the generator sign it ([word])")
+    return lexicon.spell(lang, word)
+
+
 def _spoken_language(lexicon: Lexicon, sign_language: str) -> str:
+    if sign_language in GENERATOR_ONLY_LANGUAGES and sign_language not in lexicon.languages():
+        return GENERATOR_ONLY_LANGUAGES[sign_language]
     for table in (lexicon.words, lexicon.letters):
         for group in table.get(sign_language, {}).values():
             if group[0].spoken_language:
@@ -110,7 +138,7 @@ def _segments(text: str) -> list[tuple[str, str]]:
 def plan_text(text: str, sign_language: str, lexicon: Lexicon,
               knows: Callable[[str], bool] | None = None) -> list[PlanItem]:
     """The plan of `text` in `sign_language` (see the module docstring)."""
-    lang = lexicon.check_language(sign_language)
+    lang = _check_language(lexicon, sign_language)
     spoken = _spoken_language(lexicon, lang)
     if not isinstance(text, str) or not text.strip():
         raise PlanError("nothing to sign: the text is empty")
@@ -138,7 +166,7 @@ def plan_text(text: str, sign_language: str, lexicon: Lexicon,
             k += 1
             continue
         if mode == "spell":
-            items.append(PlanItem("fingerspelled", word, [word], lexicon.spell(lang, word)))
+            items.append(PlanItem("fingerspelled", word, [word], _spell(lexicon, lang, word)))
             k += 1
             continue
         run = []  # the auto words from k on, for a multi-word lexicon match
@@ -150,13 +178,13 @@ def plan_text(text: str, sign_language: str, lexicon: Lexicon,
             items.append(PlanItem("lexicon", " ".join(run[:count]), run[:count], [entry]))
             k += count
             continue
-        if _should_spell(word, first, spoken, knows):
+        if lang in lexicon.letters and _should_spell(word, first, spoken, knows):
             spelled = _normalise_word(word, spoken) if any(ch.isdigit() for ch in word) else word
             if any(ch.isdigit() for ch in spelled):
                 raise PlanError(f"cannot fingerspell the number {word!r} in {lang}: there are no "
                                 f"digit signs and numbers are spelled out only for "
                                 f"{', '.join(sorted(_NORMALISABLE))}; write it as a word")
-            items.append(PlanItem("fingerspelled", word, [word], lexicon.spell(lang, spelled)))
+            items.append(PlanItem("fingerspelled", word, [word], _spell(lexicon, lang, spelled)))
         else:
             items.append(PlanItem("generated", word, [word]))
         k += 1
@@ -261,7 +289,7 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
     if dominant_hand not in ("left", "right"):
         raise PlanError(f"dominant_hand must be 'left' or 'right', got {dominant_hand!r}")
     lexicon = lexicon or _cached_lexicon(lexicon_dirs)
-    lang = lexicon.check_language(sign_language)
+    lang = _check_language(lexicon, sign_language)
     items = plan_text(text, lang, lexicon, _knows(generator))
     spoken = _spoken_language(lexicon, lang) or "auto"
     if generator is None and any(i.kind == "generated" for i in items):

@@ -129,7 +129,7 @@ def test_numbers_acronyms_and_names(lexicon: Lexicon, phoenix: PhoenixGenerator)
 
 
 def test_errors_name_the_problem(lexicon: Lexicon, phoenix: PhoenixGenerator):
-    with pytest.raises(LexiconError, match="unknown sign language 'bsl'; available: ase"):
+    with pytest.raises(LexiconError, match=r"unknown sign language 'bsl'; available: ase.*bfi, csl"):
         plan_and_generate("hallo", sign_language="bsl", lexicon=lexicon, generator=phoenix)
     with pytest.raises(LexiconError, match="no letter for 'ø'.*gsg alphabet is"):
         plan_and_generate("#Søren", sign_language="gsg", lexicon=lexicon)
@@ -137,6 +137,15 @@ def test_errors_name_the_problem(lexicon: Lexicon, phoenix: PhoenixGenerator):
         plan_and_generate("   ", sign_language="gsg", lexicon=lexicon)
     with pytest.raises(PlanError, match="speed must be between"):
         plan_and_generate("#Eva", sign_language="gsg", lexicon=lexicon, speed=0.0)
+
+
+def test_generator_only_languages(lexicon: Lexicon, phoenix: PhoenixGenerator):
+    result = plan_and_generate("today it rains", sign_language="bfi", lexicon=lexicon,
+                               generator=phoenix)
+    assert [k for _, k in result.words] == ["generated"] * 3
+    assert phoenix.calls[0]["language"] == "en"
+    with pytest.raises(PlanError, match="bfi has no fingerspelling alphabet.*alphabets: ase"):
+        plan_and_generate("#Bob", sign_language="bfi", lexicon=lexicon, generator=phoenix)
 
 
 def test_lexicon_dirs_add_a_users_signs(tmp_path: Path, shared_data: Path):
