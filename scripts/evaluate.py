@@ -1,0 +1,246 @@
+"""Evaluate SignGen, the ground truth and the baselines on the test splits.
+
+    .venv/bin/python scripts/evaluate.py [--checkpoint model/assets/bundled.pt] [--ablations]
+        [--ablation-checkpoints no_mi=runs/no_mi.pt ...] [--data-root phoenix14t=/data/PT ...]
+        --out out/eval.json
+
+Prints a table and writes JSON: {"methods": {name: {metric: value, ...}}, "metrics": [...],
+"meta": {...}} with one entry per method (ground_truth, nearest_neighbour,
+progressive_transformers, ours, ablation_*) and one key per metric:
+    dtw_mje    DTW mean joint error vs the test sequence (shoulder widths)
+    fgd        Frechet distance of motion-autoencoder features vs the test set
+    jerk_x1e2  mean third difference x 100 (per-frame units)
+    kvr        kinematic validity rate %, core.kals with the calibrated limits
+    ras        Pearson(phase speed or own speed, true speed)
+    bleu1..4, rouge_l   retrieval back-translation (see model/eval/backtranslate.py), 0..100
+    fps, latency_ms     generation throughput and text -> first frame time (this machine)
+    hsic, channel_swap  from the checkpoint's HLC (ours and ablations)
+The FGD autoencoder and the PT baseline are trained on the training split on first use and
+cached under --cache-dir (out/eval_cache).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import signgen_bootstrap  # noqa: E402
+
+signgen_bootstrap.load_package()
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from signgen.core import kinematics as kin  # noqa: E402
+from signgen.model import data  # noqa: E402
+from signgen.model.baselines.progressive import ProgressiveTransformerBaseline  # noqa: E402
+from signgen.model.baselines.retrieval import RetrievalBaseline  # noqa: E402
+from signgen.model.eval import metrics as M  # noqa: E402
+from signgen.model.eval import model_checks  # noqa: E402
+from signgen.model.eval.backtranslate import RetrievalBackTranslator  # noqa: E402
+from signgen.model.eval.fgd import FGD, fingerprint  # noqa: E402
+
+ABLATIONS = ("no_mi", "no_hierarchy", "no_rtp", "no_kals")
+METRICS = ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "ras", "bleu1", "bleu2", "bleu3", "bleu4",
+           "rouge_l", "fps", "latency_ms", "hsic")
+
+
+def _pairs(values: list[str], what: str) -> dict[str, str]:
+    out = {}
+    for item in values:
+        if "=" not in item:
+            raise SystemExit(f"{what} expects NAME=PATH, got {item!r}")
+        name, path = item.split("=", 1)
+        out[name.strip()] = path.strip()
+    return out
+
+
+def _speed_signal(seq: Any) -> np.ndarray:
+    """The method's phase speed when it reports one, else its own joint speed."""
+    for key in ("dphi", "phase_speed"):
+        value = seq.meta.get(key)
+        if value is not None and len(value) > 1:
+            return np.asarray(value, dtype=np.float64)
+    return kin.speed(seq.joints)
+
+
+def score_outputs(outputs: list, test: list, fgd: FGD, bt: RetrievalBackTranslator) -> dict:
+    langs = [s.meta.get("language", "auto") for s in test]
+    row = {
+        "dtw_mje": float(np.mean([M.dtw_mje(o.joints, t.joints, o.mask, t.mask)
+                                  for o, t in zip(outputs, test)])),
+        "fgd": fgd.distance(outputs, test),
+        "jerk_x1e2": 100.0 * float(np.mean([M.jerk(o.joints) for o in outputs])),
+        "kvr": 100.0 * float(np.mean([M.kvr(o.joints, o.mask) for o in outputs])),
+        "ras": float(np.mean([M.ras(_speed_signal(o), t.joints) for o, t in zip(outputs, test)])),
+    }
+    row.update(bt.score(outputs, [t.text for t in test], langs))
+    row["fgd"] = max(row["fgd"], 0.0)  # sqrtm round-off can leave -1e-13
+    by_dataset: dict[str, dict[str, float]] = {}
+    for name in sorted({t.meta.get("dataset", "?") for t in test}):
+        idx = [i for i, t in enumerate(test) if t.meta.get("dataset", "?") == name]
+        by_dataset[name] = {
+            "sequences": len(idx),
+            "dtw_mje": float(np.mean([M.dtw_mje(outputs[i].joints, test[i].joints,
+                                                outputs[i].mask, test[i].mask) for i in idx])),
+            "jerk_x1e2": 100.0 * float(np.mean([M.jerk(outputs[i].joints) for i in idx])),
+            "kvr": 100.0 * float(np.mean([M.kvr(outputs[i].joints, outputs[i].mask) for i in idx])),
+        }
+    row["by_dataset"] = by_dataset
+    return row
+
+
+def evaluate_generator(name: str, generator: Any, test: list, fgd: FGD,
+                       bt: RetrievalBackTranslator) -> dict:
+    texts = [s.text for s in test]
+    langs = [s.meta.get("language", "auto") for s in test]
+    outputs, timing = model_checks.time_generation(generator, texts, langs)
+    row = score_outputs(outputs, test, fgd, bt)
+    row.update(timing)
+    print(f"  {name}: {len(outputs)} sequences, {sum(o.num_frames for o in outputs)} frames",
+          file=sys.stderr)
+    return row
+
+
+def checkpoint_checks(path: Path, test: list) -> dict:
+    """HSIC(Z_s, Z_m) and channel swap from a generator checkpoint's HLC."""
+    from signgen.model.checkpoint import load_checkpoint, model_from_payload
+
+    model = model_from_payload(load_checkpoint(path), path)
+    return {"hsic": model_checks.latent_hsic(model, test),
+            "channel_swap": model_checks.channel_swap_summary(model, test)}
+
+
+def load_ours(path: Path, backend: str) -> Any:
+    from signgen.model.inference import Generator  # the MODEL area's inference API
+
+    return Generator.load(str(path), backend=backend)
+
+
+def evaluate_checkpoint(name: str, path: Path, backend: str, test: list, fgd: FGD,
+                        bt: RetrievalBackTranslator) -> dict:
+    if not path.is_file():
+        return {"status": f"missing checkpoint {path}"}
+    row: dict[str, Any] = {"checkpoint": str(path)}
+    try:
+        generator = load_ours(path, backend)
+        row.update(evaluate_generator(name, generator, test, fgd, bt))
+        row["backend"] = getattr(generator, "info", {}).get("backend", backend)
+    except ImportError as exc:
+        row["status"] = f"generation unavailable (model.inference: {exc})"
+    try:
+        row.update(checkpoint_checks(path, test))
+    except Exception as exc:  # noqa: BLE001 - reported in the JSON, the other rows still count
+        row["checks_error"] = f"{type(exc).__name__}: {exc}"
+    return row
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return "-" if math.isnan(value) else f"{value:.3f}" if abs(value) < 100 else f"{value:.1f}"
+    return "-" if value is None else str(value)
+
+
+def print_table(methods: dict[str, dict]) -> None:
+    cols = [m for m in METRICS if any(m in row for row in methods.values())]
+    width = max(len(n) for n in methods) + 2
+    print("method".ljust(width) + "".join(c.rjust(11) for c in cols))
+    for name, row in methods.items():
+        line = name.ljust(width) + "".join(_fmt(row.get(c)).rjust(11) for c in cols)
+        if "status" in row:
+            line += f"   ({row['status']})"
+        print(line)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--checkpoint", default="model/assets/bundled.pt")
+    ap.add_argument("--backend", default="auto", help="auto | onnx | torch")
+    ap.add_argument("--ablations", action="store_true",
+                    help="also evaluate w/o MI, hierarchy, RTP, KALS (checkpoints from "
+                         "--ablation-checkpoints or runs/ablations/NAME.pt)")
+    ap.add_argument("--ablation-checkpoints", nargs="*", default=[], metavar="NAME=PATH")
+    ap.add_argument("--data-root", nargs="*", default=[], metavar="CORPUS=PATH",
+                    help="full corpora: phoenix14t, dgs_corpus, how2sign, csl_daily")
+    ap.add_argument("--shared", default=None, help="shared data root (default ../shared/data)")
+    ap.add_argument("--include-2d", action="store_true", help="also score 2-D How2Sign clips")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--max-sequences", type=int, default=None)
+    ap.add_argument("--baselines", default="nearest_neighbour,progressive_transformers")
+    ap.add_argument("--pt-steps", type=int, default=400)
+    ap.add_argument("--fgd-steps", type=int, default=600)
+    ap.add_argument("--cache-dir", default="out/eval_cache")
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", default="out/eval.json")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    started = time.perf_counter()
+
+    corpus = data.load_corpus(args.shared, data_roots=_pairs(args.data_root, "--data-root"))
+    keep = (lambda s: True) if args.include_2d else (lambda s: not s.meta.get("is_2d"))
+    train = [s for s in corpus["train"] if keep(s)]
+    test = [s for s in corpus[args.split] if keep(s)][: args.max_sequences]
+    if not train or not test:
+        raise SystemExit(f"nothing to evaluate: {len(train)} train, {len(test)} {args.split}")
+    cache = Path(args.cache_dir)
+    print(f"corpus: {len(train)} train, {len(test)} {args.split} sequences", file=sys.stderr)
+    fgd = FGD.cached(train, cache / "fgd_ae.pt", steps=args.fgd_steps)
+    bt = RetrievalBackTranslator(train)
+
+    methods: dict[str, dict] = {}
+    gt = score_outputs(test, test, fgd, bt)
+    methods["ground_truth"] = gt
+    wanted = [b.strip() for b in args.baselines.split(",") if b.strip()]
+    if "nearest_neighbour" in wanted:
+        methods["nearest_neighbour"] = evaluate_generator("nearest_neighbour",
+                                                          RetrievalBaseline(train), test, fgd, bt)
+    if "progressive_transformers" in wanted:
+        pt_path = cache / f"pt_baseline_{fingerprint(train)}_{args.pt_steps}.pt"
+        if pt_path.exists():
+            pt = ProgressiveTransformerBaseline.load(pt_path)
+        else:
+            t0 = time.perf_counter()
+            pt = ProgressiveTransformerBaseline.train(train, steps=args.pt_steps)
+            pt.save(pt_path)
+            print(f"  trained PT baseline in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+        methods["progressive_transformers"] = evaluate_generator("progressive_transformers", pt,
+                                                                 test, fgd, bt)
+    methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test, fgd, bt)
+    ablation_paths = _pairs(args.ablation_checkpoints, "--ablation-checkpoints")
+    if args.ablations or ablation_paths:
+        for name in ABLATIONS:
+            path = Path(ablation_paths.get(name, f"runs/ablations/{name}.pt"))
+            row = evaluate_checkpoint(f"ablation_{name}", path, args.backend, test, fgd, bt)
+            if "missing checkpoint" in row.get("status", ""):
+                row["status"] += (f" (train: scripts/train.py --preset bundled "
+                                  f"--{name.replace('_', '-')} --out {path})")
+            methods[f"ablation_{name}"] = row
+
+    print_table(methods)
+    stats = data.describe(corpus)
+    payload = {
+        "methods": methods,
+        "metrics": list(METRICS),
+        "meta": {
+            "split": args.split, "test_sequences": len(test), "train_sequences": len(train),
+            "corpus": stats, "include_2d": args.include_2d,
+            "fgd": {"window": 32, "stride": 8, "feature_dim": 16, "cache": str(cache / "fgd_ae.pt")},
+            "back_translation": "retrieval (nearest training sentence by DTW) fitted on "
+                                f"{len(train)} training sequences: a weak signal",
+            "torch_threads": args.threads, "wall_s": round(time.perf_counter() - started, 1),
+        },
+    }
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(payload, indent=2, ensure_ascii=False, default=float), encoding="utf-8")
+    print(f"wrote {out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

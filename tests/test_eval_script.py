@@ -1,0 +1,67 @@
+"""scripts/evaluate.py end to end on a few real test sequences, with a real (untrained, tiny)
+generator checkpoint for the HLC checks."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _evaluate_module():
+    spec = importlib.util.spec_from_file_location("signgen_evaluate_script",
+                                                  ROOT / "scripts" / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    return module
+
+
+def _tiny_checkpoint(path: Path) -> Path:
+    from signgen.model.checkpoint import build_payload, save_checkpoint
+    from signgen.model.config import tiny_model
+    from signgen.model.generator import SignGenerator
+    from signgen.model.text import Tokenizer
+
+    tok = Tokenizer.build(["regen und schnee im norden", "wind"], mode="char")
+    torch.manual_seed(0)
+    model = SignGenerator(tiny_model(), tok.vocab_size)
+    return save_checkpoint(path, build_payload(model, tok.to_dict()))
+
+
+@pytest.mark.slow
+def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture) -> None:
+    module = _evaluate_module()
+    checkpoint = _tiny_checkpoint(tmp_path / "tiny.pt")
+    out = tmp_path / "eval.json"
+    code = module.main(["--shared", str(shared_data), "--max-sequences", "3", "--pt-steps", "5",
+                        "--fgd-steps", "20", "--cache-dir", str(tmp_path / "cache"),
+                        "--checkpoint", str(checkpoint), "--ablation-checkpoints",
+                        f"no_mi={tmp_path / 'absent.pt'}", "--out", str(out)])
+    assert code == 0
+    result = json.loads(out.read_text(encoding="utf-8"))
+    methods = result["methods"]
+    assert {"ground_truth", "nearest_neighbour", "progressive_transformers", "ours",
+            "ablation_no_mi", "ablation_no_kals"} <= set(methods)
+    gt = methods["ground_truth"]
+    assert gt["dtw_mje"] == 0.0 and gt["fgd"] == pytest.approx(0.0, abs=1e-6)
+    assert gt["ras"] == pytest.approx(1.0)
+    for name in ("nearest_neighbour", "progressive_transformers"):
+        row = methods[name]
+        for key in ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "ras", "bleu1", "bleu4", "rouge_l",
+                    "fps", "latency_ms"):
+            assert isinstance(row[key], float), (name, key)
+        assert row["dtw_mje"] > 0.0 and 0.0 <= row["kvr"] <= 100.0
+        assert set(row["by_dataset"]) == {"phoenix14t"}  # the first three test sequences
+    ours = methods["ours"]
+    assert ours["hsic"] >= 0.0 and "bones_within_tol_of_A" in ours["channel_swap"]
+    assert "missing checkpoint" in methods["ablation_no_mi"]["status"]
+    assert "--no-mi" in methods["ablation_no_mi"]["status"]
+    assert (tmp_path / "cache" / "fgd_ae.pt").exists()
+    table = capsys.readouterr().out
+    assert "ground_truth" in table and "progressive_transformers" in table
