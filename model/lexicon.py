@@ -187,9 +187,7 @@ class Lexicon:
     def __init__(self, folders: Iterable[str | os.PathLike | LexiconFolder] | None = None,
                  cache_dir: str | os.PathLike | None = None) -> None:
         chosen = list(default_lexicon_dirs() if folders is None else folders)
-        if not chosen:
-            raise LexiconError("no lexicon folders: pass lexicon_dirs or set SIGNGEN_LEXICON_DIRS "
-                               "(the shared data folder ../shared/data was not found)")
+        # No folders at all is allowed (an installed add-on without data): nothing to look up.
         self.folders = [f if isinstance(f, LexiconFolder) else read_index(f) for f in chosen]
         self.cache_dir = Path(cache_dir) if cache_dir is not None else None
         self.letters: dict[str, dict[str, list[LexiconEntry]]] = {}

@@ -72,6 +72,8 @@ GENERATOR_ONLY_LANGUAGES = {"bfi": "en", "csl": "zh"}
 
 def _check_language(lexicon: Lexicon, sign_language: str) -> str:
     lang = sign_language.strip().lower()
+    if not lexicon.languages() and lang:
+        return lang  # no lexicon folders at all: the generator signs everything
     if lang in GENERATOR_ONLY_LANGUAGES and lang not in lexicon.languages():
         return lang
     try:
@@ -84,6 +86,10 @@ def _check_language(lexicon: Lexicon, sign_language: str) -> str:
 
 
 def _spell(lexicon: Lexicon, lang: str, word: str) -> list[LexiconEntry]:
+    if not lexicon.folders:
+        raise PlanError(f"cannot fingerspell {word!r}: no lexicon folders were found; name your "
+                        "fingerspelling/lexicon folders in the add-on preferences or set "
+                        "SIGNGEN_LEXICON_DIRS")
     if lang not in lexicon.letters:
         raise PlanError(f"cannot fingerspell {word!r}: {lang} has no fingerspelling alphabet in the "
                         f"lexicon folders (alphabets: {', '.join(sorted(lexicon.letters))}); "
@@ -98,7 +104,8 @@ def _spoken_language(lexicon: Lexicon, sign_language: str) -> str:
         for group in table.get(sign_language, {}).values():
             if group[0].spoken_language:
                 return group[0].spoken_language
-    return ""
+    from .text import resolve_language
+    return resolve_language(sign_language) if sign_language in ("gsg", "sgg", "ase") else ""
 
 
 def _knows(generator: Any) -> Callable[[str], bool] | None:
@@ -369,8 +376,6 @@ def _cached_lexicon(dirs: Iterable[str | os.PathLike] | None) -> Lexicon:
         stamp.append(f"{d}:{os.stat(index).st_mtime_ns if os.path.exists(index) else 0}")
     key = tuple(stamp)
     if key not in _LEXICONS:
-        if not chosen:
-            raise LexiconError("no lexicon folders: pass lexicon_dirs or set SIGNGEN_LEXICON_DIRS")
         cache = os.environ.get("SIGNGEN_LEXICON_CACHE", "").strip() or None
         _LEXICONS[key] = Lexicon(chosen, cache_dir=cache)
     return _LEXICONS[key]

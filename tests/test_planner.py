@@ -148,6 +148,16 @@ def test_generator_only_languages(lexicon: Lexicon, phoenix: PhoenixGenerator):
         plan_and_generate("#Bob", sign_language="bfi", lexicon=lexicon, generator=phoenix)
 
 
+def test_without_lexicon_folders_the_generator_signs_everything(phoenix: PhoenixGenerator):
+    empty = Lexicon([])
+    result = plan_and_generate("morgen gewitter", sign_language="gsg", lexicon=empty,
+                               generator=phoenix)
+    assert result.words == [("morgen", "generated"), ("gewitter", "generated")]
+    assert phoenix.calls[0]["language"] == "de"
+    with pytest.raises(PlanError, match="no lexicon folders were found.*SIGNGEN_LEXICON_DIRS"):
+        plan_and_generate("#Eva", sign_language="gsg", lexicon=empty, generator=phoenix)
+
+
 def test_lexicon_dirs_add_a_users_signs(tmp_path: Path, shared_data: Path):
     folder = tmp_path / "meine_gebaerden"
     folder.mkdir()
