@@ -34,6 +34,7 @@ LETTER_JOIN_SPEED = 0.2       # between letters of one word: the hand shape chan
                               # barely moves (the letter recordings raise the hand at 0.2-0.35)
 _NOUN_CAPITALISING = {"de"}   # spoken languages whose capitals do not mark names
 _NORMALISABLE = {"de", "en", "zh"}  # model.text spells numbers out in these
+_MAX_PHRASE_WORDS = 6  # longest lexicon entry looked for, in words
 _MARKUP = re.compile(r"\[([^\[\]]*)\]|#([^\W_][\w'’\-]*)|([^\s\[\]#]+)")
 _WORD = re.compile(r"[^\W_](?:[\w'’\-]*[^\W_])?")
 
@@ -177,7 +178,8 @@ def plan_text(text: str, sign_language: str, lexicon: Lexicon,
             k += 1
             continue
         run = []  # the auto words from k on, for a multi-word lexicon match
-        while k + len(run) < len(tokens) and tokens[k + len(run)][0] == "auto":
+        while (k + len(run) < len(tokens) and tokens[k + len(run)][0] == "auto"
+               and len(run) < _MAX_PHRASE_WORDS):
             run.append(tokens[k + len(run)][1])
         found = lexicon.find_word(lang, [_normalise_word(w, spoken) for w in run])
         if found is not None:
