@@ -350,9 +350,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    if "bpy" in sys.modules and sys.modules["bpy"].app.background and "--" in sys.argv:
-        # Inside `blender -b --python`: end Blender with our status instead of its own 0.
-        sys.stdout.flush()
-        os._exit(code)
-    sys.exit(code)
+    # Also inside `blender -b --python`: SystemExit ends Blender with this status.
+    sys.exit(main())
