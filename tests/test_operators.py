@@ -306,3 +306,48 @@ def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
     corrupt.write_bytes(b"this is not a checkpoint")
     with pytest.raises(pipeline.SignGenError, match="corrupt.pt|generator"):
         pipeline.generate_keypoints("hallo welt", checkpoint=str(corrupt))
+
+
+def test_generate_from_text_datablock_previews_the_planned_clip(addon):
+    """Generate with the planner (fingerspelling needs no neural generator)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    text = bpy.data.texts.new("sentence")
+    text.write("#abc\n")
+    settings.use_text_block, settings.text_block, settings.sign_language = True, text, "gsg"
+    bpy.ops.signgen.generate()
+    stored = pipeline.stored_sequence(bpy.context.scene)
+    expected, words = pipeline.generate_keypoints("#abc", sign_language="gsg")
+    assert words == [("abc", "fingerspelled")]
+    assert stored.num_frames == expected.num_frames > 30
+    np.testing.assert_allclose(stored.joints, expected.joints, atol=1e-5)
+    assert len([o for o in bpy.data.objects if o.name.startswith("SGN ")]) == 50
+
+
+def test_set_scene_fps_mode_and_start_frame(addon, character, skels):
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 30, 1.0
+    settings = scene.signgen
+    settings.fps_mode, settings.start_frame = 'SET', 101
+    bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
+    bpy.ops.signgen.retarget_bake()
+    assert scene.render.fps == 25
+    assert (scene.frame_start, scene.frame_end) == (101, 101 + 110)
+    assert all(101 <= v.frame_start <= 211 for v in settings.violations)
+
+
+def test_preset_override_is_used_and_a_wrong_one_is_refused(addon, shared_rigs, skels):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / "mpfb_mixamo.glb"))
+    rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    bpy.context.view_layer.objects.active = rig
+    settings = bpy.context.scene.signgen
+    bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=0, preview=False)
+    settings.preset = "Mixamo"
+    bpy.ops.signgen.retarget_bake()
+    assert "override" in settings.detection_message
+    settings.preset = "OpenPose body"
+    before = snapshot()
+    with pytest.raises(RuntimeError, match="no arm or hand bones"):
+        bpy.ops.signgen.retarget_bake()
+    assert snapshot() == before
