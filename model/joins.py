@@ -652,3 +652,45 @@ def trim_to_hands(seq: KeypointSequence) -> tuple[int, int]:
         return 0, seq.num_frames
     seen = np.flatnonzero(either)
     return int(seen[0]), int(seen[-1]) + 1
+
+
+# ----- fingerspelling in one place -------------------------------------------------------------
+def _two_bone_ik(shoulder: np.ndarray, elbow: np.ndarray, target: np.ndarray, upper: float,
+                 fore: float) -> tuple[np.ndarray, np.ndarray]:
+    """Upper-arm and forearm directions putting the wrist at `target` (as near as the arm
+    reaches), the elbow kept on the side it was (its bend plane)."""
+    reach = target - shoulder
+    distance = float(np.clip(np.linalg.norm(reach), abs(upper - fore) + 1e-6, upper + fore - 1e-6))
+    axis = _unit(reach)
+    along = (upper ** 2 - fore ** 2 + distance ** 2) / (2.0 * distance)
+    height = np.sqrt(max(upper ** 2 - along ** 2, 0.0))
+    pole = elbow - shoulder
+    pole = pole - np.dot(pole, axis) * axis
+    if np.linalg.norm(pole) < 1e-6:  # a straight arm: bend down
+        pole = np.array([0.0, -1.0, 0.0]) - axis[1] * axis
+    new_elbow = shoulder + along * axis + height * _unit(pole)
+    new_wrist = shoulder + distance * axis
+    return _unit(new_elbow - shoulder), _unit(new_wrist - new_elbow)
+
+
+def steady_arm(clips: Sequence[KeypointSequence], side: str,
+               lengths: np.ndarray = REFERENCE_BONE_LENGTHS) -> list[KeypointSequence]:
+    """Static letters of one fingerspelled word signed at one place: each clip's `side` arm is
+    moved (two-bone IK, elbow in its own bend plane) so its wrist sits at the word's median
+    wrist position; the hand keeps its recorded orientation and shape. Clips are fitted ones."""
+    shoulder_j, elbow_j, wrist_j = ARM_JOINTS[side]
+    wrists = np.concatenate([c.joints[:, wrist_j] for c in clips]).astype(np.float64)
+    target = np.median(wrists, axis=0)
+    upper_b, fore_b = _CHILD_BONE[elbow_j], _CHILD_BONE[wrist_j]
+    out = []
+    for clip in clips:
+        d = bone_directions(clip.joints)
+        offset = target - np.median(clip.joints[:, wrist_j].astype(np.float64), axis=0)
+        for t in range(clip.num_frames):
+            joints = clip.joints[t].astype(np.float64)
+            d[t, upper_b], d[t, fore_b] = _two_bone_ik(
+                joints[shoulder_j], joints[elbow_j], joints[wrist_j] + offset,
+                lengths[upper_b], lengths[fore_b])
+        out.append(clip.copy(joints=from_directions(d, lengths).astype(np.float32),
+                             meta=dict(clip.meta, steady_arm=side)))
+    return out

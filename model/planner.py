@@ -325,6 +325,13 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
             clips.append(seq)
             owners.append((index, {"source": "generator"}))
     fitted = [joins.fit_to_reference(c)[0] for c in clips]
+    for index, item in enumerate(items):  # a fingerspelled word is signed in one place
+        members = [k for k, (i, _) in enumerate(owners) if i == index]
+        if item.kind == "fingerspelled" and len(members) > 1:
+            hands = [owners[k][1]["hand"] for k in members]
+            side = max(set(hands), key=hands.count)
+            for k, clip in zip(members, joins.steady_arm([fitted[k] for k in members], side)):
+                fitted[k] = clip
     same_word = [a[0] == b[0] and items[a[0]].kind == "fingerspelled"
                  for a, b in zip(owners, owners[1:])]
     joined = joins.join_clips(fitted, max_speed=JOIN_SPEED * speed, lead_in=True,

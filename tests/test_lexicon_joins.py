@@ -234,3 +234,22 @@ def test_one_handed_left_letters_are_mirrored_to_the_dominant_hand(lexicon: Lexi
     left = plan_and_generate("#Pippo", sign_language="ise", lexicon=lexicon,
                              dominant_hand="left").sequence
     assert not any(l["mirrored"] for l in left.meta["plan"][0]["letters"])
+
+
+def test_a_fingerspelled_word_stays_in_one_place(lexicon: Lexicon):
+    seq = plan_and_generate("#Muhammad", sign_language="ase", lexicon=lexicon).sequence
+    letters = seq.meta["plan"][0]["letters"]
+    wrist = joins.ARM_JOINTS["right"][2]
+    centres = np.array([np.median(seq.joints[l["start"]:l["stop"], wrist], axis=0) for l in letters])
+    assert np.linalg.norm(centres - centres.mean(axis=0), axis=-1).max() < 0.02
+    # the recordings themselves are made at different places
+    recorded = []
+    for letter in letters:
+        clip = lexicon.clip(lexicon.letters["ase"][letter["letter"].lower()][0])
+        fitted, _ = joins.fit_to_reference(clip.slice_frames(*letter["recording_frames"]))
+        recorded.append(np.median(fitted.joints[:, wrist], axis=0))
+    recorded = np.array(recorded)
+    assert np.linalg.norm(recorded - recorded.mean(axis=0), axis=-1).max() > 0.1
+    # and the arm still has the reference lengths, the hand its recorded directions
+    assert np.allclose(kin.bone_lengths(seq.joints), joins.REFERENCE_BONE_LENGTHS[None],
+                       rtol=1e-4, atol=1e-5)
