@@ -8,14 +8,17 @@ bone lengths stay exactly constant, inside clips and across joins.
 * `fit_to_reference` turns any clip into directions and back with the reference lengths. For
   MediaPipe sources whose body depth is in another unit (meta["depth"] == "image-plane"), the
   head, shoulder and arm bones are *lifted*: their x-y projection is kept and the depth is
-  whatever the reference length needs, towards the front (signing space is in front). Hands keep their
-  3-D directions. Body parts a clip never shows (the passive arm below the frame) take a rest
-  pose; short gaps are interpolated.
-* `transition` makes the in-between frames: per bone a geodesic (slerp) from the last pose of
-  one clip to the first of the next with a cubic Hermite time profile whose end slopes are the
-  clips' own angular velocities (so velocity is continuous), its length chosen from the largest
-  joint displacement so no joint moves faster than `max_speed`. If a hand would pass through
-  the torso, the arm bones are bent forward with a smooth bump until it clears.
+  whatever the reference length needs, towards the front (signing space is in front). Hands
+  keep their recorded 3-D directions. Body parts a clip never shows (the passive arm below the
+  frame) take a rest pose; short gaps are interpolated (a hand carried by its forearm).
+* `transition` makes the in-between frames, each bone in its parent bone's frame: the joint's
+  bend and azimuth follow a cubic Hermite whose end slopes are the clips' own velocities,
+  clamped so a joint angle never leaves the range between its two ends; the palm turns as one
+  rigid body; root bones slerp. `join_clips` picks the length so no joint moves faster than
+  its speed cap. If a hand would pass through the torso, the upper arms swing forward with a
+  smooth bump until it clears.
+* `letter_segment` / `trim_to_hands` choose what of a recording to sign; `steady_arm` puts the
+  letters of one fingerspelled word at one place.
 The model's decoder does not expose an in-between (infilling) entry point, so all joins are
 these blends; see docs/lexicon.md.
 """
