@@ -37,11 +37,10 @@ def _tiny_checkpoint(path: Path) -> Path:
 def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path: Path,
                                                      capsys: pytest.CaptureFixture) -> None:
     module = _evaluate_module()
-    checkpoint = _tiny_checkpoint(tmp_path / "tiny.pt")
     out = tmp_path / "eval.json"
     code = module.main(["--shared", str(shared_data), "--max-sequences", "3", "--pt-steps", "5",
                         "--fgd-steps", "20", "--cache-dir", str(tmp_path / "cache"),
-                        "--checkpoint", str(checkpoint), "--ablation-checkpoints",
+                        "--checkpoint", str(tmp_path / "none.pt"), "--ablation-checkpoints",
                         f"no_mi={tmp_path / 'absent.pt'}", "--out", str(out)])
     assert code == 0
     result = json.loads(out.read_text(encoding="utf-8"))
@@ -58,10 +57,30 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
             assert isinstance(row[key], float), (name, key)
         assert row["dtw_mje"] > 0.0 and 0.0 <= row["kvr"] <= 100.0
         assert set(row["by_dataset"]) == {"phoenix14t"}  # the first three test sequences
-    ours = methods["ours"]
-    assert ours["hsic"] >= 0.0 and "bones_within_tol_of_A" in ours["channel_swap"]
+    assert "missing checkpoint" in methods["ours"]["status"]
     assert "missing checkpoint" in methods["ablation_no_mi"]["status"]
     assert "--no-mi" in methods["ablation_no_mi"]["status"]
     assert (tmp_path / "cache" / "fgd_ae.pt").exists()
     table = capsys.readouterr().out
     assert "ground_truth" in table and "progressive_transformers" in table
+
+
+def test_checkpoint_rows_read_the_hlc(shared_data: Path, tmp_path: Path) -> None:
+    pytest.importorskip("signgen.model.checkpoint")  # the MODEL area's checkpoint format
+    from signgen.model import data
+    from signgen.model.eval.backtranslate import RetrievalBackTranslator
+    from signgen.model.eval.fgd import FGD
+
+    module = _evaluate_module()
+    checkpoint = _tiny_checkpoint(tmp_path / "tiny.pt")
+    corpus = data.load_corpus(shared_data, sources=("phoenix14t",))
+    test = corpus["test"][:3]
+    checks = module.checkpoint_checks(checkpoint, test)
+    assert checks["hsic"] >= 0.0
+    assert 0.0 <= checks["channel_swap"]["bones_within_tol_of_A"] <= 1.0
+    fgd = FGD.train(corpus["train"], steps=5)
+    row = module.evaluate_checkpoint("ours", checkpoint, "torch", test, fgd,
+                                     RetrievalBackTranslator(corpus["train"]))
+    assert row["checkpoint"] == str(checkpoint) and "hsic" in row
+    # with model.inference present the generation metrics are there too, else it says why
+    assert "dtw_mje" in row or "generation unavailable" in row["status"]
