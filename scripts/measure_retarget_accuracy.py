@@ -11,6 +11,8 @@ included) and compares with the source:
   * bone direction error (degrees) of every mapped arm and finger bone: the posed bone's
     head -> next joint in world space against the keypoint segment, mapped canonical ->
     Blender (core.skeleton.canonical_to_blender) and turned by the armature object's rotation;
+  * palm orientation error (degrees): the posed hand's palm frame (wrist -> middle root,
+    pinky root -> index root) against the keypoints' palm frame: the forearm/wrist twist;
   * wrist error: the posed wrist against shoulder + the source arm directions at the rig's
     bone lengths, relative to the arm length (upper arm + forearm).
 The last line printed is one JSON object with the numbers per rig.
@@ -126,6 +128,13 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
+def _frame(along: np.ndarray, across: np.ndarray) -> np.ndarray:
+    """(T, 3, 3) palm frame: along, across made orthogonal, their cross product."""
+    a = _unit(along)
+    r = _unit(across - np.sum(across * a, -1, keepdims=True) * a)
+    return np.stack([a, r, np.cross(a, r)], axis=-1)
+
+
 def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = False,
             options: RetargetOptions | None = None,
             tamper: Callable[[RetargetResult], None] | None = None) -> dict[str, Any]:
@@ -198,6 +207,19 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         expect = shoulder + scale * (l1 * _unit(src[:, e] - src[:, s]) + l2 * _unit(src[:, w] - src[:, e]))
         ok = mask[:, s] & mask[:, e] & mask[:, w]
         wrist_err.append(np.linalg.norm(wrist - expect, axis=-1)[ok] / (scale * (l1 + l2)))
+    palm_err = []
+    for side in SIDES:
+        roles = [f"{side}_hand", f"{side}_middle_1", f"{side}_index_1", f"{side}_pinky_1"]
+        if not all(r in m for r in roles):
+            continue
+        h, mid, idx, pky = (posed[m[r]][:, :3, 3] for r in roles)
+        got = _frame(mid - h, idx - pky)
+        root = HAND_START[side]
+        want = _frame(src[:, root + 9] - src[:, root], src[:, root + 5] - src[:, root + 17])
+        rel = np.swapaxes(got, -1, -2) @ want
+        ang = np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+        ok = mask[:, [root, root + 5, root + 9, root + 17]].all(axis=1)
+        palm_err.append(ang[ok])
     summary: dict[str, Any] = {"preset": detection.preset.name, "score": round(detection.score, 3),
                                "frames": seq.num_frames, "report": result.report}
     for kind, vals in errors.items():
@@ -210,6 +232,10 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         v = np.concatenate(wrist_err)
         summary["wrist_median_rel"] = round(float(np.median(v)), 4)
         summary["wrist_p95_rel"] = round(float(np.percentile(v, 95)), 4)
+    if palm_err:
+        v = np.concatenate(palm_err)
+        summary["palm_median_deg"] = round(float(np.median(v)), 4)
+        summary["palm_p95_deg"] = round(float(np.percentile(v, 95)), 4)
     all_dirs = [x for vals in errors.values() for x in vals]
     if all_dirs:
         v = np.concatenate(all_dirs)
@@ -288,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{Path(spec).name:32s} {r['preset'][:28]:28s} {r['sequence'][-30:]:30s} "
                   f"arm {r.get('arm_median_deg', '-')}/{r.get('arm_p95_deg', '-')} "
                   f"finger {r.get('finger_median_deg', '-')}/{r.get('finger_p95_deg', '-')} "
+                  f"palm {r.get('palm_median_deg', '-')}/{r.get('palm_p95_deg', '-')} "
                   f"wrist {r.get('wrist_median_rel', '-')}", flush=True)
         results[Path(spec).name] = per_seq
     if args.json:

@@ -137,6 +137,7 @@ def test_measured_accuracy(spec, shared_rigs, sequences):
         assert r["fk_model_max_deg"] < 0.5, r
         if spec in FULL_FINGERS:
             assert r["finger_n"] > 0 and r["finger_p95_deg"] <= 15.0, r
+            assert r["palm_median_deg"] <= 5.0 and r["palm_p95_deg"] <= 15.0, r
         if "wrist_median_rel" in r:
             assert r["wrist_p95_rel"] <= 0.05, r
         if spec in ("rigify", "mpfb_rigify.blend"):
@@ -179,4 +180,5 @@ def test_the_measurement_sees_a_wrong_pose(shared_rigs, sequences):
     r = measure_mod.measure(obj, sequences[0], frames=12, tamper=tamper)
     assert r["per_bone_median_deg"]["left_index_1"] > 10
     assert r["per_bone_median_deg"]["right_forearm"] > 10
+    assert r["palm_p95_deg"] > 10
     assert r["wrist_p95_rel"] > 0.05

@@ -135,16 +135,17 @@ def _rigid(rig: Rig, g: np.ndarray, world: np.ndarray) -> Rig:
     return Rig.from_dict(data)
 
 
-def test_rotations_do_not_depend_on_facing_object_scale_or_rotation(phoenix):
+@pytest.mark.parametrize("axis, angle", [((0, 0, 1.0), np.pi), ((1.0, 0, 0), -np.pi / 2)])
+def test_rotations_do_not_depend_on_facing_object_scale_or_rotation(phoenix, axis, angle):
     rig, bone_map = synthetic_rig()
     seq = phoenix[0].slice_frames(0, 30)
     ref = retarget(seq, rig, bone_map)
-    # The same rig facing +Y in armature space, inside an object scaled 0.01 and turned
-    # back by 180 degrees (an FBX-style import): the local rotations must not change.
+    # The same rig facing +Y (or lying Y-up) in armature space, inside an object scaled 0.01
+    # and turned back (an FBX/glTF-style import): the local rotations must not change.
     g = np.eye(4)
-    g[:3, :3] = axis_angle_matrix(np.array([0, 0, 1.0]), np.pi)
+    g[:3, :3] = axis_angle_matrix(np.array(axis), angle)
     world = np.eye(4)
-    world[:3, :3] = 0.01 * axis_angle_matrix(np.array([0, 0, 1.0]), np.pi)
+    world[:3, :3] = 0.01 * axis_angle_matrix(np.array(axis), -angle)
     turned = _rigid(rig, g, world)
     other = retarget(seq, turned, bone_map)
     for name, q in ref.rotations.items():
@@ -337,3 +338,15 @@ def test_hand_flip_gate_removes_impossible_turns(phoenix):
     assert any("re-filled" in line for r in gated for line in r.report)
     # the arms are not touched by the gate
     assert np.allclose(np.abs(np.sum(plain[0].rotations["uarm.R"] * gated[0].rotations["uarm.R"], 1)), 1, atol=1e-6)
+
+
+def test_hand_never_seen_follows_the_forearm(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 20)
+    conf = seq.confidence.copy()
+    conf[:, 9:29] = 0.0                      # left hand points (not the wrist) never seen
+    result = retarget(seq.copy(confidence=conf), rig, bone_map)
+    assert any("never seen" in line for line in result.report)
+    q = result.rotations["hand.L"]
+    assert np.allclose(np.abs(q[:, 0]), 1.0, atol=1e-6), "the hand stays straight on the forearm"
+    assert "index1.L" not in result.rotations and "index1.R" in result.rotations
