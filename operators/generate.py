@@ -31,8 +31,7 @@ def _generate(context: bpy.types.Context, progress) -> tuple:
         seed=settings.seed, speed=settings.speed, checkpoint=prefs.checkpoint_path,
         backend=prefs.backend, lexicon_dirs=prefs.lexicon_dirs)
     label = f"'{text[:40]}' ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
-    store_sequence(context.scene, seq, label)
-    return seq, words
+    return seq, words, label
 
 
 def _words_text(words: list) -> str:
@@ -55,7 +54,8 @@ class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
 
     def run(self, context, progress) -> set[str]:
         from .preview import build_preview
-        seq, words = _generate(context, progress)
+        seq, words, label = _generate(context, progress)
+        store_sequence(context.scene, seq, label)
         progress(0.7)
         settings = settings_of(context)
         build_preview(context.scene, seq, settings.start_frame,
@@ -84,9 +84,12 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         options = take_options(context)
         from .pipeline import match_rig
         match_rig(obj, options.preset, options.default_preset)
-        seq, words = _generate(context, lambda v: progress(0.4 * v))
+        seq, words, label = _generate(context, lambda v: progress(0.4 * v))
         take = retarget_and_bake(context, obj, seq, options,
                                  progress=lambda v: progress(0.4 + 0.6 * v))
+        store_sequence(context.scene, seq, label)  # only once the take exists
+        from .preview import remove_preview
+        remove_preview(context.scene)  # a preview of an earlier sentence would mislead
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "
                     f"{len(take.spans)} KALS violations)")
