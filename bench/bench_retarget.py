@@ -81,28 +81,30 @@ def stats(errors: np.ndarray) -> tuple[float, float]:
     return float(np.median(valid)), float(np.percentile(valid, 95))
 
 
-def run_ours(rig_spec: str, seq) -> tuple[float, np.ndarray, list[str], dict]:
+def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[str], dict]:
     from signgen.rigs.solver import retarget
     obj = load_rig(rig_spec)
     bpy.context.scene.render.fps = 25
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     rig = rig_from_armature(obj)
     detection = detect_preset(rig)
     if detection.preset is None:
         raise SystemExit(f"no preset fits the rig: {detection.message}")
-    result = retarget(seq, rig, detection.mapped)
+    result = retarget(seq, rig, detection.mapped,
+                      bone_properties=detection.preset.set_properties)
     bake_result(obj, result, action_name="bench ours", scene_fps=25.0)
-    elapsed = time.perf_counter() - t0
+    elapsed = (time.perf_counter() - t0, time.process_time() - c0)
     errors, roles = route.direction_errors(obj, detection.mapped, seq)
     return elapsed, errors, roles, detection.mapped
 
 
-def run_blender(rig_spec: str, seq, bone_map: dict) -> tuple[float, np.ndarray, list[str]]:
+def run_blender(rig_spec: str, seq, bone_map: dict
+                ) -> tuple[tuple[float, float], np.ndarray, list[str]]:
     obj = load_rig(rig_spec)
     bpy.context.scene.render.fps = 25
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     route.blender_route(seq, obj, bone_map)
-    elapsed = time.perf_counter() - t0
+    elapsed = (time.perf_counter() - t0, time.process_time() - c0)
     errors, roles = route.direction_errors(obj, bone_map, seq)
     return elapsed, errors, roles
 
@@ -128,27 +130,33 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"sequence {name}: {seq.text!r}")
     print(f"rig {args.rig}")
 
+    # Interleaved, so both routes see the same load on a shared machine; best of each.
     ours_times, blender_times = [], []
     for _ in range(max(1, args.repeat)):
         t, ours_err, ours_roles, bone_map = run_ours(args.rig, seq)
         ours_times.append(t)
-    for _ in range(max(1, args.repeat)):
         t, blender_err, blender_roles = run_blender(args.rig, seq, bone_map)
         blender_times.append(t)
-    ours_fps, blender_fps = frames / min(ours_times), frames / min(blender_times)
+    ours_wall, ours_cpu = (min(x) for x in zip(*ours_times))
+    blender_wall, blender_cpu = (min(x) for x in zip(*blender_times))
+    ours_fps, blender_fps = frames / ours_wall, frames / blender_wall
     om, op = stats(ours_err)
     bm, bp = stats(blender_err)
-    print(f"ours    : {ours_fps:9.1f} frames/s  ({min(ours_times) * 1000:.1f} ms), direction "
-          f"error median {om:.2f} deg, p95 {op:.2f} deg over {len(ours_roles)} bones")
-    print(f"blender : {blender_fps:9.1f} frames/s  ({min(blender_times) * 1000:.1f} ms), "
-          f"direction error median {bm:.2f} deg, p95 {bp:.2f} deg over {len(blender_roles)} bones")
-    print(f"ratio (ours / blender frames per second): {ours_fps / blender_fps:.1f}x")
+    print(f"ours    : {ours_fps:9.1f} frames/s  ({ours_wall * 1000:.1f} ms wall, "
+          f"{ours_cpu * 1000:.1f} ms CPU), direction error median {om:.2f} deg, "
+          f"p95 {op:.2f} deg over {len(ours_roles)} bones")
+    print(f"blender : {blender_fps:9.1f} frames/s  ({blender_wall * 1000:.1f} ms wall, "
+          f"{blender_cpu * 1000:.1f} ms CPU), direction error median {bm:.2f} deg, "
+          f"p95 {bp:.2f} deg over {len(blender_roles)} bones")
+    print(f"ratio (ours / blender frames per second): {ours_fps / blender_fps:.1f}x wall, "
+          f"{blender_cpu / ours_cpu:.1f}x CPU time")
     worst = np.nanmedian(ours_err, axis=0)
     order = np.argsort(-np.nan_to_num(worst))[:5]
     print("ours, worst bones (median deg): " + ", ".join(
         f"{ours_roles[i]} {worst[i]:.1f}" for i in order))
     summary = {"ours_frames_per_s": round(ours_fps, 2), "blender_frames_per_s": round(blender_fps, 2),
-               "ratio": round(ours_fps / blender_fps, 2), "ours_median_deg": round(om, 3),
+               "ratio": round(ours_fps / blender_fps, 2),
+               "ratio_cpu_time": round(blender_cpu / ours_cpu, 2), "ours_median_deg": round(om, 3),
                "ours_p95_deg": round(op, 3), "blender_median_deg": round(bm, 3),
                "blender_p95_deg": round(bp, 3), "rig": args.rig, "sequence": name,
                "frames": frames, "bones_measured": len(ours_roles),
