@@ -94,6 +94,7 @@ class TrainConfig:
     kals_final: float = 0.1
     max_frames: int = 256      # training crops longer sequences to this many frames
     augment: bool = True
+    mirror_prob: float = 0.5   # left/right swap augmentation (0 for the tiny bundled corpus)
     seed: int = 0
     log_every: int = 10
     num_threads: int = 2
@@ -140,7 +141,7 @@ def bundled_train() -> TrainConfig:
     # tiny corpus: fewer, larger steps (lr 1e-3, short warm-up); EMA 0.99 because there are
     # only a few thousand steps
     return TrainConfig(epochs=300, batch_size=8, lr=1e-3, min_lr=1e-5, warmup_steps=100,
-                       ema_decay=0.99)
+                       ema_decay=0.99, mirror_prob=0.0)
 
 
 PRESETS = {"thesis": (thesis_model, thesis_train), "bundled": (bundled_model, bundled_train),

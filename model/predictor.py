@@ -58,18 +58,22 @@ class CodePredictor(nn.Module):
             k = cfg.k_btm if name.endswith("btm") else cfg.k_top
             self.heads[name] = nn.Linear(d, k)
 
-    def queries(self, like: torch.Tensor) -> torch.Tensor:
-        """(1, S, D) time queries for S steps, S = like.shape[1]."""
-        pos = positions_like(like)
-        rel = pos / (pos[-1:] + 1.0)
+    def queries(self, like: torch.Tensor, steps: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, S, D) time queries, S = like.shape[1]; `steps` (B,) the true number of steps
+        of each sample (padding excluded), default S."""
+        pos = positions_like(like)                      # (S,)
+        total = pos[-1:] + 1.0 if steps is None else steps.float().unsqueeze(-1)  # (1|B, 1)
+        rel = pos.unsqueeze(0) / total                  # (1|B, S)
         d = self.cfg.d_model
-        q = torch.cat([sinusoidal(pos, d), sinusoidal(rel * 1000.0, d)], dim=-1)
-        return self.query(q).unsqueeze(0)
+        q = torch.cat([sinusoidal(pos, d).unsqueeze(0).expand(rel.shape[0], -1, -1),
+                       sinusoidal(rel * 1000.0, d)], dim=-1)
+        return self.query(q)
 
     def forward(self, text: torch.Tensor, text_mask: torch.Tensor | None, steps_like: torch.Tensor,
-                step_mask: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+                step_mask: torch.Tensor | None = None, steps: torch.Tensor | None = None
+                ) -> dict[str, torch.Tensor]:
         """Logits per head: *_btm (B, S, K_btm), *_top (B, S/2, K_top); steps_like (B, S, ...)."""
-        h = self.queries(steps_like).expand(text.shape[0], -1, -1)
+        h = self.queries(steps_like, steps).expand(text.shape[0], -1, -1)
         for layer in self.layers:
             h = layer(h, step_mask, memory=text, memory_mask=text_mask)
         h = self.norm(h)

@@ -59,11 +59,17 @@ class RTP(nn.Module):
         return PhaseOutput(dphi, phi, self.embed_out(h))
 
 
-def rhythm_target(x: torch.Tensor, v_bar: float, mask: torch.Tensor | None = None) -> torch.Tensor:
+def rhythm_target(x: torch.Tensor, v_bar: float, joint_mask: torch.Tensor | None = None
+                  ) -> torch.Tensor:
     """(B, T-1) normalised speed ||x_{t+1} - x_t|| / v_bar (mean over joints, as
-    core.kinematics.speed), from canonical joints (B, T, J, 3)."""
-    v = torch.linalg.norm(x[:, 1:] - x[:, :-1], dim=-1).mean(-1)
-    return v / max(v_bar, 1e-8)
+    core.kinematics.speed; only joints seen in both frames), from canonical joints (B, T, J, 3)."""
+    v = torch.linalg.norm(x[:, 1:] - x[:, :-1], dim=-1)
+    if joint_mask is None:
+        v = v.mean(-1)
+    else:
+        both = (joint_mask[:, 1:] & joint_mask[:, :-1]).to(v.dtype)
+        v = (v * both).sum(-1) / both.sum(-1).clamp_min(1.0)
+    return v / max(float(v_bar), 1e-8)
 
 
 def rhythm_loss(dphi: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None

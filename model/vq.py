@@ -40,10 +40,11 @@ class VectorQuantizer(nn.Module):
         self.update_codebook = True  # the trainer switches it off while the HLC is frozen
         self.last_revived = 0
 
-    def distances(self, flat: torch.Tensor) -> torch.Tensor:
+    def distances(self, flat: torch.Tensor, embedding: torch.Tensor | None = None) -> torch.Tensor:
         """(N, K) squared distances of (N, C) vectors to every code."""
-        return (flat.pow(2).sum(-1, keepdim=True) - 2.0 * flat @ self.embedding.t()
-                + self.embedding.pow(2).sum(-1)[None, :])
+        emb = self.embedding if embedding is None else embedding
+        return (flat.pow(2).sum(-1, keepdim=True) - 2.0 * flat @ emb.t()
+                + emb.pow(2).sum(-1)[None, :])
 
     def lookup(self, indices: torch.Tensor) -> torch.Tensor:
         """(..., C) code vectors for integer indices (...)."""
@@ -65,7 +66,8 @@ class VectorQuantizer(nn.Module):
         denom = vmask.sum().clamp_min(1.0) * c
         commit = self.beta * ((flat - q.detach()).pow(2) * vmask).sum() / denom
         # soft usage (differentiable wrt the encoder) for the entropy bonus
-        soft = torch.softmax(-self.distances(flat.float()), dim=-1)
+        # (a copy of the codebook: the EMA update below changes it in place)
+        soft = torch.softmax(-self.distances(flat.float(), self.embedding.clone()), dim=-1)
         avg = (soft * vmask).sum(0) / vmask.sum().clamp_min(1.0)
         entropy = -(avg * torch.log(avg + 1e-10)).sum()
         with torch.no_grad():

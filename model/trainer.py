@@ -1,0 +1,522 @@
+"""Three-stage training of the generator (kept apart from the model code).
+
+Stage 1 (epochs [0, stage1_end)): HLC only (reconstruction + commitment; RTP, MI, KALS off).
+Stage 2 ([stage1_end, stage2_end)): HLC frozen (weights and codebooks), trained: text encoder,
+    length and code predictors, RTP (+ the decoder's AdaIN projections, which belong to RTP);
+    lambda_MI ramps 0 -> lambda_mi (the spec's schedule; with the HLC frozen HSIC has no
+    trainable path, so it acts from stage 3 on: see docs/model.md).
+Stage 3 (rest): everything trainable, HSIC at lambda_mi, entropy bonus eta, KALS warmed up
+    linearly 0 -> lambda_kals, its angle/symmetry weights cosine-decaying to kals_final.
+AdamW, linear warm-up + cosine decay, global grad clip, AMP (fp16 + GradScaler) on CUDA only,
+EMA weights (what the checkpoint ships), resume, JSONL loss log, PNG of the loss curves per
+stage, DDP when torch.distributed is initialised (torchrun: gloo on CPU, NCCL on GPU).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from torch import nn
+import torch.distributed as dist
+
+from ..core import kinematics as kin
+from ..core.sequence import KeypointSequence
+from ..core.skeleton import NUM_JOINTS, mirror_confidence, mirror_sagittal
+from . import kals_torch
+from .checkpoint import build_payload, save_checkpoint
+from .config import ModelConfig, TrainConfig
+from .generator import SignGenerator
+from .layers import downsample_mask
+from .losses import hsic, masked_mse
+from .predictor import code_loss
+from .rtp import rhythm_loss, rhythm_target
+from .text import Tokenizer
+
+
+# ------------------------------------------------------------------------------ data
+
+
+@dataclasses.dataclass
+class Sample:
+    joints: np.ndarray      # (T, 50, 3) canonical
+    mask: np.ndarray        # (T, 50) bool
+    tokens: list[int]
+    text: str
+    symmetric: bool
+    reference: np.ndarray   # (B,) per-sequence median bone lengths (NaN = never seen)
+
+
+def _symmetric(text: str, gloss: str) -> bool:
+    try:
+        from ..core.kals import is_symmetric_text
+    except ImportError:  # the KALS check module is the lead's; train without L_sym if absent
+        return False
+    return bool(is_symmetric_text(text, gloss))
+
+
+def prepare_samples(seqs: list[KeypointSequence], tokenizer: Tokenizer) -> list[Sample]:
+    out = []
+    for s in seqs:
+        if not s.text.strip():
+            continue
+        mask = s.mask.copy()
+        out.append(Sample(s.joints.astype(np.float32), mask, tokenizer.encode(s.text), s.text,
+                          _symmetric(s.text, s.gloss),
+                          kin.reference_bone_lengths(s.joints, mask).astype(np.float32)))
+    return out
+
+
+@dataclasses.dataclass
+class CorpusStats:
+    feat_mean: np.ndarray   # (150,)
+    feat_std: np.ndarray    # (150,)
+    v_bar: float            # mean per-frame joint speed (canonical units / frame)
+    angle_limits: np.ndarray  # (A, 2) anatomical limits widened to the data's 1-99 %
+
+
+def corpus_stats(samples: list[Sample], std_floor: float = 0.05) -> CorpusStats:
+    feats = np.concatenate([s.joints.reshape(-1, NUM_JOINTS * 3) for s in samples])
+    valid = np.concatenate([np.repeat(s.mask, 3, axis=1) for s in samples])
+    count = valid.sum(0).clip(min=1)
+    mean = (feats * valid).sum(0) / count
+    var = (((feats - mean) ** 2) * valid).sum(0) / count
+    std = np.maximum(np.sqrt(var), std_floor)
+    speeds = []
+    for s in samples:
+        v = np.linalg.norm(np.diff(s.joints, axis=0), axis=-1)
+        both = s.mask[1:] & s.mask[:-1]
+        speeds.append((v * both).sum() / max(both.sum(), 1))
+    angles = np.concatenate([kin.joint_angles(s.joints) for s in samples])
+    amask = np.concatenate([kin.angle_mask(s.mask) for s in samples])
+    limits = kin.refine_limits(angles, amask)
+    return CorpusStats(mean.astype(np.float32), std.astype(np.float32), float(np.mean(speeds)),
+                       limits.astype(np.float32))
+
+
+def _rotation_y(deg: float) -> np.ndarray:
+    a = math.radians(deg)
+    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]],
+                    dtype=np.float32)
+
+
+def augment(s: Sample, rng: np.random.Generator, mirror_prob: float
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation +-5 deg about the vertical, optional mirror (left/right swap), N(0, 0.005)
+    noise on hand joints; rejected (original kept) by the KALS QC: any bone > 5 % off."""
+    joints, mask = s.joints, s.mask
+    out = joints @ _rotation_y(float(rng.uniform(-5, 5))).T
+    if rng.random() < mirror_prob:
+        out = mirror_sagittal(out).astype(np.float32)
+        mask = mirror_confidence(mask)
+    out = out.copy()
+    out[:, 8:] += rng.normal(0.0, 0.005, size=out[:, 8:].shape).astype(np.float32)
+    before = kin.bone_lengths(joints)
+    after = kin.bone_lengths(out)
+    seen = kin.bone_mask(s.mask)
+    rel = np.abs(after - before) / np.maximum(before, 1e-6)
+    if (rel[seen] > 0.05).any():
+        return joints, s.mask
+    return out.astype(np.float32), mask
+
+
+def collate(items: list[Sample], mcfg: ModelConfig, tcfg: TrainConfig, stats: CorpusStats,
+            rng: np.random.Generator | None) -> dict[str, torch.Tensor]:
+    """Pad a batch; rng None = no augmentation/cropping randomness (evaluation)."""
+    mult = mcfg.frame_multiple
+    crops = []
+    for s in items:
+        joints, mask = (augment(s, rng, tcfg.mirror_prob)
+                        if (rng is not None and tcfg.augment) else (s.joints, s.mask))
+        t = joints.shape[0]
+        start = 0
+        if t > tcfg.max_frames:
+            start = int(rng.integers(0, t - tcfg.max_frames + 1)) if rng is not None else 0
+        elif rng is not None and tcfg.augment and t > 8:  # time shift +-2 frames
+            start = int(rng.integers(0, 3))
+        joints, mask = joints[start:start + tcfg.max_frames], mask[start:start + tcfg.max_frames]
+        crops.append((joints, mask))
+    t_max = max(j.shape[0] for j, _ in crops)
+    t_pad = int(math.ceil(t_max / mult) * mult)
+    n_max = max(len(s.tokens) for s in items)
+    b = len(items)
+    mean = stats.feat_mean.reshape(NUM_JOINTS, 3)
+    joints = np.broadcast_to(mean, (b, t_pad, NUM_JOINTS, 3)).copy()
+    jmask = np.zeros((b, t_pad, NUM_JOINTS), dtype=bool)
+    fmask = np.zeros((b, t_pad), dtype=bool)
+    lengths = np.zeros(b, dtype=np.float32)
+    tokens = np.zeros((b, n_max), dtype=np.int64)
+    tmask = np.zeros((b, n_max), dtype=bool)
+    for i, ((j, m), s) in enumerate(zip(crops, items)):
+        t = j.shape[0]
+        joints[i, :t] = np.where(m[..., None], j, mean)  # missing joints -> the mean pose
+        jmask[i, :t] = m
+        fmask[i, :t] = True
+        lengths[i] = s.joints.shape[0]
+        tokens[i, :len(s.tokens)] = s.tokens
+        tmask[i, :len(s.tokens)] = True
+    return {"joints": torch.from_numpy(joints), "joint_mask": torch.from_numpy(jmask),
+            "frame_mask": torch.from_numpy(fmask), "lengths": torch.from_numpy(lengths),
+            "crop_frames": torch.tensor([c[0].shape[0] for c in crops], dtype=torch.float32),
+            "tokens": torch.from_numpy(tokens), "text_mask": torch.from_numpy(tmask),
+            "symmetric": torch.tensor([s.symmetric for s in items]),
+            "reference": torch.from_numpy(np.stack([s.reference for s in items]))}
+
+
+# ------------------------------------------------------------------------------ schedule
+
+
+def stage_of(epoch: int, tcfg: TrainConfig) -> int:
+    if epoch < round(tcfg.stage1_end * tcfg.epochs):
+        return 1
+    if epoch < round(tcfg.stage2_end * tcfg.epochs):
+        return 2
+    return 3
+
+
+def stage_progress(epoch: int, tcfg: TrainConfig) -> float:
+    """0 -> 1 through the current stage."""
+    b1, b2 = round(tcfg.stage1_end * tcfg.epochs), round(tcfg.stage2_end * tcfg.epochs)
+    lo, hi = {1: (0, b1), 2: (b1, b2), 3: (b2, tcfg.epochs)}[stage_of(epoch, tcfg)]
+    return (epoch - lo) / max(hi - lo, 1)
+
+
+def loss_weights(epoch: int, tcfg: TrainConfig, mcfg: ModelConfig) -> dict[str, float]:
+    stage, p = stage_of(epoch, tcfg), stage_progress(epoch, tcfg)
+    w = {"mi": 0.0, "entropy": 0.0, "rtp": 0.0, "kals": 0.0, "codes": 0.0, "length": 0.0,
+         "kals_angle": tcfg.kals_angle, "kals_sym": tcfg.kals_sym}
+    if stage >= 2:
+        w.update(rtp=tcfg.lambda_rtp if mcfg.use_rtp else 0.0, codes=tcfg.lambda_codes,
+                 length=tcfg.lambda_length)
+        w["mi"] = tcfg.lambda_mi * (p if stage == 2 else 1.0) if mcfg.use_mi else 0.0
+    if stage == 3:
+        w["entropy"] = tcfg.eta_entropy
+        if mcfg.use_kals:
+            w["kals"] = tcfg.lambda_kals * p
+            cos = 0.5 * (1 + math.cos(math.pi * p))
+            w["kals_angle"] = tcfg.kals_final + (tcfg.kals_angle - tcfg.kals_final) * cos
+            w["kals_sym"] = tcfg.kals_final + (tcfg.kals_sym - tcfg.kals_final) * cos
+    return w
+
+
+def learning_rate(step: int, total: int, tcfg: TrainConfig) -> float:
+    if step < tcfg.warmup_steps:
+        return tcfg.lr * (step + 1) / tcfg.warmup_steps
+    p = (step - tcfg.warmup_steps) / max(total - tcfg.warmup_steps, 1)
+    return tcfg.min_lr + 0.5 * (tcfg.lr - tcfg.min_lr) * (1 + math.cos(math.pi * min(p, 1.0)))
+
+
+# ------------------------------------------------------------------------------ losses
+
+
+class TrainStep(nn.Module):
+    """Computes every loss of one batch (the module DDP wraps)."""
+
+    def __init__(self, model: SignGenerator) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: dict[str, torch.Tensor], stage: int, w: dict[str, float]
+                ) -> tuple[torch.Tensor, dict[str, float]]:
+        m, cfg = self.model, self.model.cfg
+        joints, jmask, fmask = batch["joints"], batch["joint_mask"], batch["frame_mask"]
+        feats = m.normalise(joints)
+        text = tmask = None
+        if stage >= 2:
+            tmask = batch["text_mask"]
+            text = m.encode_text(batch["tokens"], tmask)
+        rec = m.reconstruct(feats, fmask, text, tmask, use_phase=stage >= 2)
+        l_rec = masked_mse(rec.features.unflatten(-1, (NUM_JOINTS, 3)),
+                           feats.unflatten(-1, (NUM_JOINTS, 3)), jmask)
+        vqs = [rec.shape.btm, rec.motion.btm] + ([rec.shape.top, rec.motion.top]
+                                                 if cfg.use_hierarchy else [])
+        l_commit = sum(v.commit_loss for v in vqs)
+        total = l_rec + l_commit
+        log = {"rec": float(l_rec), "commit": float(l_commit),
+               "perplexity_btm": float(rec.shape.btm.perplexity + rec.motion.btm.perplexity) / 2}
+        step_mask = downsample_mask(fmask, cfg.down)
+        if w["mi"] > 0 or stage == 3:
+            valid = step_mask.reshape(-1)
+            a = rec.shape.pre_quant.reshape(-1, cfg.code_dim)[valid]
+            b = rec.motion.pre_quant.reshape(-1, cfg.code_dim)[valid]
+            l_mi = hsic(a, b)
+            log["hsic"] = float(l_mi)
+            if w["mi"] > 0 and stage == 3:
+                total = total + w["mi"] * l_mi
+        if w["entropy"] > 0:
+            ent = sum(v.entropy for v in vqs) / len(vqs)
+            total = total - w["entropy"] * ent
+            log["entropy"] = float(ent)
+        if stage >= 2:
+            if rec.phase is not None and w["rtp"] > 0:
+                target = rhythm_target(joints, float(m.v_bar), jmask)
+                l_rtp = rhythm_loss(rec.phase.dphi, target, fmask)
+                total = total + w["rtp"] * l_rtp
+                log["rtp"] = float(l_rtp)
+            steps = torch.ceil(batch["crop_frames"] / cfg.down)
+            logits = m.codes(text, tmask, rec.shape.btm.indices, step_mask, steps)
+            l_codes, acc = code_loss(logits, {k: v.detach() for k, v in
+                                              m.code_targets(rec.shape, rec.motion).items()},
+                                     step_mask)
+            l_len = (m.length(text, tmask) - torch.log(batch["lengths"])).abs().mean()
+            total = total + w["codes"] * l_codes + w["length"] * l_len
+            log.update(codes=float(l_codes), length=float(l_len),
+                       code_acc=float(np.mean(list(acc.values()))))
+        if w["kals"] > 0:
+            out = m.denormalise(rec.features)
+            parts = kals_torch.kals_loss(out, batch["reference"], m.angle_limits,
+                                         batch["symmetric"], fmask, w_bone=1.0,
+                                         w_angle=w["kals_angle"], w_sym=w["kals_sym"])
+            total = total + w["kals"] * parts["total"]
+            log.update(kals=float(parts["total"]), kals_bone=float(parts["bone"]),
+                       kals_angle=float(parts["angle"]))
+        log["total"] = float(total)
+        return total, log
+
+
+# ------------------------------------------------------------------------------ trainer
+
+
+def _set_stage(model: SignGenerator, stage: int) -> None:
+    for name, p in model.named_parameters():
+        in_hlc = name.startswith("hlc.")
+        if stage == 1:
+            p.requires_grad_(in_hlc and ".adain." not in name)
+        elif stage == 2:
+            p.requires_grad_(not in_hlc or ".adain." in name)
+        else:
+            p.requires_grad_(True)
+    for vq in model.hlc.codebooks():
+        vq.update_codebook = stage != 2
+
+
+class EMA:
+    """Exponential moving average of the weights; buffers (codebooks, stats) are copied."""
+
+    def __init__(self, model: nn.Module, decay: float) -> None:
+        self.decay = decay
+        self.shadow = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        self.params = {k for k, _ in model.named_parameters()}
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        for k, v in model.state_dict().items():
+            if k in self.params and v.dtype.is_floating_point:
+                self.shadow[k].mul_(self.decay).add_(v.detach(), alpha=1 - self.decay)
+            else:
+                self.shadow[k].copy_(v)
+
+
+class Trainer:
+    def __init__(self, model: SignGenerator, tokenizer: Tokenizer, tcfg: TrainConfig,
+                 train: list[KeypointSequence], out_path: str | Path, *,
+                 dev: list[KeypointSequence] | None = None, state_dir: str | Path | None = None,
+                 device: str | torch.device = "cpu", trained_on: dict | None = None,
+                 progress: bool = True) -> None:
+        self.device = torch.device(device)
+        self.rank = dist.get_rank() if dist.is_initialized() else 0
+        self.world = dist.get_world_size() if dist.is_initialized() else 1
+        self.tcfg, self.tokenizer = tcfg, tokenizer
+        self.out_path = Path(out_path)
+        self.state_dir = Path(state_dir) if state_dir else self.out_path.parent
+        self.samples = prepare_samples(train, tokenizer)
+        if not self.samples:
+            raise ValueError("no training sequence with text")
+        self.dev = prepare_samples(dev or [], tokenizer)
+        self.stats = corpus_stats(self.samples)
+        self.model = model.to(self.device)
+        with torch.no_grad():
+            model.feat_mean.copy_(torch.from_numpy(self.stats.feat_mean))
+            model.feat_std.copy_(torch.from_numpy(self.stats.feat_std))
+            model.v_bar.fill_(self.stats.v_bar)
+            model.angle_limits.copy_(torch.from_numpy(self.stats.angle_limits))
+        self.step_module = TrainStep(self.model)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=tcfg.lr, betas=tcfg.betas,
+                                     weight_decay=tcfg.weight_decay)
+        self.amp = tcfg.amp and self.device.type == "cuda"
+        self.scaler = torch.amp.GradScaler("cuda", init_scale=2.0 ** 16, enabled=self.amp)
+        self.ema = EMA(self.model, tcfg.ema_decay)
+        self.epoch, self.step = 0, 0
+        self.elapsed = 0.0
+        self.history: list[dict[str, Any]] = []
+        self.trained_on = dict(trained_on or {})
+        self.progress = progress and self.rank == 0
+        self.per_rank = int(math.ceil(len(self.samples) / self.world))
+        self.steps_per_epoch = int(math.ceil(self.per_rank / tcfg.batch_size))
+        self.total_steps = self.steps_per_epoch * tcfg.epochs
+
+    # --- state ---------------------------------------------------------------------------
+    @property
+    def log_path(self) -> Path:
+        return self.state_dir / (self.out_path.stem + "_log.jsonl")
+
+    @property
+    def resume_path(self) -> Path:
+        return self.state_dir / (self.out_path.stem + "_resume.pt")
+
+    def save_resume(self) -> None:
+        if self.rank:
+            return
+        state = {"format": "signgen-train-state", "epoch": self.epoch, "step": self.step,
+                 "elapsed": self.elapsed, "model": self.model.state_dict(),
+                 "ema": self.ema.shadow, "optimizer": self.opt.state_dict(),
+                 "scaler": self.scaler.state_dict(),
+                 "history": json.dumps(self.history)}
+        self.resume_path.parent.mkdir(parents=True, exist_ok=True)
+        torch.save(state, self.resume_path)
+
+    def load_resume(self) -> bool:
+        if not self.resume_path.is_file():
+            return False
+        state = torch.load(self.resume_path, map_location=self.device, weights_only=True)
+        self.model.load_state_dict(state["model"])
+        self.ema.shadow = {k: v.to(self.device) for k, v in state["ema"].items()}
+        self.opt.load_state_dict(state["optimizer"])
+        self.scaler.load_state_dict(state["scaler"])
+        self.epoch, self.step = int(state["epoch"]), int(state["step"])
+        self.elapsed = float(state["elapsed"])
+        self.history = json.loads(state["history"])
+        return True
+
+    def save_checkpoint(self) -> Path | None:
+        if self.rank:
+            return None
+        trained_on = dict(self.trained_on, epochs=self.epoch, steps=self.step,
+                          train_sequences=len(self.samples),
+                          train_frames=int(sum(s.joints.shape[0] for s in self.samples)),
+                          wall_time_s=round(self.elapsed, 1), world_size=self.world)
+        payload = build_payload(self.model, self.tokenizer.to_dict(),
+                                train_config=self.tcfg.to_dict(), trained_on=trained_on,
+                                state_dict=self.ema.shadow)
+        return save_checkpoint(self.out_path, payload)
+
+    # --- loop ----------------------------------------------------------------------------
+    def _wrapped(self) -> nn.Module:
+        if self.world > 1:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            return DDP(self.step_module, device_ids=ids, find_unused_parameters=True)
+        return self.step_module
+
+    def _epoch_batches(self, rng: np.random.Generator) -> list[list[Sample]]:
+        perm = np.random.default_rng(self.tcfg.seed + self.epoch).permutation(len(self.samples))
+        perm = np.resize(perm, self.per_rank * self.world)  # equal steps on every rank
+        mine = perm[self.rank::self.world]
+        bs = self.tcfg.batch_size
+        return [[self.samples[i] for i in mine[k:k + bs]] for k in range(0, len(mine), bs)]
+
+    def train(self, epochs: int | None = None,
+              on_epoch: Callable[[dict[str, Any]], None] | None = None) -> Path | None:
+        """Train until `epochs` (default tcfg.epochs); returns the checkpoint path (rank 0)."""
+        from tqdm import tqdm
+        tcfg = self.tcfg
+        end = tcfg.epochs if epochs is None else min(epochs, tcfg.epochs)
+        torch.manual_seed(tcfg.seed + self.rank)
+        rng = np.random.default_rng(tcfg.seed * 1000 + self.rank + self.epoch)
+        stage, wrapped = None, None
+        bar = tqdm(range(self.epoch, end), disable=not self.progress, desc="train",
+                   initial=self.epoch, total=end)
+        for _ in bar:
+            t0 = time.perf_counter()
+            if stage_of(self.epoch, tcfg) != stage:
+                stage = stage_of(self.epoch, tcfg)
+                _set_stage(self.model, stage)
+                wrapped = self._wrapped()
+            w = loss_weights(self.epoch, tcfg, self.model.cfg)
+            self.model.train()
+            sums: dict[str, float] = {}
+            n = 0
+            for items in self._epoch_batches(rng):
+                batch = {k: v.to(self.device) for k, v in
+                         collate(items, self.model.cfg, tcfg, self.stats, rng).items()}
+                lr = learning_rate(self.step, self.total_steps, tcfg)
+                for g in self.opt.param_groups:
+                    g["lr"] = lr
+                with torch.autocast("cuda", dtype=torch.float16, enabled=self.amp):
+                    loss, log = wrapped(batch, stage, w)
+                self.opt.zero_grad(set_to_none=True)
+                self.scaler.scale(loss).backward()
+                self.scaler.unscale_(self.opt)
+                params = [p for p in self.model.parameters() if p.requires_grad]
+                gnorm = torch.nn.utils.clip_grad_norm_(params, tcfg.grad_clip)
+                self.scaler.step(self.opt)
+                self.scaler.update()
+                self.ema.update(self.model)
+                self.step += 1
+                n += 1
+                log["grad_norm"] = float(gnorm)
+                for k, v in log.items():
+                    sums[k] = sums.get(k, 0.0) + v
+            self.epoch += 1
+            self.elapsed += time.perf_counter() - t0
+            record = {"epoch": self.epoch, "step": self.step, "stage": stage, "lr": lr,
+                      "time_s": round(self.elapsed, 2),
+                      **{k: v / max(n, 1) for k, v in sums.items()},
+                      **{f"w_{k}": v for k, v in w.items()}}
+            self.history.append(record)
+            if self.rank == 0:
+                self.log_path.parent.mkdir(parents=True, exist_ok=True)
+                with self.log_path.open("a", encoding="utf-8") as fh:
+                    fh.write(json.dumps(record) + "\n")
+            bar.set_postfix(stage=stage, rec=f"{record.get('rec', 0):.3f}",
+                            codes=f"{record.get('codes', 0):.2f}")
+            if on_epoch:
+                on_epoch(record)
+            if self.epoch % 25 == 0 or self.epoch == end:
+                self.save_resume()
+        path = self.save_checkpoint()
+        if self.rank == 0:
+            plot_losses(self.history, self.state_dir / (self.out_path.stem + "_losses.png"))
+        return path
+
+    @torch.no_grad()
+    def evaluate(self, samples: list[Sample] | None = None) -> dict[str, float]:
+        """Teacher-forced losses of the EMA weights on `samples` (default the dev set)."""
+        samples = self.dev if samples is None else samples
+        if not samples:
+            return {}
+        model = copy.deepcopy(self.model)
+        model.load_state_dict(self.ema.shadow)
+        model.eval()
+        step = TrainStep(model)
+        w = loss_weights(self.tcfg.epochs - 1, self.tcfg, model.cfg)
+        batch = {k: v.to(self.device) for k, v in
+                 collate(samples, model.cfg, dataclasses.replace(self.tcfg, max_frames=10 ** 6),
+                         self.stats, None).items()}
+        _, log = step(batch, 3, w)
+        return log
+
+
+def plot_losses(history: list[dict[str, Any]], path: str | Path) -> Path:
+    """One panel per stage with the main loss terms against the epoch."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    path = Path(path)
+    stages = sorted({int(r["stage"]) for r in history})
+    fig, axes = plt.subplots(1, max(len(stages), 1), figsize=(5 * max(len(stages), 1), 3.6),
+                             squeeze=False)
+    keys = ("rec", "commit", "rtp", "codes", "length", "hsic", "kals")
+    for ax, stage in zip(axes[0], stages):
+        rows = [r for r in history if r["stage"] == stage]
+        for k in keys:
+            if any(k in r for r in rows):
+                ax.plot([r["epoch"] for r in rows if k in r], [r[k] for r in rows if k in r],
+                        label=k)
+        ax.set_yscale("log")
+        ax.set_title(f"stage {stage}")
+        ax.set_xlabel("epoch")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+

@@ -1,0 +1,117 @@
+"""Train the SignGen generator.
+
+    .venv/bin/python scripts/train.py --preset bundled --out model/assets/bundled.pt
+        [--epochs N] [--resume] [--state-dir runs/bundled] [--splits train] [--device cpu]
+
+Multi-process (DDP): torchrun --nproc_per_node 2 scripts/train.py ... (gloo on CPU, NCCL on
+GPU). Writes the checkpoint (EMA weights), and under --state-dir a resume state, a JSONL loss
+log and a PNG of the loss curves per stage.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import signgen_bootstrap  # noqa: E402
+
+signgen_bootstrap.load_package()
+
+import torch  # noqa: E402
+import torch.distributed as dist  # noqa: E402
+
+from signgen.model.config import preset  # noqa: E402
+from signgen.model.generator import SignGenerator  # noqa: E402
+from signgen.model.text import Tokenizer  # noqa: E402
+from signgen.model.trainer import Trainer  # noqa: E402
+
+
+def load_training_corpus(shared: Path | None) -> tuple[dict, dict]:
+    """model.data.load_corpus over every source; sources whose reader is missing are skipped
+    (and named in the summary) rather than stopping the run."""
+    from signgen.model.data import describe, load_corpus
+    try:
+        corpus = load_corpus(shared)
+        skipped: list[str] = []
+    except (ImportError, ModuleNotFoundError) as exc:
+        print(f"warning: full corpus failed ({exc}); using PHOENIX14T + DGS only", file=sys.stderr)
+        corpus = load_corpus(shared, sources=("phoenix14t", "dgs_corpus"))
+        skipped = ["how2sign"]
+    return corpus, {"corpus": describe(corpus), "skipped_sources": skipped}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--preset", default="bundled", help="bundled | thesis | tiny")
+    ap.add_argument("--out", default="model/assets/bundled.pt")
+    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--batch-size", type=int, default=None)
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--state-dir", default=None, help="default runs/<out stem>")
+    ap.add_argument("--splits", default="train", help="comma list of corpus splits to train on")
+    ap.add_argument("--shared", default=None, help="shared data root (default ../shared/data)")
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--max-sequences", type=int, default=None, help="for smoke runs")
+    ap.add_argument("--no-progress", action="store_true")
+    for flag in ("mi", "hierarchy", "rtp", "kals"):
+        ap.add_argument(f"--no-{flag}", action="store_true", help=f"ablation: use_{flag}=False")
+    args = ap.parse_args(argv)
+
+    torch.set_num_threads(args.threads)
+    distributed = int(os.environ.get("WORLD_SIZE", "1")) > 1
+    device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
+    if distributed:
+        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo")
+        if device.startswith("cuda"):
+            device = f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}"
+            torch.cuda.set_device(device)
+    mcfg, tcfg = preset(args.preset)
+    for flag in ("mi", "hierarchy", "rtp", "kals"):
+        if getattr(args, f"no_{flag}"):
+            setattr(mcfg, f"use_{flag}", False)
+    if args.epochs:
+        tcfg.epochs = args.epochs
+    if args.batch_size:
+        tcfg.batch_size = args.batch_size
+    tcfg.num_threads = args.threads
+
+    corpus, summary = load_training_corpus(Path(args.shared) if args.shared else None)
+    splits = [s.strip() for s in args.splits.split(",") if s.strip()]
+    train = [s for split in splits for s in corpus[split]]
+    if args.max_sequences:
+        train = train[: args.max_sequences]
+    dev = corpus.get("dev", []) if "dev" not in splits else []
+    summary.update(splits=splits, preset=args.preset)
+    tokenizer = Tokenizer.build([s.text for s in train], mode="char")
+    model = SignGenerator(mcfg, tokenizer.vocab_size)
+    out = Path(args.out)
+    state_dir = Path(args.state_dir) if args.state_dir else Path("runs") / out.stem
+    trainer = Trainer(model, tokenizer, tcfg, train, out, dev=dev, state_dir=state_dir,
+                      device=device, trained_on=summary, progress=not args.no_progress)
+    if args.resume and trainer.load_resume():
+        print(f"resumed from {trainer.resume_path} at epoch {trainer.epoch}", file=sys.stderr)
+    elif trainer.rank == 0 and trainer.log_path.exists():
+        trainer.log_path.unlink()  # a fresh run starts a fresh log
+    t0 = time.perf_counter()
+    path = trainer.train()
+    wall = time.perf_counter() - t0
+    if trainer.rank == 0:
+        report = {"checkpoint": str(path), "epochs": trainer.epoch, "steps": trainer.step,
+                  "wall_time_s": round(wall, 1), "train_sequences": len(trainer.samples),
+                  "params": sum(p.numel() for p in model.parameters()),
+                  "size_mb": round(path.stat().st_size / 2 ** 20, 2),
+                  "dev": trainer.evaluate(), "final": trainer.history[-1]}
+        print(json.dumps(report))
+    if distributed:
+        dist.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
