@@ -380,6 +380,7 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     step(0.6)
 
     before = _AnimState.capture(obj, scene)
+    highlighted = False
     try:
         if options.fps_mode == 'SET':
             scene.render.fps, scene.render.fps_base = int(round(seq.fps)), 1.0
@@ -401,14 +402,15 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         fill_violations(scene, obj, kals_result.spans, joint_bones(match.bone_map),
                         options.start_frame, fps / src_fps)
         if options.highlight:
+            highlighted = True
             _highlight(obj, kals_result, joint_bones(match.bone_map), start_frame=
                        options.start_frame, scene_fps=fps, source_fps=src_fps,
                        spheres=options.highlight_spheres)
     except BakeError as exc:
-        before.restore(obj, scene)
+        before.restore(obj, scene, highlighted)
         raise SignGenError(str(exc)) from exc
     except Exception:
-        before.restore(obj, scene)
+        before.restore(obj, scene, highlighted)
         raise
     settings = scene.signgen
     settings.detected_preset = match.detected_name or match.preset_name
@@ -490,14 +492,18 @@ class _AnimState:
                    fps=(scene.render.fps, scene.render.fps_base),
                    frames=(scene.frame_start, scene.frame_end))
 
-    def restore(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> None:
+    def restore(self, obj: bpy.types.Object, scene: bpy.types.Scene,
+                highlighted: bool = False) -> None:
+        if highlighted:  # highlighting is the last step: whatever of it got made goes
+            try:
+                from ..signgen_addon.highlight import clear_highlights
+                clear_highlights(obj)
+            except Exception:  # noqa: BLE001 - restoring must go on regardless
+                pass
         anim = obj.animation_data
         if anim is not None:
-            kept_strips = []
             for track in list(anim.nla_tracks):
                 if track.name not in self.tracks:
-                    kept_strips += [(s.action, getattr(s, "action_slot", None))
-                                    for s in track.strips]
                     anim.nla_tracks.remove(track)
             anim.action = self.action
             if self.slot is not None and hasattr(anim, "action_slot"):
