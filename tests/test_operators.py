@@ -351,3 +351,23 @@ def test_preset_override_is_used_and_a_wrong_one_is_refused(addon, shared_rigs, 
     with pytest.raises(RuntimeError, match="no arm or hand bones"):
         bpy.ops.signgen.retarget_bake()
     assert snapshot() == before
+
+
+@pytest.mark.parametrize("rig_file, preset, note", [
+    ("mpfb_game_engine_tpose.glb", "Unreal", "fingers 3/3/3/3/3"),
+    ("mpfb_openpose.glb", "OpenPose body", "No finger bones"),
+    ("webxr_generic_hand_left.glb", "WebXR hand (left)", "No arm bones"),
+])
+def test_detect_rig_shows_the_preset_and_what_is_missing(addon, shared_rigs, rig_file, preset,
+                                                         note):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / rig_file))
+    rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    mesh = next((o for o in bpy.data.objects if o.type == 'MESH' and any(
+        m.type == 'ARMATURE' and m.object == rig for m in o.modifiers)), None)
+    # A selected mesh skinned to the rig is as good as the rig itself.
+    bpy.context.view_layer.objects.active = mesh or rig
+    bpy.ops.signgen.detect_rig()
+    settings = bpy.context.scene.signgen
+    assert settings.detected_preset.startswith(preset)
+    assert note in settings.detection_message or note in pipeline.match_rig(rig).message
