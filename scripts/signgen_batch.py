@@ -3,7 +3,7 @@ violation reports) out.
 
     blender -b --python scripts/signgen_batch.py -- --text "Guten Morgen" --out out/
     python scripts/signgen_batch.py --input sentences.csv --rig char.glb --export bvh,glb --out out/
-    python scripts/signgen_batch.py --keypoints clip.pose clips/openpose_dir --render frames --out out/
+    python scripts/signgen_batch.py --keypoints clip.pose openpose_dir/ --render frames --out out/
 
 Per item (id) in --out: ID.blend (the baked take), ID.bvh / ID.glb / ID.pose (--export),
 ID_frames/frame_NNNN.png or ID.mp4 (--render), ID_violations.json; plus one summary.json.

@@ -1,4 +1,4 @@
-"""Add-on preferences: the generator checkpoint, its inference backend and the default rig preset."""
+"""Add-on preferences: generator checkpoint, inference backend, default rig preset."""
 from __future__ import annotations
 
 import dataclasses

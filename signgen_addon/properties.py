@@ -138,7 +138,8 @@ class SignGenSettings(bpy.types.PropertyGroup):
         description="KALS: allowed hand depth inside the torso, in shoulder widths")
     symmetry_check: EnumProperty(
         name="Symmetry Check", default='AUTO',
-        items=(('AUTO', "Auto", "Check symmetry when the sentence holds a two-handed symmetric sign"),
+        items=(('AUTO', "Auto",
+                "Check symmetry when the sentence holds a two-handed symmetric sign"),
                ('ON', "On", "Always check left/right symmetry"),
                ('OFF', "Off", "Never check symmetry")),
         description="When KALS checks the two hands for symmetry")
