@@ -133,6 +133,10 @@ def check_bakeable(obj: Any) -> None:
         raise BakeError(f"rig {obj.name!r} is a library override: its armature and actions come "
                         "from the library file; make the rig local (Object > Relations > Make "
                         "Local) before baking a take onto it")
+    anim = obj.animation_data
+    if anim is not None and getattr(anim, "use_tweak_mode", False):
+        raise BakeError(f"rig {obj.name!r} is in NLA tweak mode (editing a strip's action): "
+                        "leave tweak mode in the NLA editor (Tab) before baking a new take")
     if obj.mode == "EDIT" or getattr(obj.data, "is_editmode", False):
         raise BakeError(f"rig {obj.name!r} is in Edit mode: switch to Object or Pose mode before "
                         "baking (edit-mode bones are not written back to the armature yet)")

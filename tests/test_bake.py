@@ -306,3 +306,21 @@ def test_bone_locations_and_preset_switches_are_keyed(shared_rigs):
         res.bone_properties = {"nope": {"IK_FK": 1.0}}
         bake.bake_result(obj, res, action_name="bad", scene_fps=25)
     _fresh()
+
+
+def test_nla_tweak_mode_is_refused(mpfb):
+    first = bake.bake_result(mpfb, _result(_swept_rotations(ARM_BONES, 5)), action_name="a",
+                             scene_fps=25)
+    anim = mpfb.animation_data
+    slot = anim.action_slot
+    strip = anim.nla_tracks.new().strips.new("a", 1, first)
+    strip.action_slot = slot
+    anim.action = None
+    anim.use_tweak_mode = True
+    try:
+        assert anim.use_tweak_mode
+        with pytest.raises(bake.BakeError, match="tweak mode"):
+            bake.bake_result(mpfb, _result(_swept_rotations(ARM_BONES, 5)), action_name="b")
+    finally:
+        anim.use_tweak_mode = False
+    assert bpy.data.actions.get("b") is None
