@@ -304,7 +304,10 @@ def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
         pipeline.generate_keypoints("hallo welt", checkpoint=str(missing))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"this is not a checkpoint")
-    with pytest.raises(pipeline.SignGenError, match="corrupt.pt|generator"):
+    # Without model/inference.py the message says the generator is missing; with it, the
+    # loader's error must name the file.
+    expected = "corrupt.pt" if pipeline._generator_installed() else "generator is not available"
+    with pytest.raises(pipeline.SignGenError, match=expected):
         pipeline.generate_keypoints("hallo welt", checkpoint=str(corrupt))
 
 
