@@ -81,19 +81,28 @@ def stats(errors: np.ndarray) -> tuple[float, float]:
     return float(np.median(valid)), float(np.percentile(valid, 95))
 
 
+STAGES: dict[str, list[float]] = {"read_rig": [], "detect": [], "retarget": [], "bake": []}
+
+
 def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[str], dict]:
     from signgen.rigs.solver import retarget
     obj = load_rig(rig_spec)
     bpy.context.scene.render.fps = 25
     t0, c0 = time.perf_counter(), time.process_time()
     rig = rig_from_armature(obj)
+    t1 = time.perf_counter()
     detection = detect_preset(rig)
     if detection.preset is None:
         raise SystemExit(f"no preset fits the rig: {detection.message}")
+    t2 = time.perf_counter()
     result = retarget(seq, rig, detection.mapped,
                       bone_properties=detection.preset.set_properties)
+    t3 = time.perf_counter()
     bake_result(obj, result, action_name="bench ours", scene_fps=25.0)
-    elapsed = (time.perf_counter() - t0, time.process_time() - c0)
+    t4 = time.perf_counter()
+    elapsed = (t4 - t0, time.process_time() - c0)
+    for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+        STAGES[stage].append(dt)
     errors, roles = route.direction_errors(obj, detection.mapped, seq)
     return elapsed, errors, roles, detection.mapped
 
@@ -150,6 +159,8 @@ def main(argv: list[str] | None = None) -> dict:
           f"p95 {bp:.2f} deg over {len(blender_roles)} bones")
     print(f"ratio (ours / blender frames per second): {ours_fps / blender_fps:.1f}x wall, "
           f"{blender_cpu / ours_cpu:.1f}x CPU time")
+    stage_ms = {k: round(min(v) * 1000, 1) for k, v in STAGES.items()}
+    print("ours, best time per stage (ms): " + ", ".join(f"{k} {v}" for k, v in stage_ms.items()))
     worst = np.nanmedian(ours_err, axis=0)
     order = np.argsort(-np.nan_to_num(worst))[:5]
     print("ours, worst bones (median deg): " + ", ".join(
@@ -159,7 +170,7 @@ def main(argv: list[str] | None = None) -> dict:
                "ratio_cpu_time": round(blender_cpu / ours_cpu, 2), "ours_median_deg": round(om, 3),
                "ours_p95_deg": round(op, 3), "blender_median_deg": round(bm, 3),
                "blender_p95_deg": round(bp, 3), "rig": args.rig, "sequence": name,
-               "frames": frames, "bones_measured": len(ours_roles),
+               "frames": frames, "bones_measured": len(ours_roles), "ours_stage_ms": stage_ms,
                "baseline": "bpy.ops.nla.bake visual keying of IK(+pole)/Damped Track on keyed empties"}
     print(json.dumps(summary))
     return summary
