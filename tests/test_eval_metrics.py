@@ -133,16 +133,19 @@ def test_bleu_and_rouge_by_hand() -> None:
 
 @pytest.mark.slow
 def test_fgd_separates_real_from_broken_motion(corpus: data.Corpus, tmp_path: Path) -> None:
+    import torch
+
+    torch.set_num_threads(1)  # the machine's cores are shared; one thread is faster here
     train = corpus["train"]
     test = corpus["test"]
-    fgd = FGD.train(train, steps=150)
+    fgd = FGD.train(train, steps=250)
     assert fgd.distance(test, test) == pytest.approx(0.0, abs=1e-6)
     frozen = [s.copy(joints=np.repeat(s.joints[:1], s.num_frames, 0)) for s in test]
     real = fgd.distance(corpus["dev"], test)
     assert fgd.distance(frozen, test) > real  # a still pose is farther than other real signing
     path = tmp_path / "fgd.pt"
     fgd.save(path)
-    again = FGD.cached(train, path, steps=150)
+    again = FGD.cached(train, path, steps=250)
     assert again.data_fingerprint == fgd.data_fingerprint
     assert again.distance(frozen, test) == pytest.approx(fgd.distance(frozen, test), rel=1e-5)
 
