@@ -28,7 +28,7 @@ from ..core.kinematics import palm_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
-from .ik import (continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
+from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
 from .presets import ROLES, role_parent
@@ -58,6 +58,8 @@ class RetargetOptions:
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
     max_hand_turn_deg: float | None = None   # e.g. 60: palm turns faster per frame are
     #                                          detector flips, re-filled from good frames
+    max_wrist_bend_deg: float | None = None  # e.g. 80: the palm swings back towards the
+    #                                          forearm beyond this bend (anatomical guidance)
 
     def __post_init__(self) -> None:
         if self.arm_mode not in ("direction", "reach"):
@@ -139,6 +141,7 @@ class _Solver:
         self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
+        self.clamped_wrists = 0
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -361,6 +364,8 @@ class _Solver:
             return
         along, radial, _ = palm_frame(self.J, side)
         along, radial = along @ self.M.T, radial @ self.M.T
+        if self.opt.max_wrist_bend_deg is not None:
+            along, radial = self._clamp_wrist(side, along, radial)
         palm = self.rest_palm(side)
         if palm is None:
             a0 = self.rig.effective_direction(self.map[role])
@@ -372,6 +377,24 @@ class _Solver:
         if self.opt.fingers:
             for finger in FINGERS:
                 self.solve_finger(side, finger)
+
+    def _clamp_wrist(self, side: str, along: np.ndarray, radial: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Swing the palm back towards the forearm where the data bends the wrist more than
+        `max_wrist_bend_deg` (real wrists: ~80 deg flexion; lifted 3-D hands show 120+)."""
+        _, e_j, w_j = ARM_JOINTS[side]
+        if not (self.seen[e_j] and self.seen[w_j]):
+            return along, radial
+        f = self.dirs(e_j, w_j)
+        limit = self.opt.max_wrist_bend_deg * _DEG
+        bend = np.arccos(np.clip(np.sum(along * f, -1), -1.0, 1.0))
+        excess = np.maximum(bend - limit, 0.0)
+        if not excess.any():
+            return along, radial
+        axis = unit(np.cross(along, f))
+        back = axis_angle_matrix(axis, excess)
+        self.clamped_wrists += int((excess > 0).sum())
+        return (np.einsum("tij,tj->ti", back, along), np.einsum("tij,tj->ti", back, radial))
 
     def solve_finger(self, side: str, finger: str) -> None:
         root = HAND_START[side]
@@ -485,6 +508,9 @@ class _Solver:
                     self.solve_arm(side, wrist_targets=targets[side])
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
+        if self.clamped_wrists:
+            self.report.append(f"wrist bend limited to {self.opt.max_wrist_bend_deg:g} deg in "
+                               f"{self.clamped_wrists} hand-frames")
         rotations: dict[str, np.ndarray] = {}
         locations: dict[str, np.ndarray] = {}
         tol = 1e-5 * max(self.width, 1e-6)

@@ -350,3 +350,32 @@ def test_hand_never_seen_follows_the_forearm(phoenix):
     q = result.rotations["hand.L"]
     assert np.allclose(np.abs(q[:, 0]), 1.0, atol=1e-6), "the hand stays straight on the forearm"
     assert "index1.L" not in result.rotations and "index1.R" in result.rotations
+
+
+def test_wrist_bend_guidance(phoenix):
+    """With max_wrist_bend_deg the posed palm never bends further from the forearm than the
+    limit (PHOENIX's lifted hands reach 120+ deg); without it the data is copied."""
+    from signgen.core.kinematics import palm_frame
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[1]
+
+    def bends(result):
+        j = result.fitted_joints
+        out = []
+        for side in ("left", "right"):
+            s, e, w = ARM_JOINTS[side]
+            along, _, _ = palm_frame(j, side)
+            f = (j[:, w] - j[:, e]) / np.linalg.norm(j[:, w] - j[:, e], axis=-1, keepdims=True)
+            out.append(np.degrees(np.arccos(np.clip(np.sum(along * f, -1), -1, 1))))
+        return np.concatenate(out)
+
+    free = retarget(seq, rig, bone_map)
+    limited = retarget(seq, rig, bone_map, options=RetargetOptions(max_wrist_bend_deg=80.0))
+    # The rig's own palm sits a little off its forearm axis at rest: allow that offset.
+    rest_offset = np.degrees(np.arccos(np.clip(np.dot(
+        rig.effective_direction("farm.R", "hand.R"),
+        (rig.bones["middle1.R"].head - rig.bones["hand.R"].head)
+        / np.linalg.norm(rig.bones["middle1.R"].head - rig.bones["hand.R"].head)), -1, 1)))
+    assert bends(free).max() > 100
+    assert bends(limited).max() <= 80 + rest_offset + 1.0
+    assert any("wrist bend limited" in line for line in limited.report)
