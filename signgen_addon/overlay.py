@@ -58,9 +58,16 @@ def _draw() -> None:
     line_shader.uniform_float("lineWidth", LINE_WIDTH)
     line_shader.uniform_float("color", COLOR)
     batch_for_shader(line_shader, "LINES", {"pos": lines}).draw(line_shader)
-    point_shader = gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
     gpu.state.point_size_set(POINT_SIZE)
+    try:  # 4.x builds without the point shader draw points with UNIFORM_COLOR
+        point_shader = gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
+    except ValueError:
+        point_shader = gpu.shader.from_builtin("UNIFORM_COLOR")
     point_shader.uniform_float("color", COLOR)
+    try:
+        point_shader.uniform_float("size", POINT_SIZE)  # 5.0's point shader sizes by uniform
+    except ValueError:
+        pass
     batch_for_shader(point_shader, "POINTS", {"pos": heads}).draw(point_shader)
     gpu.state.point_size_set(1.0)
     gpu.state.blend_set("NONE")
