@@ -232,9 +232,15 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language
         from ..model import planner
     except ImportError:
         planner = None
-    # Without the neural generator the planner still fingerspells and uses its lexicon.
-    generator = get_generator(checkpoint, backend) if (
-        checkpoint or planner is None or _generator_installed()) else None
+    if checkpoint or planner is None:
+        generator = get_generator(checkpoint, backend)
+    else:
+        # The planner signs lexicon words and fingerspelling without the neural generator, and
+        # loads the bundled one itself when a phrase needs it (its error then says why).
+        try:
+            generator = get_generator("", backend) if _generator_installed() else None
+        except SignGenError:
+            generator = None
     try:
         if planner is not None:
             planned = planner.plan_and_generate(

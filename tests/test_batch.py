@@ -90,7 +90,8 @@ def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
     broken.write_bytes(b"\x00not a pose file")
     proc = run_batch("--input", str(sentences), "--keypoints", str(pose), str(broken),
                      "--sign-language", "sgg", "--rig", str(shared_rigs / "mpfb_game_engine.glb"),
-                     "--export", "glb", "--nla", "--out", str(out))
+                     "--export", "glb", "--nla", "--render", "movie", "--resolution", "64x48",
+                     "--out", str(out))
     assert proc.returncode == 1, proc.stderr[-3000:]  # one item failed
     summary = json.loads((out / "summary.json").read_text())
     items = {i["id"]: i for i in summary["items"]}
@@ -105,6 +106,10 @@ def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
         assert (out / f"{key}.glb").read_bytes()[:4] == b"glTF"
         assert (out / f"{key}.blend").is_file() and (out / f"{key}_violations.json").is_file()
     assert not (out / "broken.blend").exists()
+    import bpy
+    movie = bpy.data.movieclips.load(str(out / "pizza.mp4"))
+    assert movie.frame_duration == items["pizza"]["frames"] and tuple(movie.size) == (64, 48)
+    bpy.data.movieclips.remove(movie)
 
 
 def test_bad_arguments_exit_2(tmp_path):
