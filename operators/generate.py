@@ -35,6 +35,7 @@ def _generate(context: bpy.types.Context, progress) -> tuple:
 
 
 def _words_text(words: list) -> str:
+    """'pizza [lexicon], kind [fingerspelled]' (at most 12 words)."""
     return ", ".join(f"{w} [{k}]" for w, k in words[:12]) + (" ..." if len(words) > 12 else "")
 
 
@@ -56,6 +57,7 @@ class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
         from .preview import build_preview
         seq, words, label = _generate(context, progress)
         store_sequence(context.scene, seq, label)
+        settings_of(context).plan_words = _words_text(words)
         progress(0.7)
         settings = settings_of(context)
         build_preview(context.scene, seq, settings.start_frame,
@@ -88,6 +90,7 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         take = retarget_and_bake(context, obj, seq, options,
                                  progress=lambda v: progress(0.4 + 0.6 * v))
         store_sequence(context.scene, seq, label)  # only once the take exists
+        settings_of(context).plan_words = _words_text(words)
         from .preview import remove_preview
         remove_preview(context.scene)  # a preview of an earlier sentence would mislead
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "

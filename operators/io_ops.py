@@ -49,6 +49,7 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
         clip = f" clip {self.clip_index + 1}/{count}" if count > 1 else ""
         store_sequence(context.scene, seq,
                        f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)")
+        settings_of(context).plan_words = ""
         if self.preview:
             from .preview import build_preview
             build_preview(context.scene, seq, settings_of(context).start_frame,

@@ -39,6 +39,8 @@ class SIGNGEN_PT_main(_SignGenPanel, bpy.types.Panel):
         row.operator("signgen.export", icon='EXPORT')
         if settings.keypoints_label:
             layout.label(text=f"Keypoints: {settings.keypoints_label}", icon='INFO')
+        if settings.plan_words:
+            layout.label(text=settings.plan_words, icon='SORTALPHA')
         if settings.last_action:
             kvr = f", KVR {settings.last_kvr:.0%}" if settings.last_kvr >= 0 else ""
             layout.label(text=f"Last take: {settings.last_action}{kvr}", icon='ACTION')

@@ -159,6 +159,8 @@ class SignGenSettings(bpy.types.PropertyGroup):
     last_kvr: FloatProperty(name="KVR", default=-1.0)
     keypoints_label: StringProperty(name="Keypoints", default="",
                                     description="What the stored keypoint sequence came from")
+    plan_words: StringProperty(name="Words", default="",
+                               description="How the planner signed each word of the sentence")
     violations: CollectionProperty(type=SignGenViolation)
     violation_index: IntProperty(name="Violation", default=-1, update=_violation_clicked)
 

@@ -322,6 +322,7 @@ def test_generate_from_text_datablock_previews_the_planned_clip(addon):
     stored = pipeline.stored_sequence(bpy.context.scene)
     expected, words = pipeline.generate_keypoints("#abc", sign_language="gsg")
     assert words == [("abc", "fingerspelled")]
+    assert settings.plan_words == "abc [fingerspelled]"
     assert stored.num_frames == expected.num_frames > 30
     np.testing.assert_allclose(stored.joints, expected.joints, atol=1e-5)
     assert len([o for o in bpy.data.objects if o.name.startswith("SGN ")]) == 50
