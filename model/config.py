@@ -140,8 +140,8 @@ def thesis_train() -> TrainConfig:
 def bundled_train() -> TrainConfig:
     # tiny corpus: fewer, larger steps (lr 1e-3, short warm-up); EMA 0.99 because there are
     # only a few thousand steps
-    return TrainConfig(epochs=300, batch_size=8, lr=1e-3, min_lr=1e-5, warmup_steps=100,
-                       ema_decay=0.99, mirror_prob=0.0)
+    return TrainConfig(epochs=150, lr=1e-3, min_lr=1e-5, warmup_steps=100,
+                       ema_decay=0.99, mirror_prob=0.0, batch_size=4)
 
 
 PRESETS = {"thesis": (thesis_model, thesis_train), "bundled": (bundled_model, bundled_train),

@@ -4,14 +4,19 @@ from __future__ import annotations
 import torch
 
 
-def masked_mse(pred: torch.Tensor, target: torch.Tensor, joint_mask: torch.Tensor | None
-               ) -> torch.Tensor:
-    """||X - X_hat||^2 averaged over detected joints; pred/target (B, T, J, 3), mask (B, T, J)."""
-    err = ((pred - target) ** 2).sum(-1)
-    if joint_mask is None:
-        return err.mean() / 3.0
-    m = joint_mask.to(err.dtype)
-    return (err * m).sum() / (3.0 * m.sum().clamp_min(1.0))
+def masked_mse(pred: torch.Tensor, target: torch.Tensor, joint_mask: torch.Tensor | None,
+               coord_weight: torch.Tensor | None = None) -> torch.Tensor:
+    """||X - X_hat||^2 averaged over detected joints; pred/target (B, T, J, 3), mask (B, T, J);
+    coord_weight (B, 3) drops coordinates a sample does not have (z of 2D footage)."""
+    sq = (pred - target) ** 2
+    if coord_weight is not None:
+        sq = sq * coord_weight[:, None, None, :].to(sq.dtype)
+        per_joint = coord_weight.sum(-1)[:, None, None].to(sq.dtype).expand(sq.shape[:-1])
+    else:
+        per_joint = torch.full(sq.shape[:-1], 3.0, dtype=sq.dtype, device=sq.device)
+    err = sq.sum(-1)
+    m = (torch.ones_like(err) if joint_mask is None else joint_mask.to(err.dtype))
+    return (err * m).sum() / (per_joint * m).sum().clamp_min(1.0)
 
 
 def _gaussian_gram(x: torch.Tensor) -> torch.Tensor:

@@ -51,6 +51,7 @@ class Sample:
     text: str
     symmetric: bool
     reference: np.ndarray   # (B,) per-sequence median bone lengths (NaN = never seen)
+    is_2d: bool = False     # 2D footage (z = 0): its z is not a target
 
 
 def _symmetric(text: str, gloss: str) -> bool:
@@ -69,7 +70,8 @@ def prepare_samples(seqs: list[KeypointSequence], tokenizer: Tokenizer) -> list[
         mask = s.mask.copy()
         out.append(Sample(s.joints.astype(np.float32), mask, tokenizer.encode(s.text), s.text,
                           _symmetric(s.text, s.gloss),
-                          kin.reference_bone_lengths(s.joints, mask).astype(np.float32)))
+                          kin.reference_bone_lengths(s.joints, mask).astype(np.float32),
+                          bool(s.meta.get("is_2d", False))))
     return out
 
 
@@ -83,7 +85,8 @@ class CorpusStats:
 
 def corpus_stats(samples: list[Sample], std_floor: float = 0.05) -> CorpusStats:
     feats = np.concatenate([s.joints.reshape(-1, NUM_JOINTS * 3) for s in samples])
-    valid = np.concatenate([np.repeat(s.mask, 3, axis=1) for s in samples])
+    valid = np.concatenate([(s.mask[..., None] & np.array([True, True, not s.is_2d])
+                             ).reshape(-1, NUM_JOINTS * 3) for s in samples])
     count = valid.sum(0).clip(min=1)
     mean = (feats * valid).sum(0) / count
     var = (((feats - mean) ** 2) * valid).sum(0) / count
@@ -166,6 +169,7 @@ def collate(items: list[Sample], mcfg: ModelConfig, tcfg: TrainConfig, stats: Co
             "crop_frames": torch.tensor([c[0].shape[0] for c in crops], dtype=torch.float32),
             "tokens": torch.from_numpy(tokens), "text_mask": torch.from_numpy(tmask),
             "symmetric": torch.tensor([s.symmetric for s in items]),
+            "coord_weight": torch.tensor([[1.0, 1.0, 0.0 if s.is_2d else 1.0] for s in items]),
             "reference": torch.from_numpy(np.stack([s.reference for s in items]))}
 
 
@@ -233,7 +237,7 @@ class TrainStep(nn.Module):
             text = m.encode_text(batch["tokens"], tmask)
         rec = m.reconstruct(feats, fmask, text, tmask, use_phase=stage >= 2)
         l_rec = masked_mse(rec.features.unflatten(-1, (NUM_JOINTS, 3)),
-                           feats.unflatten(-1, (NUM_JOINTS, 3)), jmask)
+                           feats.unflatten(-1, (NUM_JOINTS, 3)), jmask, batch["coord_weight"])
         vqs = [rec.shape.btm, rec.motion.btm] + ([rec.shape.top, rec.motion.top]
                                                  if cfg.use_hierarchy else [])
         l_commit = sum(v.commit_loss for v in vqs)
@@ -430,6 +434,8 @@ class Trainer:
                 wrapped = self._wrapped()
             w = loss_weights(self.epoch, tcfg, self.model.cfg)
             self.model.train()
+            if stage == 2:  # frozen HLC: no dropout, so the code targets are its real codes
+                self.model.hlc.eval()
             sums: dict[str, float] = {}
             n = 0
             for items in self._epoch_batches(rng):

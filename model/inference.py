@@ -1,0 +1,244 @@
+"""`Generator`: text -> KeypointSequence, through onnxruntime (default) or torch (reference).
+
+    gen = Generator.load(path=None, backend="auto")   # None = model/assets/bundled.pt (+ .onnx)
+    seq = gen.generate("guten morgen", language="de", seed=0, speed=1.0)
+
+The onnx backend reads only the .onnx file (weights + the checkpoint's metadata as JSON in its
+metadata_props) and needs no torch. Text is normalised (model.text), split into phrases at
+punctuation, each phrase generated on its own (length predicted, then codes, then frames) and
+the phrases joined with a short cross-fade so the motion stays continuous. Output joints are
+in the canonical frame: neck at the origin, shoulder width 1, 25 fps.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..core.sequence import KeypointSequence
+from ..core.skeleton import L_SHOULDER, NECK, NUM_JOINTS, R_SHOULDER
+from .errors import GeneratorError
+from .text import Tokenizer, normalize_text, split_phrases
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+BUNDLED = ASSETS / "bundled.pt"
+META_KEY = "signgen_meta"
+MIN_FRAMES, MAX_FRAMES = 8, 25 * 20   # per phrase
+CROSSFADE = 6                          # frames blended between consecutive phrases
+
+
+class _Backend(Protocol):
+    name: str
+    meta: dict
+
+    def run(self, tokens: np.ndarray, noise: np.ndarray, temperature: float, speed: float
+            ) -> tuple[np.ndarray, float, np.ndarray]: ...
+
+
+class OnnxBackend:
+    name = "onnx"
+
+    def __init__(self, path: Path) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError as exc:
+            raise GeneratorError("the onnx backend needs the `onnxruntime` package") from exc
+        if not path.is_file():
+            raise GeneratorError(f"{path}: ONNX model not found (run scripts/export_onnx.py)")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = 2
+        opts.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), opts,
+                                                providers=["CPUExecutionProvider"])
+            raw = self.session.get_modelmeta().custom_metadata_map.get(META_KEY)
+        except Exception as exc:  # onnxruntime raises its own exception types
+            raise GeneratorError(f"{path}: not a readable ONNX model: {exc}") from exc
+        if not raw:
+            raise GeneratorError(f"{path}: ONNX model has no SignGen metadata ({META_KEY!r}); "
+                                 "export it with scripts/export_onnx.py")
+        try:
+            self.meta = json.loads(raw)
+        except json.JSONDecodeError as exc:
+            raise GeneratorError(f"{path}: SignGen metadata is not valid JSON: {exc}") from exc
+        self.path = path
+
+    def run(self, tokens: np.ndarray, noise: np.ndarray, temperature: float, speed: float
+            ) -> tuple[np.ndarray, float, np.ndarray]:
+        feats, log_len, dphi = self.session.run(None, {
+            "tokens": tokens.astype(np.int64), "noise": noise.astype(np.float32),
+            "temperature": np.array([temperature], dtype=np.float32),
+            "speed": np.array([speed], dtype=np.float32)})
+        return feats[0], float(log_len[0]), dphi[0]
+
+
+class TorchBackend:
+    name = "torch"
+
+    def __init__(self, path: Path) -> None:
+        try:
+            import torch
+        except ImportError as exc:
+            raise GeneratorError("the torch backend needs PyTorch") from exc
+        from .checkpoint import load_checkpoint, model_from_payload
+        payload = load_checkpoint(path)
+        self.model = model_from_payload(payload, path)
+        self.meta = {k: v for k, v in payload.items() if k != "state_dict"}
+        self.path = path
+        self._torch = torch
+
+    def run(self, tokens: np.ndarray, noise: np.ndarray, temperature: float, speed: float
+            ) -> tuple[np.ndarray, float, np.ndarray]:
+        torch = self._torch
+        with torch.no_grad():
+            feats, log_len, dphi = self.model.generate(
+                torch.from_numpy(tokens.astype(np.int64)), torch.from_numpy(noise.astype(np.float32)),
+                torch.tensor([temperature]), torch.tensor([speed]))
+        return feats[0].numpy(), float(log_len[0]), dphi[0].numpy()
+
+
+class Generator:
+    def __init__(self, backend: _Backend, checkpoint: Path) -> None:
+        self.backend = backend
+        self.checkpoint = checkpoint
+        meta = backend.meta
+        try:
+            self.tokenizer = Tokenizer.from_dict(meta["tokenizer"])
+            cfg = meta["config"]
+            norm = meta["normalisation"]
+            self.mean = np.asarray(norm["feat_mean"], dtype=np.float32)
+            self.std = np.asarray(norm["feat_std"], dtype=np.float32)
+            self.down = int(cfg["down"])
+            self.multiple = self.down * (2 if cfg["use_hierarchy"] else 1)
+            self.k_max = max(int(cfg["k_btm"]), int(cfg["k_top"]) if cfg["use_hierarchy"] else 0)
+            self.temperature = float(cfg.get("sample_temperature", 0.0))
+            self.max_tokens = int(cfg.get("max_text_tokens", 128))
+            self.config_name = str(cfg.get("name", "?"))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise GeneratorError(f"{checkpoint}: incomplete SignGen metadata: {exc}") from exc
+        if self.mean.shape != (NUM_JOINTS * 3,) or self.std.shape != (NUM_JOINTS * 3,):
+            raise GeneratorError(f"{checkpoint}: normalisation statistics have the wrong size")
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, backend: str = "auto") -> "Generator":
+        """path: a .pt checkpoint or its .onnx export (None = the bundled model);
+        backend: 'auto' (onnx when onnxruntime and the .onnx exist, else torch), 'onnx', 'torch'."""
+        if backend not in ("auto", "onnx", "torch"):
+            raise GeneratorError(f"unknown backend {backend!r}; use 'auto', 'onnx' or 'torch'")
+        path = Path(path) if path is not None else BUNDLED
+        pt = path.with_suffix(".pt")
+        onnx = path.with_suffix(".onnx")
+        if backend == "auto":
+            try:
+                import onnxruntime  # noqa: F401
+                has_ort = True
+            except ImportError:
+                has_ort = False
+            backend = "onnx" if (has_ort and onnx.is_file()) else "torch"
+        if backend == "onnx":
+            return cls(OnnxBackend(onnx), onnx)
+        if path.suffix == ".onnx" and not pt.is_file():
+            raise GeneratorError(f"{pt}: the torch backend needs the .pt checkpoint")
+        return cls(TorchBackend(pt), pt)
+
+    @property
+    def info(self) -> dict[str, Any]:
+        meta = self.backend.meta
+        return {"backend": self.backend.name, "checkpoint": str(self.checkpoint),
+                "config": self.config_name, "vocabulary_size": self.tokenizer.vocab_size,
+                "trained_on": meta.get("trained_on", {}),
+                "format_version": meta.get("version")}
+
+    # --- text ----------------------------------------------------------------------------
+    def phrases(self, text: str, language: str) -> list[str]:
+        """Normalised phrases, each short enough for the text encoder."""
+        norm = normalize_text(text, language)
+        limit = self.max_tokens - 2
+        out: list[str] = []
+        for phrase in split_phrases(norm):
+            while len(phrase) > limit:  # split over-long phrases at the last space that fits
+                cut = phrase.rfind(" ", 0, limit)
+                cut = cut if cut > 0 else limit
+                out.append(phrase[:cut].strip())
+                phrase = phrase[cut:].strip()
+            if phrase:
+                out.append(phrase)
+        return out
+
+    # --- generation ----------------------------------------------------------------------
+    def _phrase(self, phrase: str, language: str, seed: int, index: int, speed: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+        tokens = np.asarray([self.tokenizer.encode(phrase, language=language)], dtype=np.int64)
+        rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, index])
+        probe_steps = self.multiple // self.down
+        _, log_len, _ = self.backend.run(tokens, np.full((1, probe_steps, 4, self.k_max), 0.5,
+                                                         np.float32), 0.0, speed)
+        frames = int(np.clip(round(math.exp(min(log_len, 10.0)) / speed), MIN_FRAMES, MAX_FRAMES))
+        steps = int(math.ceil(frames / self.multiple)) * probe_steps
+        noise = rng.random((1, steps, 4, self.k_max), dtype=np.float32)
+        feats, _, dphi = self.backend.run(tokens, noise, self.temperature, speed)
+        return feats[:frames], dphi[:frames]
+
+    def to_canonical(self, feats: np.ndarray) -> np.ndarray:
+        """Denormalise (T, 150) features to joints: neck at origin, shoulder width 1."""
+        joints = (feats * self.std + self.mean).reshape(-1, NUM_JOINTS, 3)
+        joints = joints - joints[:, NECK:NECK + 1]
+        width = float(np.median(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER],
+                                               axis=-1)))
+        return (joints / max(width, 1e-6)).astype(np.float32)
+
+    def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0
+                 ) -> KeypointSequence:
+        if not isinstance(text, str):
+            raise GeneratorError(f"text must be a string, got {type(text).__name__}")
+        if not text.strip():
+            raise GeneratorError("empty text: type a sentence to sign")
+        if not (isinstance(speed, (int, float)) and 0.25 <= float(speed) <= 4.0):
+            raise GeneratorError(f"speed must be between 0.25 and 4, got {speed!r}")
+        t0 = time.perf_counter()
+        phrases = self.phrases(text, language)
+        if not phrases:
+            raise GeneratorError(f"nothing to sign in {text!r} (only punctuation or spaces)")
+        parts, dphis, oov = [], [], []
+        for i, phrase in enumerate(phrases):
+            feats, dphi = self._phrase(phrase, language, seed, i, float(speed))
+            parts.append(self.to_canonical(feats))
+            dphis.append(dphi)
+            oov += [c for c in self.tokenizer.oov(phrase, language=language) if c not in oov]
+        joints, bounds = join_phrases(parts, CROSSFADE)
+        meta = {"source": "signgen-generator", "format": "generated", "generator": self.info,
+                "phrases": phrases, "phrase_bounds": bounds, "oov": oov,
+                "unknown_characters": len(oov), "seed": int(seed), "speed": float(speed),
+                "language": language, "backend": self.backend.name,
+                "phase_speed": np.concatenate(dphis)[: joints.shape[0]].round(4).tolist(),
+                "generation_ms": round((time.perf_counter() - t0) * 1000.0, 2)}
+        return KeypointSequence(joints, fps=25.0, text=text, meta=meta)
+
+
+def join_phrases(parts: list[np.ndarray], fade: int = CROSSFADE
+                 ) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """Concatenate (T_i, 50, 3) phrases; consecutive phrases overlap by `fade` frames blended
+    linearly (smoothstep weights), so position and velocity stay continuous at the joins.
+    Returns the joints and each phrase's (start, end) frame range in the result."""
+    out = parts[0]
+    bounds = [(0, parts[0].shape[0])]
+    for nxt in parts[1:]:
+        k = min(fade, out.shape[0] // 2, nxt.shape[0] // 2)
+        if k < 1:
+            start = out.shape[0]
+            out = np.concatenate([out, nxt])
+        else:
+            x = (np.arange(k, dtype=np.float32) + 1) / (k + 1)
+            w = (x * x * (3 - 2 * x))[:, None, None]
+            blend = (1 - w) * out[-k:] + w * nxt[:k]
+            start = out.shape[0] - k
+            out = np.concatenate([out[:-k], blend, nxt[k:]])
+        bounds.append((start, start + nxt.shape[0]))
+    return out.astype(np.float32), bounds
+
+
+__all__ = ["Generator", "GeneratorError", "join_phrases", "BUNDLED"]
