@@ -110,8 +110,9 @@ def _spoken_language(lexicon: Lexicon, sign_language: str) -> str:
 
 
 def _knows(generator: Any) -> Callable[[str], bool] | None:
-    """A word test from the generator, if it exposes one (`known_words` set/callable, or a
-    word-level tokenizer); None when it cannot tell (a character tokenizer knows everything)."""
+    """A word test from the generator, if it exposes one: `known_words` (a set or callable),
+    else its tokenizer's `oov` (a word tokenizer: the word; a character tokenizer: its letters,
+    so a name in another script is fingerspelled); None when it cannot tell."""
     if generator is None:
         return None
     known = getattr(generator, "known_words", None)
@@ -121,7 +122,8 @@ def _knows(generator: Any) -> Callable[[str], bool] | None:
         vocabulary = {match_key(w) for w in known}
         return lambda w: match_key(w) in vocabulary
     tokenizer = getattr(generator, "tokenizer", None)
-    if tokenizer is not None and getattr(tokenizer, "mode", "") == "word" and hasattr(tokenizer, "oov"):
+    if tokenizer is not None and hasattr(tokenizer, "oov"):
+        # word tokenizer: the word is in the vocabulary; character tokenizer: all its letters are
         return lambda w: not tokenizer.oov(w)
     return None
 
@@ -275,7 +277,11 @@ def _bundled_generator() -> Any:
         except ImportError as exc:
             raise PlanError(f"the neural generator (model/inference.py) is not available ({exc}); "
                             "mark words #word to fingerspell them") from None
-        _BUNDLED["generator"] = Generator.load()
+        try:
+            _BUNDLED["generator"] = Generator.load()
+        except Exception as exc:  # GeneratorError, a missing or damaged bundled checkpoint
+            raise PlanError(f"the bundled neural generator cannot be loaded ({exc}); "
+                            "mark words #word to fingerspell them") from None
     return _BUNDLED["generator"]
 
 

@@ -128,6 +128,18 @@ def test_numbers_acronyms_and_names(lexicon: Lexicon, phoenix: PhoenixGenerator)
         plan_and_generate("#Eva 7", sign_language="cse", lexicon=lexicon, generator=phoenix)
 
 
+def test_a_character_tokenizer_decides_what_the_generator_knows(lexicon: Lexicon,
+                                                                 phoenix: PhoenixGenerator,
+                                                                 shared_data: Path):
+    from signgen.model.text import Tokenizer
+    texts = (shared_data / "phoenix14t_pt50" / "train.text").read_text(encoding="utf-8")
+    del phoenix.known_words
+    phoenix.tokenizer = Tokenizer.build(texts.splitlines(), mode="char", language="de")
+    result = plan_and_generate("heute Zoë", sign_language="gsg", lexicon=lexicon, generator=phoenix)
+    assert result.words == [("heute", "generated"), ("Zoë", "fingerspelled")]  # no 'ë' in training
+    assert [l["letter"] for l in result.sequence.meta["plan"][1]["letters"]] == ["Z", "O", "E"]
+
+
 def test_errors_name_the_problem(lexicon: Lexicon, phoenix: PhoenixGenerator):
     with pytest.raises(LexiconError, match=r"unknown sign language 'bsl'; available: ase.*bfi, csl"):
         plan_and_generate("hallo", sign_language="bsl", lexicon=lexicon, generator=phoenix)
@@ -171,9 +183,11 @@ def test_lexicon_dirs_add_a_users_signs(tmp_path: Path, shared_data: Path):
 
 
 def test_without_a_generator_the_plan_says_what_to_do(lexicon: Lexicon, monkeypatch):
-    if importlib.util.find_spec("signgen.model.inference") is not None:
+    bundled = Path(planner.__file__).resolve().parent / "assets" / "bundled.pt"
+    if bundled.is_file():
         pytest.skip("the bundled generator is installed: covered by the real-generator test")
-    with pytest.raises(PlanError, match="neural generator .* not available.*#word"):
+    monkeypatch.setattr(planner, "_BUNDLED", {})
+    with pytest.raises(PlanError, match="neural generator .*(not available|cannot be loaded).*#word"):
         plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
 
 
