@@ -375,3 +375,26 @@ def test_detect_rig_shows_the_preset_and_what_is_missing(addon, shared_rigs, rig
     settings = bpy.context.scene.signgen
     assert settings.detected_preset.startswith(preset)
     assert note in settings.detection_message or note in pipeline.match_rig(rig).message
+
+
+_BUNDLED = Path(__file__).resolve().parents[1] / "model" / "assets" / "bundled.pt"
+
+
+@pytest.mark.skipif(not (_BUNDLED.is_file() or _BUNDLED.with_suffix(".onnx").is_file()),
+                    reason="the bundled generator (model/assets/bundled.*) is not built yet")
+def test_generate_and_sign_free_text_with_the_bundled_generator(addon, character):
+    settings = bpy.context.scene.signgen
+    settings.sign_language, settings.text = "gsg", "am montag regnet es im norden"
+    bpy.ops.signgen.generate()
+    stored = pipeline.stored_sequence(bpy.context.scene)
+    assert stored.num_frames > 10 and "[generated]" in settings.plan_words
+    bpy.ops.signgen.sign()
+    assert character.animation_data.action.name == settings.last_action
+    scene = bpy.context.scene
+    scene.frame_set(scene.frame_start)
+    a = _world(character, "DEF-hand.R")
+    moved = []
+    for frame in range(scene.frame_start, scene.frame_end + 1, 5):
+        scene.frame_set(frame)
+        moved.append(np.linalg.norm(_world(character, "DEF-hand.R") - a))
+    assert max(moved) > 0.02
