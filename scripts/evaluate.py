@@ -164,7 +164,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ablations", action="store_true",
                     help="also evaluate w/o MI, hierarchy, RTP, KALS (checkpoints from "
                          "--ablation-checkpoints or runs/ablations/NAME.pt)")
-    ap.add_argument("--ablation-checkpoints", nargs="*", default=[], metavar="NAME=PATH")
+    ap.add_argument("--ablation-checkpoints", nargs="*", default=[], metavar="NAME=PATH",
+                    help="no_mi, no_hierarchy, no_rtp, no_kals, or any name (e.g. full=PATH, "
+                         "the full model on the ablations' schedule); rows ablation_NAME")
     ap.add_argument("--data-root", nargs="*", default=[], metavar="CORPUS=PATH",
                     help="full corpora: phoenix14t, dgs_corpus, how2sign, csl_daily")
     ap.add_argument("--shared", default=None, help="shared data root (default ../shared/data)")
@@ -212,11 +214,13 @@ def main(argv: list[str] | None = None) -> int:
                                                                  test, fgd, bt)
     methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test, fgd, bt)
     ablation_paths = _pairs(args.ablation_checkpoints, "--ablation-checkpoints")
-    if args.ablations or ablation_paths:
-        for name in ABLATIONS:
+    names = list(ABLATIONS) if args.ablations else []
+    names += [n for n in ablation_paths if n not in names]  # e.g. full=... (same schedule)
+    if names:
+        for name in names:
             path = Path(ablation_paths.get(name, f"runs/ablations/{name}.pt"))
             row = evaluate_checkpoint(f"ablation_{name}", path, args.backend, test, fgd, bt)
-            if "missing checkpoint" in row.get("status", ""):
+            if "missing checkpoint" in row.get("status", "") and name in ABLATIONS:
                 row["status"] += (f" (train: scripts/train.py --preset bundled "
                                   f"--{name.replace('_', '-')} --out {path})")
             methods[f"ablation_{name}"] = row

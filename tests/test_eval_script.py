@@ -46,7 +46,7 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
     result = json.loads(out.read_text(encoding="utf-8"))
     methods = result["methods"]
     assert {"ground_truth", "nearest_neighbour", "progressive_transformers", "ours",
-            "ablation_no_mi", "ablation_no_kals"} <= set(methods)
+            "ablation_no_mi"} <= set(methods) and "ablation_no_kals" not in methods
     gt = methods["ground_truth"]
     assert gt["dtw_mje"] == 0.0 and gt["fgd"] == pytest.approx(0.0, abs=1e-6)
     assert gt["ras"] == pytest.approx(1.0)
