@@ -162,38 +162,40 @@ class _Solver:
                 bad[t] = True
             else:
                 good = t
-        # a run that reached `hold` was a real turn: keep it
+        # A new orientation that lasts longer than `hold` frames is a real turn: from then on
+        # it is accepted (its first frames are re-filled, i.e. eased in).
         return bad
 
     # ---- fitting frame ----
     def _axes(self) -> None:
         rig, m = self.rig, self.map
         up_world = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
+        sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
+        data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
         if "left_upper_arm" in m and "right_upper_arm" in m:
             hl, hr = rig.bones[m["left_upper_arm"]].head, rig.bones[m["right_upper_arm"]].head
             left = unit(hl - hr)
             self.width = float(np.linalg.norm(hl - hr))
             self.centre = (hl + hr) / 2
+            self.scale = self.width / max(data_width, 1e-6)   # data length -> armature length
         else:
             left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
             hand = next((m[f"{s}_hand"] for s in SIDES if f"{s}_hand" in m), None)
             self.centre = rig.bones[hand].head if hand else np.zeros(3)
-            self.width = self._hand_only_width()
+            self.scale = self._hand_only_scale()
+            self.width = self.scale * data_width
         up = unit(up_world - np.dot(up_world, left) * left)
         forward = np.cross(left, up)
         self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
         self.left, self.up, self.forward = left, up, forward
-        sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
-        data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
-        self.scale = self.width / max(data_width, 1e-6)   # canonical length -> armature length
 
-    def _hand_only_width(self) -> float:
-        """Armature length of one canonical unit for a hand-only rig: from the palm length."""
+    def _hand_only_scale(self) -> float:
+        """Data length -> armature length for a rig without arms: from the palm length."""
         for side in SIDES:
             hand, mid = self.map.get(f"{side}_hand"), self.map.get(f"{side}_middle_1")
-            if hand and mid:
+            root = HAND_START[side]
+            if hand and mid and self.seen[root] and self.seen[root + 9]:
                 rig_palm = np.linalg.norm(self.rig.bones[mid].head - self.rig.bones[hand].head)
-                root = HAND_START[side]
                 data = np.linalg.norm(self.J[:, root + 9] - self.J[:, root], axis=-1)
                 return float(rig_palm / max(np.median(data), 1e-6))
         return 1.0
@@ -206,9 +208,6 @@ class _Solver:
         return (self.J[:, b] - self.J[:, a]) @ self.M.T * self.scale
 
     # ---- generic bone assignment ----
-    def rest_rot(self, role: str) -> np.ndarray:
-        return self.rig.bones[self.map[role]].rotation
-
     def set_role(self, role: str, delta: np.ndarray, head: np.ndarray | None = None) -> None:
         """Pose `role` so its armature-space orientation is delta @ rest (and its head at
         `head`, if given), converting to matrix_basis through the posed parents."""
