@@ -35,8 +35,9 @@ def _unit(v: torch.Tensor) -> torch.Tensor:
 
 
 def _angle_between(u: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+    u, v = _unit(u), _unit(v)
     cross = torch.linalg.cross(u, v, dim=-1)
-    sin = torch.sqrt((cross * cross).sum(-1) + 1e-12)
+    sin = torch.sqrt((cross * cross).sum(-1) + 1e-15)
     cos = (u * v).sum(-1)
     return torch.rad2deg(torch.atan2(sin, cos))
 
@@ -84,10 +85,22 @@ def reference_bone_lengths(joints: torch.Tensor, mask: torch.Tensor | None = Non
     joints (B, T, 50, 3), mask (B, T, 50). Unseen bones get NaN (they are then ignored)."""
     lengths = bone_lengths(joints)
     if mask is None:
-        return lengths.median(dim=1).values
-    seen = mask[..., _PARENTS.to(mask.device)] & mask[..., _CHILDREN.to(mask.device)]
-    filled = torch.where(seen, lengths, torch.full_like(lengths, float("nan")))
-    return torch.nanmedian(filled, dim=1).values
+        seen = torch.ones_like(lengths, dtype=torch.bool)
+    else:
+        seen = mask[..., _PARENTS.to(mask.device)] & mask[..., _CHILDREN.to(mask.device)]
+    return _median_over_time(lengths, seen)
+
+
+def _median_over_time(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """numpy's median (mean of the two middle values for even counts) over axis 1 of
+    (B, T, K), using only `valid` entries; NaN where none is valid."""
+    big = torch.finfo(values.dtype).max
+    ordered = torch.sort(torch.where(valid, values, torch.full_like(values, big)), dim=1).values
+    n = valid.sum(1)                                     # (B, K)
+    lo = ((n - 1).clamp_min(0) // 2).unsqueeze(1)
+    hi = (n // 2).clamp_max(values.shape[1] - 1).unsqueeze(1)
+    med = 0.5 * (ordered.gather(1, lo) + ordered.gather(1, hi)).squeeze(1)
+    return torch.where(n > 0, med, torch.full_like(med, float("nan")))
 
 
 def bone_loss(joints: torch.Tensor, reference: torch.Tensor,
