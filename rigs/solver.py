@@ -454,8 +454,14 @@ class _Solver:
         self.fk.invalidate()
         heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
-        neck = self.centre
-        out[:] = neck + ((self.J - self.J[:, NECK:NECK + 1]) @ self.M.T) * self.scale
+        anchor, joint = self.centre, NECK
+        if not any(f"{s}_upper_arm" in self.map for s in SIDES):
+            # A hand-only rig: the rest of the signer hangs off its (posed) wrist.
+            side = next((s for s in SIDES if f"{s}_hand" in heads), None)
+            if side is not None:
+                anchor, joint = heads[f"{side}_hand"], HAND_START[side]
+        anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
+        out[:] = anchor + ((self.J - self.J[:, joint:joint + 1]) @ self.M.T) * self.scale
 
         def place(joint: int, role: str) -> None:
             if role in heads:

@@ -2,6 +2,7 @@
 
     .venv/bin/python scripts/measure_retarget_accuracy.py [--rig FILE|rigify ...]
         [--keypoints FILE ...] [--frames 40] [--sequences 2] [--bake] [--json OUT]
+        [--plot DIR]
 
 For every rig (default: every .glb/.blend in ../shared/rigs and Blender's own generated
 Rigify human) and every keypoint file (default: PHOENIX14T dev .skels and two DGS .pose
@@ -289,6 +290,46 @@ def deform_check(rig: Any, posed: dict[str, np.ndarray], m: dict[str, str]) -> d
             "max_head_distance": round(float(np.max(np.concatenate(dists))), 5)}
 
 
+def plot_pose(obj: Any, result: RetargetResult, frame: int, path: Path) -> None:
+    """Front and side point plot of the meshes this armature deforms and the fitted joints
+    at `frame`, for eyeballing (the rotations must already be applied, see
+    apply_and_evaluate; this poses `frame` again and lets Blender evaluate the meshes)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from signgen.core.skeleton import BONES
+    for n, q in result.rotations.items():
+        obj.pose.bones[n].rotation_quaternion = q[frame]
+        if n in result.locations:
+            obj.pose.bones[n].location = result.locations[n][frame]
+    bpy.context.view_layer.update()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    points = []
+    for mesh in bpy.data.objects:
+        if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
+                                          for m in mesh.modifiers):
+            continue
+        evaluated = mesh.evaluated_get(depsgraph)
+        data = evaluated.to_mesh()
+        co = np.array([v.co for v in data.vertices])
+        world = np.array(evaluated.matrix_world)
+        points.append(co @ world[:3, :3].T + world[:3, 3])
+        evaluated.to_mesh_clear()
+    joints = result.fitted_joints[frame]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 6))
+    for ax, (a, b, title) in zip(axes, ((0, 2, "front (x, z)"), (1, 2, "side (y, z)"))):
+        for p in points:
+            ax.scatter(p[::3, a], p[::3, b], s=0.05, c="0.6")
+        for parent, child in BONES:
+            ax.plot(joints[[parent, child], a], joints[[parent, child], b], "r-", lw=1)
+        ax.set_aspect("equal")
+        ax.set_title(f"{obj.name} frame {frame} {title}")
+    axes[1].invert_xaxis()
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rig", action="append", help="rig file (.glb/.blend) or 'rigify'")
@@ -298,6 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bake", action="store_true", help="bake with rigs.bake and frame_set")
     ap.add_argument("--arm-mode", default="direction", choices=("direction", "reach"))
     ap.add_argument("--json", type=Path, help="also write the results here")
+    ap.add_argument("--plot", type=Path, help="folder for a front/side plot per rig and sequence")
     args = ap.parse_args(argv)
     seqs: list[KeypointSequence] = []
     for path in args.keypoints or default_keypoints():
@@ -307,8 +349,13 @@ def main(argv: list[str] | None = None) -> int:
         per_seq = []
         for seq in seqs:
             obj = load_rig(spec)
+            kept: list[RetargetResult] = []
             r = measure(obj, seq, frames=args.frames, bake=args.bake,
-                        options=RetargetOptions(arm_mode=args.arm_mode))
+                        options=RetargetOptions(arm_mode=args.arm_mode), tamper=kept.append)
+            if args.plot:
+                args.plot.mkdir(parents=True, exist_ok=True)
+                name = f"{Path(spec).stem}_{len(per_seq)}.png"
+                plot_pose(obj, kept[0], kept[0].num_frames // 2, args.plot / name)
             r["sequence"] = str(seq.meta.get("id") or seq.meta.get("source"))
             per_seq.append(r)
             print(f"{Path(spec).name:32s} {r['preset'][:28]:28s} {r['sequence'][-30:]:30s} "

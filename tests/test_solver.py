@@ -379,3 +379,18 @@ def test_wrist_bend_guidance(phoenix):
     assert bends(free).max() > 100
     assert bends(limited).max() <= 80 + rest_offset + 1.0
     assert any("wrist bend limited" in line for line in limited.report)
+
+
+def test_hand_only_rig_keeps_the_signer_on_its_wrist(phoenix):
+    rig, bone_map = synthetic_rig()
+    seq = phoenix[0].slice_frames(0, 10)
+    hand = {r: b for r, b in bone_map.items()
+            if r == "right_hand" or (r.startswith("right_") and r.count("_") == 2)}
+    result = retarget(seq, rig, hand)
+    j = result.fitted_joints
+    root = HAND_START["right"]
+    assert np.allclose(j[:, root], rig.bones["hand.R"].head, atol=1e-9)
+    # the body keypoints keep the signer's shape around that wrist
+    rel = np.linalg.norm(j[:, 1] - j[:, root], axis=-1)
+    data = np.linalg.norm(seq.joints[:, 1] - seq.joints[:, root], axis=-1)
+    assert np.allclose(rel / data, rel[0] / data[0], rtol=1e-4)
