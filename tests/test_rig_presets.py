@@ -105,3 +105,31 @@ def test_role_parent_skips_missing_roles():
     assert role_parent("left_index_1", {"left_hand"}) == "left_hand"
     assert role_parent("left_upper_arm", {"left_shoulder"}) == "left_shoulder"
     assert role_parent("head", {"neck"}) == "neck"
+
+
+@pytest.mark.parametrize("preset", load_presets(), ids=lambda p: p.name)
+def test_every_preset_detects_its_own_rig(preset):
+    """A rig built from a preset's own names (first alternative, first prefix, bones hung
+    by role) is detected as that preset, or as one mapping exactly the same bones."""
+    prefix = preset.prefixes[0]
+    names = {role: prefix + alts[0] for role, alts in preset.bone_map.items()}
+    assert len(set(names.values())) == len(names), "a preset must not reuse a bone name"
+    bones = []
+    for role, name in names.items():
+        parent = None if preset.flat else role_parent(role, names)
+        bones.append((name, names[parent] if parent else None))
+    # parents first
+    order, placed = [], set()
+    while len(order) < len(bones):
+        for name, parent in bones:
+            if name not in placed and (parent is None or parent in placed):
+                order.append((name, parent))
+                placed.add(name)
+    det = detect_preset(_chain_rig(order))
+    assert det.preset is not None, det.message
+    if preset.flat:   # these synthetic bones sit on a line: no shape tells left from right
+        assert det.preset.flat and det.score > 0.9, det.message
+        return
+    assert det.mapped == {r: n for r, n in names.items()} or det.preset.name == preset.name, \
+        (preset.name, det.preset.name)
+    assert det.score > 0.9, det.message
