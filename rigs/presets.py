@@ -97,14 +97,21 @@ class Preset:
 
     def resolve(self, rig: Rig) -> tuple[dict[str, str], str]:
         """(role -> bone name found in `rig`, prefix used). The prefix giving most roles wins;
-        a bone is never given to two roles."""
+        a bone is never given to two roles; names differing only in case match."""
         best: tuple[dict[str, str], str] = ({}, "")
+        lower: dict[str, list[str]] = {}
+        for bone in rig.bones:
+            lower.setdefault(bone.lower(), []).append(bone)
         for prefix in self.prefixes:
             mapped: dict[str, str] = {}
             used: set[str] = set()
             for role, names in self.bone_map.items():
                 for n in names:
                     full = prefix + n
+                    if full not in rig.bones:
+                        # 'Hand_L' for 'hand_l': accept a case-only difference if unique.
+                        same = lower.get(full.lower(), [])
+                        full = same[0] if len(same) == 1 else full
                     if full in rig.bones and full not in used:
                         mapped[role] = full
                         used.add(full)

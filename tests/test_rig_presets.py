@@ -133,3 +133,12 @@ def test_every_preset_detects_its_own_rig(preset):
     assert det.mapped == {r: n for r, n in names.items()} or det.preset.name == preset.name, \
         (preset.name, det.preset.name)
     assert det.score > 0.9, det.message
+
+
+def test_names_differing_only_in_case_match():
+    names = [("Spine_03", None), ("Clavicle_L", "Spine_03"), ("UpperArm_L", "Clavicle_L"),
+             ("LowerArm_L", "UpperArm_L"), ("Hand_L", "LowerArm_L"), ("Clavicle_R", "Spine_03"),
+             ("UpperArm_R", "Clavicle_R"), ("LowerArm_R", "UpperArm_R"), ("Hand_R", "LowerArm_R")]
+    det = detect_preset(_chain_rig(names))
+    assert det.preset is not None and det.preset.name.startswith("Unreal"), det.message
+    assert det.mapped["left_upper_arm"] == "UpperArm_L"
