@@ -68,6 +68,10 @@ def role_parent(role: str, available: Iterable[str]) -> str | None:
     return next((r for r in chain if r in have), None)
 
 
+def _optional(role: str) -> bool:
+    return role.endswith("_0") or role.endswith("_4") or role in ("hips", "spine", "chest")
+
+
 def role_weight(role: str) -> float:
     """How much a role counts in detection: arms most, fingers and head less."""
     if role in ARM_ROLES:
@@ -95,6 +99,19 @@ class Preset:
     flat: bool = False
     source: str = ""
 
+    def _inferred_prefixes(self, rig: Rig, limit: int = 4) -> tuple[str, ...]:
+        """Prefixes the rig puts before this preset's names ('Character1_LeftArm',
+        'Armature|upperarm_l'), found from the upper-arm bones."""
+        found: list[str] = []
+        for role in ("left_upper_arm", "right_upper_arm"):
+            for name in self.bone_map.get(role, ()):
+                for bone in rig.bones:
+                    if bone != name and bone.endswith(name) and len(bone) - len(name) <= 32:
+                        prefix = bone[: len(bone) - len(name)]
+                        if prefix not in found and prefix not in self.prefixes:
+                            found.append(prefix)
+        return tuple(found[:limit])
+
     def resolve(self, rig: Rig) -> tuple[dict[str, str], str]:
         """(role -> bone name found in `rig`, prefix used). The prefix giving most roles wins;
         a bone is never given to two roles; names differing only in case match."""
@@ -102,7 +119,7 @@ class Preset:
         lower: dict[str, list[str]] = {}
         for bone in rig.bones:
             lower.setdefault(bone.lower(), []).append(bone)
-        for prefix in self.prefixes:
+        for prefix in self.prefixes + self._inferred_prefixes(rig):
             mapped: dict[str, str] = {}
             used: set[str] = set()
             for role, names in self.bone_map.items():
@@ -265,11 +282,13 @@ def hand_chirality(rig: Rig, mapped: dict[str, str], side: str) -> float | None:
 
 def score_preset(preset: Preset, rig: Rig) -> tuple[float, dict[str, str]]:
     """(score in 0..1, role -> bone) of one preset on one rig."""
-    mapped, _ = preset.resolve(rig)
+    mapped, prefix = preset.resolve(rig)
     if any(r not in mapped for r in preset.required) or not mapped:
         return 0.0, mapped
-    total = sum(role_weight(r) for r in preset.bone_map)
+    # Optional roles (metacarpals, tips, torso) count when present, never against a preset.
+    total = sum(role_weight(r) for r in preset.bone_map if not _optional(r) or r in mapped)
     coverage = sum(role_weight(r) for r in mapped) / total
+    guessed = 1.0 if prefix in preset.prefixes else 0.99   # an inferred prefix is a guess
     links = agree = 0
     if not preset.flat:
         for role, bone in mapped.items():
@@ -287,7 +306,7 @@ def score_preset(preset: Preset, rig: Rig) -> tuple[float, dict[str, str]]:
             chirality = hand_chirality(rig, mapped, side)
             if chirality is not None and chirality != sign:
                 handed = 0.5
-    return coverage * consistency * posable * handed, mapped
+    return coverage * consistency * posable * handed * guessed, mapped
 
 
 def _summary(mapped: dict[str, str]) -> str:
@@ -311,7 +330,8 @@ def detect_preset(rig: Rig, presets: list[Preset] | None = None,
     scored = []
     for p in presets:
         s, m = score_preset(p, rig)
-        scored.append((s, p.priority, len(m), p, m))
+        scored.append((s, len(m), p.priority, p, m))
+    # Equal scores: the preset mapping more roles, then the higher priority.
     scored.sort(key=lambda x: (round(x[0], 6), x[1], x[2]), reverse=True)
     ranking = [(p.name, round(s, 3)) for s, _, _, p, _ in scored]
     best_score, _, _, best, mapped = scored[0] if scored else (0.0, 0, 0, None, {})
@@ -324,11 +344,18 @@ def detect_preset(rig: Rig, presets: list[Preset] | None = None,
                    "Make a preset JSON for this rig (see docs/retargeting.md).")
         return Detection(None, float(best_score), {}, missing, message, ranking)
     unmapped = [r for r in best.bone_map if r not in mapped]
-    second = scored[1][0] if len(scored) > 1 else 0.0
+    # The runner-up that would animate different bones (a preset mapping the same bones is
+    # no doubt about the result).
+    def animated(m: dict[str, str]) -> set[tuple[str, str]]:
+        return {(r, b) for r, b in m.items() if r not in ("hips", "spine", "chest")}
+
+    others = [x for x in scored[1:] if animated(x[4]) != animated(mapped)]
+    second = others[0][0] if others else 0.0
+    second_name = others[0][3].name if others else "-"
     sure = "sure" if best_score >= 0.8 and best_score - second >= 0.1 else (
         "fairly sure" if best_score >= 0.5 else "unsure")
     message = (f"rig {rig.name!r}: preset {best.name!r}, score {best_score:.2f} ({sure}; next "
-               f"{scored[1][3].name if len(scored) > 1 else '-'} {second:.2f}); "
+               f"{second_name} {second:.2f}); "
                f"{len(mapped)} roles mapped: {_summary(mapped)}")
     if not any(r in mapped for r in FINGER_ROLES):
         message += ". No finger bones: body only, hand shapes are not animated"
