@@ -329,7 +329,8 @@ class _Solver:
         c0 = np.cross(e0, f0)
         hinge = np.cross(e0, self.forward)
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
-        bend = np.cross(u, f)
+        bend = np.cross(u, f)   # |bend| = sin(angle): small for straight AND folded arms,
+        #                         the two cases where the bend plane is ill-defined
         fallback = unit(np.cross(u, self.forward) + 0.2 * np.cross(u, -self.up))
         w = np.clip((np.degrees(np.arcsin(np.clip(np.linalg.norm(bend, axis=-1), 0, 1))) - 10.0) / 20.0,
                     0.0, 1.0)[:, None]
