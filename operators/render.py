@@ -85,7 +85,7 @@ def setup_render(scene: bpy.types.Scene, engine: str = "workbench",
         render.engine = 'BLENDER_WORKBENCH'
         shading = scene.display.shading
         shading.light = 'STUDIO'
-        shading.color_type = 'OBJECT'
+        shading.color_type = 'MATERIAL'  # shows the red violation markers
     render.film_transparent = False
 
 

@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, default=1, help="render every Nth frame")
     p.add_argument("--max-frames", type=int, default=0,
                    help="render at most this many frames (0 = all)")
+    p.add_argument("--mark-violations", action="store_true",
+                   help="red spheres on bones while they break a KALS rule (shows in renders)")
     p.add_argument("--no-blend", action="store_true", help="do not save ID.blend")
     return p
 
@@ -221,7 +223,8 @@ def _take_options(args: argparse.Namespace) -> Any:
     from signgen.operators.pipeline import TakeOptions
     return TakeOptions(start_frame=args.start_frame, fps_mode='KEEP',
                        output_mode='NLA' if args.nla else 'ACTION', preset=args.preset,
-                       symmetry_check=args.symmetry, highlight=True)
+                       symmetry_check=args.symmetry, highlight=True,
+                       highlight_spheres=args.mark_violations)
 
 
 def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
