@@ -1,7 +1,7 @@
 """Headless batch: sentences or keypoint files in, baked characters (and exports, renders,
 violation reports) out.
 
-    blender -b --python scripts/signgen_batch.py -- --text "Guten Morgen" --out out/
+    blender -b --factory-startup --python scripts/signgen_batch.py -- --text "Hallo" --out out/
     python scripts/signgen_batch.py --input sentences.csv --rig char.glb --export bvh,glb --out out/
     python scripts/signgen_batch.py --keypoints clip.pose openpose_dir/ --render frames --out out/
 
