@@ -91,6 +91,7 @@ def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
     proc = run_batch("--input", str(sentences), "--keypoints", str(pose), str(broken),
                      "--sign-language", "sgg", "--rig", str(shared_rigs / "mpfb_game_engine.glb"),
                      "--export", "glb", "--nla", "--render", "movie", "--resolution", "64x48",
+                     "--frame-step", "6",
                      "--out", str(out))
     assert proc.returncode == 1, proc.stderr[-3000:]  # one item failed
     summary = json.loads((out / "summary.json").read_text())
@@ -108,7 +109,9 @@ def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
     assert not (out / "broken.blend").exists()
     import bpy
     movie = bpy.data.movieclips.load(str(out / "pizza.mp4"))
-    assert movie.frame_duration == items["pizza"]["frames"] and tuple(movie.size) == (64, 48)
+    pizza = items["pizza"]
+    assert movie.frame_duration == len(range(pizza["frame_start"], pizza["frame_end"] + 1, 6))
+    assert tuple(movie.size) == (64, 48)
     bpy.data.movieclips.remove(movie)
 
 
