@@ -102,17 +102,19 @@ def continuous_quaternions(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float
-                ) -> tuple[np.ndarray, np.ndarray]:
+def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float,
+                min_reach: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Analytic two-bone IK over frames: (elbow, reached wrist), each (T, 3).
 
     The chain root -> elbow (l1) -> wrist (l2) reaches `target` (clamped to the reachable
     shell) with the elbow in the plane of root, target and `pole` on the pole's side, so the
-    elbow never flips to the other side of the arm."""
+    elbow never flips to the other side of the arm. `min_reach` (a fraction of l1 + l2) keeps
+    the wrist that far from the root: an elbow folded tighter than a human's (~145 deg) makes
+    the bend plane jump with every small move of a target next to the shoulder."""
     root, target, pole = (np.asarray(a, dtype=np.float64) for a in (root, target, pole))
     to_target = target - root
     d = np.linalg.norm(to_target, axis=-1)
-    d = np.clip(d, abs(l1 - l2) + 1e-6, (l1 + l2) * 0.99999)
+    d = np.clip(d, max(abs(l1 - l2) + 1e-6, min_reach * (l1 + l2)), (l1 + l2) * 0.99999)
     x = unit(to_target)
     p = pole - root
     y = p - np.sum(p * x, axis=-1, keepdims=True) * x

@@ -36,7 +36,7 @@ from .rig_model import PoseEvaluator, Rig, RigError
 
 _DEG = np.pi / 180.0
 # Mapped for detection and for the baker's reference, never rotated: the data has no torso.
-_TORSO_ROLES = ("hips", "spine", "chest")
+_TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(torso=True)
 
 
 @dataclasses.dataclass
@@ -49,6 +49,8 @@ class RetargetOptions:
 
     arm_mode: str = "direction"
     clavicles: bool = True
+    torso: bool = False              # turn the chest with the signer's shoulder line
+    max_torso_deg: float = 20.0
     max_clavicle_deg: float = 25.0
     head: bool = True
     max_head_deg: float = 60.0
@@ -272,6 +274,16 @@ class _Solver:
         if "head" in self.map:
             self.set_role("head", d)
 
+    def solve_torso(self) -> None:
+        """Chest turned (yaw and roll) with the shoulder line, relative to its median."""
+        if not (self.opt.torso and "chest" in self.map and self.seen[L_SHOULDER]
+                and self.seen[R_SHOULDER]):
+            return
+        v = self.dirs(R_SHOULDER, L_SHOULDER)
+        ref = unit(np.median(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=0) @ self.M.T)
+        d = rotation_between(np.broadcast_to(ref, v.shape), v)
+        self.set_role("chest", scale_rotation(d, 1.0, self.opt.max_torso_deg * _DEG))
+
     def solve_clavicle(self, side: str) -> None:
         role = f"{side}_shoulder"
         shoulder = ARM_JOINTS[side][0]
@@ -320,7 +332,7 @@ class _Solver:
         if self.opt.arm_mode == "reach" or wrist_targets is not None:
             target = (shoulder + self.vec(s_j, w_j)) if wrist_targets is None else wrist_targets
             pole = shoulder + self.vec(s_j, e_j)
-            elbow, wrist = two_bone_ik(shoulder, target, pole, l1, l2)
+            elbow, wrist = two_bone_ik(shoulder, target, pole, l1, l2, min_reach=0.3)
             u, f = unit(elbow - shoulder), unit(wrist - elbow)
         else:
             u, f = self.dirs(s_j, e_j), self.dirs(e_j, w_j)
@@ -329,11 +341,15 @@ class _Solver:
         c0 = np.cross(e0, f0)
         hinge = np.cross(e0, self.forward)
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
-        bend = np.cross(u, f)   # |bend| = sin(angle): small for straight AND folded arms,
-        #                         the two cases where the bend plane is ill-defined
-        fallback = unit(np.cross(u, self.forward) + 0.2 * np.cross(u, -self.up))
-        w = np.clip((np.degrees(np.arcsin(np.clip(np.linalg.norm(bend, axis=-1), 0, 1))) - 10.0) / 20.0,
-                    0.0, 1.0)[:, None]
+        # |u x f| = sin(bend): small for straight AND folded arms, the two cases where the
+        # bend plane is ill-defined. Fall back to the signer's own bend plane (differs from
+        # ours in reach mode, where the rig's arm may be straight), then to "bends forward".
+        forward_bend = unit(np.cross(u, self.forward) + 0.2 * np.cross(u, -self.up))
+        source_bend = np.cross(self.dirs(s_j, e_j), self.dirs(e_j, w_j))
+        fallback = unit(_bend_weight(source_bend) * unit(source_bend)
+                        + (1 - _bend_weight(source_bend)) * forward_bend)
+        bend = np.cross(u, f)
+        w = _bend_weight(bend)
         n = unit(w * unit(bend) + (1 - w) * fallback)
         d_ua = frame(u, n) @ frame(e0, n0).T
         self.set_role(ua, d_ua, shoulder)
@@ -499,6 +515,7 @@ class _Solver:
         return out
 
     def run(self) -> RetargetResult:
+        self.solve_torso()
         self.solve_head()
         for side in SIDES:
             self.solve_clavicle(side)
@@ -539,6 +556,12 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map))
+
+
+def _bend_weight(bend: np.ndarray) -> np.ndarray:
+    """(T, 1) trust in a bend plane from |u x f| = sin(angle): 0 below 10 deg, 1 above 30."""
+    angle = np.degrees(np.arcsin(np.clip(np.linalg.norm(bend, axis=-1), 0.0, 1.0)))
+    return np.clip((angle - 10.0) / 20.0, 0.0, 1.0)[:, None]
 
 
 def quaternion_pairs(q: np.ndarray) -> np.ndarray:

@@ -394,3 +394,17 @@ def test_hand_only_rig_keeps_the_signer_on_its_wrist(phoenix):
     rel = np.linalg.norm(j[:, 1] - j[:, root], axis=-1)
     data = np.linalg.norm(seq.joints[:, 1] - seq.joints[:, root], axis=-1)
     assert np.allclose(rel / data, rel[0] / data[0], rtol=1e-4)
+
+
+def test_torso_turns_with_the_shoulders(phoenix):
+    rig, bone_map = synthetic_rig()
+    bone_map = dict(bone_map, chest="chest")
+    seq = phoenix[1]
+    plain = retarget(seq, rig, bone_map)
+    turned = retarget(seq, rig, bone_map, options=RetargetOptions(torso=True))
+    assert "chest" not in plain.rotations and "chest" in turned.rotations
+    angle = np.degrees(rotation_angle(quaternion_to_matrix(turned.rotations["chest"])))
+    assert 0.5 < angle.max() <= 20.0 + 1e-6
+    # arm directions stay exact with the chest turned
+    err = direction_errors(rig, bone_map, seq, turned)
+    assert np.percentile(err, 95) < 2.0
