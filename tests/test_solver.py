@@ -192,7 +192,8 @@ def test_reach_mode_places_the_wrist_like_the_signer(phoenix):
     scale = np.linalg.norm(rig.bones["uarm.L"].head - rig.bones["uarm.R"].head)
     want = j[:, s] + canonical_to_blender(seq.joints[:, w] - seq.joints[:, s]) * scale
     reach = 0.53
-    ok = np.linalg.norm(want - j[:, s], axis=-1) < reach * 0.98
+    dist = np.linalg.norm(want - j[:, s], axis=-1)
+    ok = (dist < reach * 0.98) & (dist > reach * 0.31)   # inside the reachable shell
     assert ok.any()
     assert np.linalg.norm(j[ok, w] - want[ok], axis=-1).max() < 1e-3
 
