@@ -80,6 +80,7 @@ def rig_from_armature(obj: Any) -> Rig:
             matrix=_matrix(b.matrix_local),
             copy_sources=_copy_sources(obj, pb) if pb is not None else (),
             copy_rotations=_copy_rotations(obj, pb) if pb is not None else (),
+            inherit_rotation=bool(b.use_inherit_rotation),
             rotation_limits=_rotation_limits(pb) if pb is not None else None,
         )
     if not bones:

@@ -34,6 +34,8 @@ class RigBone:
             constraint order; the FK model follows the first one that leads to a posed bone.
     copy_rotations: world-space COPY_ROTATION (replace) sources with their influence, in
             order: Rigify's head and neck follow the torso's rotation this way.
+    inherit_rotation: False for Blender's "Inherit Rotation" off (follows the parent's
+            position only).
     rotation_limits: optional {"x"|"y"|"z": (min_rad, max_rad)} in the bone's local frame
             (Blender IK limits / LIMIT_ROTATION), used only by the optional joint-limit clamp.
     """
@@ -46,6 +48,7 @@ class RigBone:
     children: list[str] = dataclasses.field(default_factory=list)
     copy_sources: tuple[str, ...] = ()
     copy_rotations: tuple[tuple[str, float], ...] = ()
+    inherit_rotation: bool = True
     rotation_limits: dict[str, tuple[float, float]] | None = None
 
     def __post_init__(self) -> None:
@@ -130,6 +133,7 @@ class Rig:
                 name=b["name"], parent=b.get("parent"), head=head, tail=tail, matrix=matrix,
                 copy_sources=tuple(b.get("copy_sources", ())),
                 copy_rotations=tuple((str(n), float(w)) for n, w in b.get("copy_rotations", ())),
+                inherit_rotation=bool(b.get("inherit_rotation", True)),
                 rotation_limits={k: tuple(v) for k, v in limits.items()} if limits else None)
         return cls(name=data.get("name", "rig"), bones=bones,
                    world_matrix=np.asarray(data.get("world_matrix", np.eye(4)), float))
@@ -139,6 +143,7 @@ class Rig:
             {"name": b.name, "parent": b.parent, "head": b.head.tolist(), "tail": b.tail.tolist(),
              "matrix": b.matrix.tolist(), "copy_sources": list(b.copy_sources),
              "copy_rotations": [list(c) for c in b.copy_rotations],
+             "inherit_rotation": b.inherit_rotation,
              "rotation_limits": b.rotation_limits} for b in self.bones.values()]}
 
     # ---- rest geometry ----
@@ -284,7 +289,13 @@ class PoseEvaluator:
             else:
                 parent = self.rig.bones[bone.parent]
                 rel = np.linalg.inv(parent.matrix) @ bone.matrix
-                local = self.matrix(bone.parent, depth + 1) @ rel
+                parent_posed = self.matrix(bone.parent, depth + 1)
+                local = parent_posed @ rel
+                if not bone.inherit_rotation:
+                    # Blender: the head goes where the posed parent carries it, the
+                    # orientation stays what the parent's REST orientation gives.
+                    local = np.array(local)
+                    local[:, :3, :3] = (parent.matrix @ rel)[:3, :3]
             local = self._copy_rotations(bone, local, depth)
             b = self.basis.get(name)
             posed = local @ b if b is not None else np.array(local)

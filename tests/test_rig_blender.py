@@ -182,3 +182,33 @@ def test_the_measurement_sees_a_wrong_pose(shared_rigs, sequences):
     assert r["per_bone_median_deg"]["right_forearm"] > 10
     assert r["palm_p95_deg"] > 10
     assert r["wrist_p95_rel"] > 0.05
+
+
+def test_fk_model_inherit_rotation_off():
+    """A bone with 'Inherit Rotation' off follows its parent's position, not its turn."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    arm = bpy.data.armatures.new("A")
+    obj = bpy.data.objects.new("A", arm)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    root = arm.edit_bones.new("root")
+    root.head, root.tail, root.roll = (0, 0, 0), (0, 0.3, 0.1), 0.4
+    child = arm.edit_bones.new("child")
+    child.head, child.tail, child.parent = (0.05, 0.3, 0.1), (0.2, 0.5, 0.2), root
+    child.use_inherit_rotation = False
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rig = rig_from_armature(obj)
+    assert rig.bones["child"].inherit_rotation is False
+    from signgen.rigs.ik import matrix_to_quaternion
+    basis = {}
+    for name, axis, angle in (("root", (1, 2, 0.5), 0.7), ("child", (0, 1, 1), 0.4)):
+        m = np.eye(4)
+        m[:3, :3] = axis_angle_matrix(np.array(axis) / np.linalg.norm(axis), angle)
+        basis[name] = m[None]
+        obj.pose.bones[name].rotation_mode = "QUATERNION"
+        obj.pose.bones[name].rotation_quaternion = matrix_to_quaternion(m[:3, :3])
+    bpy.context.view_layer.update()
+    posed = rig.pose(basis, frames=1)
+    for name in ("root", "child"):
+        assert np.allclose(posed[name][0], np.array(obj.pose.bones[name].matrix), atol=1e-5), name
