@@ -96,9 +96,10 @@ def continuous_quaternions(q: np.ndarray) -> np.ndarray:
     q = np.array(q, dtype=np.float64)
     if q[0, 0] < 0:
         q[0] *= -1
-    for t in range(1, len(q)):
-        if np.dot(q[t], q[t - 1]) < 0:
-            q[t] *= -1
+    # Flipping a frame flips its dot with both neighbours, so the running product of the raw
+    # neighbour signs says which frames to flip.
+    step = np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)
+    q[1:] *= np.cumprod(step)[:, None]
     return q
 
 

@@ -409,3 +409,17 @@ def test_torso_turns_with_the_shoulders(phoenix):
     # arm directions stay exact with the chest turned
     err = direction_errors(rig, bone_map, seq, turned)
     assert np.percentile(err, 95) < 2.0
+
+
+def test_quaternion_signs_are_made_continuous():
+    from signgen.rigs.ik import continuous_quaternions, matrix_to_quaternion
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 6, 300)     # a turn of more than 180 deg about one axis
+    q = np.stack([np.cos(t / 2), np.sin(t / 2), 0 * t, 0 * t], axis=1)
+    flipped = q * np.where(rng.random(300) < 0.4, -1.0, 1.0)[:, None]
+    c = continuous_quaternions(flipped)
+    assert (np.sum(c[1:] * c[:-1], axis=1) > 0).all() and c[0, 0] >= 0
+    assert np.allclose(c, q)
+    # and matrices -> quaternions -> matrices round-trips for all four Shepperd branches
+    m = quaternion_to_matrix(rng.normal(size=(200, 4)))
+    assert np.allclose(quaternion_to_matrix(matrix_to_quaternion(m)), m, atol=1e-9)
