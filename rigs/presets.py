@@ -337,9 +337,13 @@ def detect_preset(rig: Rig, presets: list[Preset] | None = None,
     best_score, _, _, best, mapped = scored[0] if scored else (0.0, 0, 0, None, {})
     if best is None or best_score < min_score:
         near = scored[0][3] if scored else None
-        missing = [r for r in (near.bone_map if near else ARM_ROLES) if r not in (scored[0][4] if scored else {})]
-        message = (f"rig {rig.name!r}: no preset fits (best "
-                   f"{near.name if near else '-'} {best_score:.2f}). Could not map: "
+        found = scored[0][4] if scored else {}
+        roles = list(near.required) + [r for r in near.bone_map if r not in near.required
+                                       and not _optional(r)] if near else list(ARM_ROLES)
+        missing = [r for r in roles if r not in found]
+        closest = (f"closest {near.name!r}, {len(found)} roles found" if found else
+                   f"none of the {len(scored)} presets knows its bone names")
+        message = (f"rig {rig.name!r}: no preset fits ({closest}). Could not map: "
                    f"{', '.join(missing[:24])}{' ...' if len(missing) > 24 else ''}. "
                    "Make a preset JSON for this rig (see docs/retargeting.md).")
         return Detection(None, float(best_score), {}, missing, message, ranking)
