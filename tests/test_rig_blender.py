@@ -12,7 +12,6 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
-from signgen.rigs.ik import quaternion_to_matrix  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.rigs.rig_model import RigError, axis_angle_matrix  # noqa: E402
 from signgen.rigs.solver import retarget  # noqa: E402
