@@ -142,3 +142,15 @@ def test_names_differing_only_in_case_match():
     det = detect_preset(_chain_rig(names))
     assert det.preset is not None and det.preset.name.startswith("Unreal"), det.message
     assert det.mapped["left_upper_arm"] == "UpperArm_L"
+
+
+def test_unknown_prefix_is_inferred():
+    pre = "Character1_"
+    names = [(pre + "Hips", None), (pre + "Spine1", pre + "Hips"), (pre + "Neck", pre + "Spine1")]
+    for s in ("Left", "Right"):
+        names += [(pre + f"{s}Shoulder", pre + "Spine1"), (pre + f"{s}Arm", pre + f"{s}Shoulder"),
+                  (pre + f"{s}ForeArm", pre + f"{s}Arm"), (pre + f"{s}Hand", pre + f"{s}ForeArm"),
+                  (pre + f"{s}HandIndex1", pre + f"{s}Hand")]
+    det = detect_preset(_chain_rig(names))
+    assert det.preset is not None and det.mapped["right_forearm"] == "Character1_RightForeArm"
+    assert det.mapped["left_index_1"] == "Character1_LeftHandIndex1"
