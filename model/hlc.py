@@ -58,7 +58,7 @@ class Branch(nn.Module):
     def forward(self, x: torch.Tensor, mask: torch.Tensor | None) -> BranchOutput:
         h = self.down(self.inp(x).transpose(1, 2)).transpose(1, 2)
         m = downsample_mask(mask, self.cfg.down)
-        h = h + sinusoidal(positions_like(h), h.shape[-1])
+        h = h + sinusoidal(positions_like(h), self.cfg.d_model)
         for layer in self.layers:
             h = layer(h, m)
         z_btm = self.to_btm(h)
@@ -103,7 +103,7 @@ class FusionDecoder(nn.Module):
         z = self.fuse(torch.cat([z_s, z_m], dim=-1))
         h = upsample_time(z, self.cfg.down)
         h = self.smooth(h.transpose(1, 2)).transpose(1, 2)
-        h = h + sinusoidal(positions_like(h), h.shape[-1])
+        h = h + sinusoidal(positions_like(h), self.cfg.d_model)
         for layer in self.layers:
             h = layer(h, mask, phase=phase)
         return self.out(h)

@@ -39,6 +39,8 @@ class Attention(nn.Module):
         if d_model % heads:
             raise ValueError(f"d_model {d_model} is not divisible by heads {heads}")
         self.heads = heads
+        self.d_head = d_model // heads
+        self.scale = 1.0 / math.sqrt(self.d_head)
         self.q = nn.Linear(d_model, d_model)
         self.kv = nn.Linear(d_kv or d_model, 2 * d_model)
         self.out = nn.Linear(d_model, d_model)
@@ -49,15 +51,15 @@ class Attention(nn.Module):
         """x (B,T,D) attends to memory (B,S,Dkv) (itself when None); key_mask (B,S) True=valid."""
         memory = x if memory is None else memory
         b = x.shape[0]
-        q = self.q(x).reshape(b, -1, self.heads, x.shape[-1] // self.heads).transpose(1, 2)
+        q = self.q(x).reshape(b, -1, self.heads, self.d_head).transpose(1, 2)
         k, v = self.kv(memory).chunk(2, dim=-1)
-        k = k.reshape(b, -1, self.heads, x.shape[-1] // self.heads).transpose(1, 2)
-        v = v.reshape(b, -1, self.heads, x.shape[-1] // self.heads).transpose(1, 2)
-        scores = q @ k.transpose(-1, -2) / math.sqrt(x.shape[-1] // self.heads)
+        k = k.reshape(b, -1, self.heads, self.d_head).transpose(1, 2)
+        v = v.reshape(b, -1, self.heads, self.d_head).transpose(1, 2)
+        scores = (q @ k.transpose(-1, -2)) * self.scale
         if key_mask is not None:
             scores = scores.masked_fill(~key_mask[:, None, None, :], -1e9)
         weights = self.drop(torch.softmax(scores, dim=-1))
-        y = (weights @ v).transpose(1, 2).reshape(b, -1, x.shape[-1])
+        y = (weights @ v).transpose(1, 2).reshape(b, -1, self.heads * self.d_head)
         return self.out(y)
 
 

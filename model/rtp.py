@@ -46,7 +46,8 @@ class RTP(nn.Module):
     def forward(self, z_m_frames: torch.Tensor, text: torch.Tensor, text_mask: torch.Tensor | None,
                 mask: torch.Tensor | None = None, speed: torch.Tensor | float = 1.0) -> PhaseOutput:
         """z_m_frames (B, T, D): the motion latent at frame rate; text (B, N, Dt)."""
-        q = self.query(z_m_frames) + sinusoidal(positions_like(z_m_frames), z_m_frames.shape[-1])
+        q = self.query(z_m_frames) + sinusoidal(positions_like(z_m_frames),
+                                                   self.cfg.d_model)
         ctx = self.attn(q, text, key_mask=text_mask)
         dphi = torch.sigmoid(self.mlp(torch.cat([q, ctx], dim=-1))).squeeze(-1)
         dphi = dphi * self.cfg.alpha_max * speed

@@ -28,7 +28,7 @@ class TextEncoder(nn.Module):
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
         h = self.embed(tokens)
-        h = h + sinusoidal(positions_like(h), h.shape[-1])
+        h = h + sinusoidal(positions_like(h), self.cfg.text_d_model)
         for layer in self.layers:
             h = layer(h, mask)
         return self.norm(h)

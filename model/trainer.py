@@ -185,10 +185,10 @@ def stage_of(epoch: int, tcfg: TrainConfig) -> int:
 
 
 def stage_progress(epoch: int, tcfg: TrainConfig) -> float:
-    """0 -> 1 through the current stage."""
+    """(0, 1] through the current stage: 1/n in its first epoch, 1 in its last."""
     b1, b2 = round(tcfg.stage1_end * tcfg.epochs), round(tcfg.stage2_end * tcfg.epochs)
     lo, hi = {1: (0, b1), 2: (b1, b2), 3: (b2, tcfg.epochs)}[stage_of(epoch, tcfg)]
-    return (epoch - lo) / max(hi - lo, 1)
+    return (epoch - lo + 1) / max(hi - lo, 1)
 
 
 def loss_weights(epoch: int, tcfg: TrainConfig, mcfg: ModelConfig) -> dict[str, float]:
