@@ -5,7 +5,7 @@
         --out out/eval.json
 
 Prints a table and writes JSON: {"methods": {name: {metric: value, ...}}, "metrics": [...],
-"meta": {...}} with one entry per method (ground_truth, nearest_neighbour,
+"paired_t_tests": {...}, "meta": {...}} with one entry per method (ground_truth, nearest_neighbour,
 progressive_transformers, ours, ablation_*) and one key per metric:
     dtw_mje    DTW mean joint error vs the test sequence (shoulder widths)
     fgd        Frechet distance of motion-autoencoder features vs the test set
@@ -15,7 +15,8 @@ progressive_transformers, ours, ablation_*) and one key per metric:
     bleu1..4, rouge_l   retrieval back-translation (see model/eval/backtranslate.py), 0..100
     fps, latency_ms     generation throughput and text -> first frame time (this machine)
     hsic, channel_swap  from the checkpoint's HLC (ours and ablations)
-The FGD autoencoder and the PT baseline are trained on the training split on first use and
+Per-sequence values (`per_sequence`) feed paired t-tests of every method against ours (or
+ablation_full when ours is missing). The FGD autoencoder and the PT baseline are trained on the training split on first use and
 cached under --cache-dir (out/eval_cache).
 """
 from __future__ import annotations
@@ -69,30 +70,48 @@ def _speed_signal(seq: Any) -> np.ndarray:
     return kin.speed(seq.joints)
 
 
+PER_SEQUENCE = ("dtw_mje", "jerk_x1e2", "kvr", "ras")
+
+
 def score_outputs(outputs: list, test: list, fgd: FGD, bt: RetrievalBackTranslator) -> dict:
     langs = [s.meta.get("language", "auto") for s in test]
-    row = {
-        "dtw_mje": float(np.mean([M.dtw_mje(o.joints, t.joints, o.mask, t.mask)
-                                  for o, t in zip(outputs, test)])),
-        "fgd": fgd.distance(outputs, test),
-        "jerk_x1e2": 100.0 * float(np.mean([M.jerk(o.joints) for o in outputs])),
-        "kvr": 100.0 * float(np.mean([M.kvr(o.joints, o.mask) for o in outputs])),
-        "ras": float(np.mean([M.ras(_speed_signal(o), t.joints) for o, t in zip(outputs, test)])),
+    per_seq = {
+        "dtw_mje": [M.dtw_mje(o.joints, t.joints, o.mask, t.mask) for o, t in zip(outputs, test)],
+        "jerk_x1e2": [100.0 * M.jerk(o.joints) for o in outputs],
+        "kvr": [100.0 * M.kvr(o.joints, o.mask) for o in outputs],
+        "ras": [M.ras(_speed_signal(o), t.joints) for o, t in zip(outputs, test)],
     }
+    row: dict[str, Any] = {k: float(np.mean(v)) for k, v in per_seq.items()}
+    row["fgd"] = max(fgd.distance(outputs, test), 0.0)  # sqrtm round-off can leave -1e-13
     row.update(bt.score(outputs, [t.text for t in test], langs))
-    row["fgd"] = max(row["fgd"], 0.0)  # sqrtm round-off can leave -1e-13
     by_dataset: dict[str, dict[str, float]] = {}
     for name in sorted({t.meta.get("dataset", "?") for t in test}):
         idx = [i for i, t in enumerate(test) if t.meta.get("dataset", "?") == name]
-        by_dataset[name] = {
-            "sequences": len(idx),
-            "dtw_mje": float(np.mean([M.dtw_mje(outputs[i].joints, test[i].joints,
-                                                outputs[i].mask, test[i].mask) for i in idx])),
-            "jerk_x1e2": 100.0 * float(np.mean([M.jerk(outputs[i].joints) for i in idx])),
-            "kvr": 100.0 * float(np.mean([M.kvr(outputs[i].joints, outputs[i].mask) for i in idx])),
-        }
+        by_dataset[name] = {"sequences": len(idx),
+                            **{k: float(np.mean([v[i] for i in idx])) for k, v in per_seq.items()}}
     row["by_dataset"] = by_dataset
+    row["per_sequence"] = {k: [float(x) for x in v] for k, v in per_seq.items()}
     return row
+
+
+def paired_tests(methods: dict[str, dict], reference: str) -> dict[str, dict[str, float]]:
+    """Paired t-test p-values (per test sequence) of every method against `reference`."""
+    from scipy import stats
+
+    ref = methods[reference].get("per_sequence")
+    out: dict[str, dict[str, float]] = {}
+    for name, row in methods.items():
+        other = row.get("per_sequence")
+        if name == reference or not ref or not other:
+            continue
+        out[name] = {}
+        for key in PER_SEQUENCE:
+            a, b = np.asarray(ref[key]), np.asarray(other[key])
+            if a.size < 2 or np.allclose(a - b, 0.0):
+                out[name][key] = 1.0
+            else:
+                out[name][key] = float(stats.ttest_rel(a, b).pvalue)
+    return out
 
 
 def evaluate_generator(name: str, generator: Any, test: list, fgd: FGD,
@@ -226,10 +245,14 @@ def main(argv: list[str] | None = None) -> int:
             methods[f"ablation_{name}"] = row
 
     print_table(methods)
+    reference = next((n for n in ("ours", "ablation_full") if "per_sequence" in methods.get(n, {})),
+                     None)
     stats = data.describe(corpus)
     payload = {
         "methods": methods,
         "metrics": list(METRICS),
+        "paired_t_tests": {"reference": reference,
+                           "p_values": paired_tests(methods, reference) if reference else {}},
         "meta": {
             "split": args.split, "test_sequences": len(test), "train_sequences": len(train),
             "corpus": stats, "include_2d": args.include_2d,

@@ -58,6 +58,8 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
         assert row["dtw_mje"] > 0.0 and 0.0 <= row["kvr"] <= 100.0
         assert set(row["by_dataset"]) == {"phoenix14t"}  # the first three test sequences
     assert "missing checkpoint" in methods["ours"]["status"]
+    assert len(methods["nearest_neighbour"]["per_sequence"]["dtw_mje"]) == 3
+    assert result["paired_t_tests"]["reference"] is None  # no generator checkpoint given
     assert "missing checkpoint" in methods["ablation_no_mi"]["status"]
     assert "--no-mi" in methods["ablation_no_mi"]["status"]
     assert (tmp_path / "cache" / "fgd_ae.pt").exists()
