@@ -476,10 +476,23 @@ class Trainer:
                 on_epoch(record)
             if self.epoch % 25 == 0 or self.epoch == end:
                 self.save_resume()
+        if self.world > 1:
+            self.trained_on["ranks_in_sync"] = self.ranks_in_sync()
         path = self.save_checkpoint()
         if self.rank == 0:
             plot_losses(self.history, self.state_dir / (self.out_path.stem + "_losses.png"))
         return path
+
+    @torch.no_grad()
+    def ranks_in_sync(self) -> bool:
+        """True when every rank holds the same weights and codebooks (DDP kept them equal)."""
+        flat = torch.cat([v.detach().float().flatten().cpu()
+                          for v in self.model.state_dict().values()])
+        mine = torch.stack([flat.sum(), (flat * flat).sum(), flat.abs().max()]).double()
+        gathered = [torch.zeros_like(mine) for _ in range(self.world)]
+        dist.all_gather(gathered, mine.to(self.device) if self.device.type == "cuda" else mine)
+        return all(torch.allclose(g.cpu(), gathered[0].cpu(), rtol=1e-6, atol=1e-6)
+                   for g in gathered)
 
     @torch.no_grad()
     def evaluate(self, samples: list[Sample] | None = None) -> dict[str, float]:
