@@ -24,6 +24,7 @@ import dataclasses
 import json
 import os
 import re
+import warnings
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -340,6 +341,7 @@ def split_by_sentence(seqs: list[KeypointSequence], fractions: tuple[float, floa
         split = "train" if i < n_train else ("dev" if i < n_train + n_dev else "test")
         for s in groups[key]:
             s.meta["split"] = split
+            s.meta["split_by"] = "sentence"
             corpus[split].append(s)
     return corpus
 
@@ -473,20 +475,32 @@ def load_corpus(shared_root: str | Path | None = None, *,
     return corpus
 
 
-def check_no_leak(corpus: Corpus) -> None:
-    """Raise ValueError if a dev/test sequence id or sentence also occurs in train."""
+def check_no_leak(corpus: Corpus, *, strict_text: bool = False) -> list[str]:
+    """Raise ValueError if a dev/test sequence (id) is also in train, or if a dev/test sentence
+    is in train for a data set this module split by sentence (`meta["split_by"] ==
+    "sentence"`). Published splits are kept as published: the official PHOENIX14T test repeats
+    32 of its 642 sentences from train (different videos), so there a repeated sentence is
+    only warned about (and returned), unless `strict_text`."""
     def key(s: KeypointSequence) -> tuple[str, str]:
         return (str(s.meta.get("dataset", "")), str(s.meta.get("parent_id") or s.meta.get("id", "")))
 
     train_ids = {key(s) for s in corpus.get("train", [])}
     train_texts = {normalize_text(s.text, s.meta.get("language", "auto"))
                    for s in corpus.get("train", []) if s.text}
+    repeated: list[str] = []
     for split in ("dev", "test"):
         for s in corpus.get(split, []):
             if key(s) in train_ids:
                 raise ValueError(f"{split} sequence {key(s)} is also in train")
             if s.text and normalize_text(s.text, s.meta.get("language", "auto")) in train_texts:
-                raise ValueError(f"{split} sentence {s.text!r} ({key(s)}) also occurs in train")
+                message = f"{split} sentence {s.text!r} ({key(s)}) also occurs in train"
+                if strict_text or s.meta.get("split_by") == "sentence":
+                    raise ValueError(message)
+                repeated.append(message)
+    if repeated:
+        warnings.warn(f"{len(repeated)} dev/test sentences also occur in train (published "
+                      f"split kept; different recordings): {repeated[0]}", stacklevel=2)
+    return repeated
 
 
 def describe(corpus: Corpus) -> dict:

@@ -43,8 +43,24 @@ def test_no_test_sequence_or_sentence_in_train(corpus: data.Corpus) -> None:
             assert normalize_text(s.text, s.meta["language"]) not in train_texts
     leaky = {k: list(v) for k, v in corpus.items()}
     leaky["test"] = leaky["test"] + [leaky["train"][0]]
-    with pytest.raises(ValueError, match="also"):
+    with pytest.raises(ValueError, match="also in train"):
         data.check_no_leak(leaky)
+    # a published split may repeat a sentence in another recording: warned, not fatal ...
+    phoenix = next(s for s in corpus["train"] if s.meta["dataset"] == "phoenix14t")
+    retake = phoenix.copy(meta=dict(phoenix.meta, id="another-video"))
+    repeated = {k: list(v) for k, v in corpus.items()}
+    repeated["test"] = repeated["test"] + [retake]
+    with pytest.warns(UserWarning, match="1 dev/test sentences"):
+        assert len(data.check_no_leak(repeated)) == 1
+    with pytest.raises(ValueError, match="also occurs in train"):
+        data.check_no_leak(repeated, strict_text=True)
+    # ... but never where this module made the split (How2Sign by sentence)
+    how2sign = next(s for s in corpus["train"] if s.meta["dataset"] == "how2sign")
+    assert how2sign.meta["split_by"] == "sentence"
+    retake = how2sign.copy(meta=dict(how2sign.meta, id="another-clip"))
+    repeated["test"] = corpus["test"] + [retake]
+    with pytest.raises(ValueError, match="also occurs in train"):
+        data.check_no_leak(repeated)
 
 
 def test_sequences_are_preprocessed_sentences(corpus: data.Corpus) -> None:
