@@ -31,15 +31,25 @@ _LANGUAGE_ALIASES = {
     "csq": "zh", "cse": "zh",
 }
 _CJK = re.compile(r"[\u3400-\u4dbf\u4e00-\u9fff\uf900-\ufaff]")
-_GERMAN_HINT = re.compile(r"[äöüß]|\b(der|die|das|und|ist|nicht|ich|wir|morgen|heute|regen)\b",
-                          re.IGNORECASE)
+_DE_WORDS = frozenset("""der die das den dem des und ist nicht ich wir es ein eine einen zu mit auf
+für sie er war hat sind auch noch nach bei von aus wie wenn dann aber oder schon nur mal ja
+nein heute morgen regen wetter wird sich man kann muss im am vom zum kein keine habe haben bin
+mich mir dir uns guten abend liebe nacht tag""".split())
+# words spelled the same in both languages (was, so, an, in, man ...) are in neither list
+_EN_WORDS = frozenset("""the and is are not i we it a to with on for she he has have be of
+at from what when then but or just only yes no today you this that they will can""".split())
 
 
 def detect_language(text: str) -> str:
-    """'zh' if the text has Han characters, 'de' if it looks German, else 'en'."""
+    """'zh' if the text has Han characters; else 'de' or 'en' by umlauts/ß and common
+    function words (ties and unknowns: 'en')."""
     if _CJK.search(text):
         return "zh"
-    return "de" if _GERMAN_HINT.search(text) else "en"
+    lowered = text.lower()
+    words = re.findall(r"[a-zäöüß]+", lowered)
+    german = sum(w in _DE_WORDS for w in words) + 2 * len(re.findall(r"[äöüß]", lowered))
+    english = sum(w in _EN_WORDS for w in words)
+    return "de" if german > english else "en"
 
 
 def resolve_language(language: str | None, text: str = "") -> str:
@@ -449,13 +459,20 @@ class Tokenizer:
     @classmethod
     def build(cls, texts: Iterable[str], mode: str = "char", min_freq: int = 1, *,
               glosses: Iterable[str] | None = None, language: str = "auto",
-              normalize: bool = True, gloss_min_freq: int = 1) -> "Tokenizer":
+              normalize: bool = True, gloss_min_freq: int = 1,
+              languages: Iterable[str] | None = None) -> "Tokenizer":
         """Vocabulary of every token seen at least `min_freq` times in `texts` (normalised
-        first), most frequent first; `glosses` (space-separated gloss strings) add gloss tokens."""
+        first, with `languages[i]` for text i when given, e.g. each sequence's
+        meta['language'], else `language`), most frequent first; `glosses` (space-separated
+        gloss strings) add gloss tokens."""
         probe = cls((), mode=mode, language=language, normalize=normalize)
         counts: collections.Counter[str] = collections.Counter()
-        for text in texts:
-            counts.update(probe.split(text))
+        texts = list(texts)
+        langs = list(languages) if languages is not None else [None] * len(texts)
+        if len(langs) != len(texts):
+            raise ValueError(f"{len(langs)} languages for {len(texts)} texts")
+        for text, lang in zip(texts, langs):
+            counts.update(probe.split(text, lang))
         tokens = [t for t, c in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
                   if c >= min_freq]
         gloss_tokens: list[str] = []

@@ -180,3 +180,25 @@ def test_word_mode_round_trip(shared_data: Path) -> None:
     for row in rows:
         assert tok.decode(tok.encode(row["text"])) == normalize_text(row["text"], "de")
     assert tok.oov("regen und quarkspeise") == ["quarkspeise"]
+
+
+def test_language_detection_on_real_sentences(shared_data: Path) -> None:
+    # every DGS sample sentence (German, often without umlauts) and its English translation
+    metas = sorted((shared_data / "dgs_corpus_sample").rglob("*_metadata.json"))
+    german = english = 0
+    for path in metas:
+        sentence = json.loads(path.read_text(encoding="utf-8"))["sentence"]
+        german += resolve_language("auto", sentence["german"]) == "de"
+        if sentence["english"]:
+            english += resolve_language("auto", sentence["english"]) == "en"
+    assert german == len(metas) and english >= len(metas) - 2, (german, english, len(metas))
+    phoenix = [r["text"] for r in _rows(shared_data, "phoenix14t", "train")]
+    share = sum(resolve_language("auto", t) == "de" for t in phoenix) / len(phoenix)
+    assert share > 0.99  # measured 99.8 %
+    how2sign = (shared_data / "how2sign_openpose" / "dev.text").read_text(encoding="utf-8")
+    lines = how2sign.splitlines()
+    assert sum(resolve_language("auto", t) == "en" for t in lines) / len(lines) > 0.99
+    tok = Tokenizer.build(["Ich nahm 2.", "I took 2."], languages=["de", "en"])
+    assert set("zwei") <= set(tok.itos) and set("two") <= set(tok.itos)
+    with pytest.raises(ValueError, match="languages"):
+        Tokenizer.build(["a", "b"], languages=["de"])
