@@ -152,6 +152,8 @@ def evaluate_checkpoint(name: str, path: Path, backend: str, test: list, fgd: FG
         row["backend"] = getattr(generator, "info", {}).get("backend", backend)
     except ImportError as exc:
         row["status"] = f"generation unavailable (model.inference: {exc})"
+    except Exception as exc:  # noqa: BLE001 - GeneratorError etc.: reported, other rows still count
+        row["status"] = f"generation failed: {type(exc).__name__}: {exc}"
     try:
         row.update(checkpoint_checks(path, test))
     except Exception as exc:  # noqa: BLE001 - reported in the JSON, the other rows still count
@@ -189,6 +191,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data-root", nargs="*", default=[], metavar="CORPUS=PATH",
                     help="full corpora: phoenix14t, dgs_corpus, how2sign, csl_daily")
     ap.add_argument("--shared", default=None, help="shared data root (default ../shared/data)")
+    ap.add_argument("--sources", default="phoenix14t,dgs_corpus,how2sign",
+                    help="comma list of shared samples to load ('' = only the --data-root ones)")
     ap.add_argument("--include-2d", action="store_true", help="also score 2-D How2Sign clips")
     ap.add_argument("--split", default="test")
     ap.add_argument("--max-sequences", type=int, default=None)
@@ -202,7 +206,9 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     started = time.perf_counter()
 
-    corpus = data.load_corpus(args.shared, data_roots=_pairs(args.data_root, "--data-root"))
+    sources = tuple(x.strip() for x in args.sources.split(",") if x.strip())
+    corpus = data.load_corpus(args.shared, sources=sources,
+                              data_roots=_pairs(args.data_root, "--data-root"))
     keep = (lambda s: True) if args.include_2d else (lambda s: not s.meta.get("is_2d"))
     train = [s for s in corpus["train"] if keep(s)]
     test = [s for s in corpus[args.split] if keep(s)][: args.max_sequences]

@@ -86,3 +86,23 @@ def test_checkpoint_rows_read_the_hlc(shared_data: Path, tmp_path: Path) -> None
     assert row["checkpoint"] == str(checkpoint) and "hsic" in row
     # with model.inference present the generation metrics are there too, else it says why
     assert "dtw_mje" in row or "generation unavailable" in row["status"]
+
+
+def test_data_root_and_broken_checkpoint(shared_data: Path, tmp_path: Path) -> None:
+    module = _evaluate_module()
+    broken = tmp_path / "broken.pt"
+    broken.write_bytes(b"not a checkpoint")
+    out = tmp_path / "eval.json"
+    code = module.main(["--shared", str(tmp_path / "no-shared-here"), "--sources", "", "--data-root",
+                        f"phoenix14t={shared_data / 'phoenix14t_pt50'}", "--max-sequences", "2",
+                        "--baselines", "nearest_neighbour", "--fgd-steps", "5",
+                        "--cache-dir", str(tmp_path / "cache"), "--checkpoint", str(broken),
+                        "--out", str(out)])
+    assert code == 0
+    result = json.loads(out.read_text(encoding="utf-8"))
+    assert result["meta"]["test_sequences"] == 2
+    assert set(result["meta"]["corpus"]["train"]) == {"phoenix14t"}
+    assert "progressive_transformers" not in result["methods"]
+    # an unreadable checkpoint is reported in its row, the others are still scored
+    assert "status" in result["methods"]["ours"] and "dtw_mje" not in result["methods"]["ours"]
+    assert result["methods"]["nearest_neighbour"]["dtw_mje"] > 0.0
