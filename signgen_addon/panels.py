@@ -135,7 +135,7 @@ class SIGNGEN_PT_violations(_SignGenPanel, bpy.types.Panel):
                              settings, "violation_index", rows=4)
         if 0 <= settings.violation_index < len(settings.violations):
             item = settings.violations[settings.violation_index]
-            layout.label(text=f"{item.detail}: peak {item.peak:.3g}")
+            layout.label(text=f"Bone {item.bone or '(none)'}: {item.detail}, peak {item.peak:.3g}")
         layout.operator("signgen.clear_highlights", icon='BRUSH_DATA')
 
 

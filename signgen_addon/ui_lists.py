@@ -31,7 +31,7 @@ def focus_violation(context: bpy.types.Context, item: bpy.types.PropertyGroup) -
 
 
 class SIGNGEN_UL_violations(bpy.types.UIList):
-    """Rule, joint (and bone), frames of every KALS violation of the last take."""
+    """Rule, joint and frames of every KALS violation of the last take."""
 
     bl_idname = "SIGNGEN_UL_violations"
 
@@ -43,7 +43,7 @@ class SIGNGEN_UL_violations(bpy.types.UIList):
         if self.layout_type in {'DEFAULT', 'COMPACT'}:
             row = layout.row(align=True)
             row.label(text=item.rule.replace("_", " "), icon=icon)
-            row.label(text=item.bone or item.joint)
+            row.label(text=item.joint.replace("_", " "))
             row.label(text=frames)
         else:
             layout.alignment = 'CENTER'
