@@ -127,6 +127,12 @@ def test_panels_draw_only_real_properties_and_operators(package):
                 if hasattr(cls, "draw_header"):
                     cls.draw_header(panel, bpy.context)
                 shown += layout.shown
+        lists = sys.modules["signgen.signgen_addon.ui_lists"]
+        row = _Layout()
+        fake_list = type("L", (), {"layout_type": 'DEFAULT'})()
+        lists.SIGNGEN_UL_violations.draw_item(fake_list, bpy.context, row, settings, v, 0,
+                                              settings, "violation_index")
+        assert row.shown == ["label"] * 3  # rule, joint, frames
         for expected in ("op:signgen.sign", "op:signgen.generate", "op:signgen.retarget_bake",
                          "op:signgen.import_keypoints", "op:signgen.export",
                          "op:signgen.clear_highlights", "prop:text", "prop:text_block",
