@@ -34,7 +34,10 @@ def _operator_registered(name: str) -> bool:
 @pytest.fixture
 def package():
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    return sys.modules["signgen"]
+    package = sys.modules["signgen"]
+    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
+        package.unregister()
+    return package
 
 
 def test_register_unregister_leaves_nothing_behind(package):

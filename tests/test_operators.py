@@ -22,6 +22,8 @@ pytestmark = pytest.mark.bpy
 def addon():
     package = sys.modules["signgen"]
     bpy.ops.wm.read_factory_settings(use_empty=True)
+    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
+        package.unregister()
     package.register()
     yield package
     package.unregister()
