@@ -4,7 +4,8 @@ Operations: time shift of +-2 frames, rotation of +-5 deg about the vertical (Y)
 the neck, mirror with left/right swap (core.skeleton.mirror_sagittal), Gaussian noise
 N(0, 0.005) on the hand joints. QC (`quality_check`): a sample is dropped when a bone's
 length changes by more than 5 % (its per-sequence median, the KALS reference, against the
-same sample's before the noise) or more than 10 % of its measured angles violate the limits. Real signing already
+same sample's before the noise) or more than 10 % of its measured angles violate the limits.
+Real signing already
 breaks the bare anatomical limits in ~10 % of angle measurements (PHOENIX/DGS samples), so
 QC uses limits widened to the training data's 1-99 % percentiles (core.kinematics.refine_limits),
 as the spec's KALS does.
@@ -59,8 +60,8 @@ def rotate_vertical(seq: KeypointSequence, degrees: float) -> KeypointSequence:
 def mirror(seq: KeypointSequence) -> KeypointSequence:
     """Left/right swap in the sagittal plane (a right-handed signing becomes left-handed)."""
     meta = dict(seq.meta, mirrored=not seq.meta.get("mirrored", False))
-    return seq.copy(joints=mirror_sagittal(seq.joints), confidence=mirror_confidence(seq.confidence),
-                    meta=meta)
+    return seq.copy(joints=mirror_sagittal(seq.joints),
+                    confidence=mirror_confidence(seq.confidence), meta=meta)
 
 
 def hand_noise(seq: KeypointSequence, std: float, rng: np.random.Generator) -> KeypointSequence:
@@ -99,7 +100,8 @@ def quality_check(reference: KeypointSequence, augmented: KeypointSequence,
     fraction = float((bad & measured).sum() / max(int(measured.sum()), 1))
     reasons = []
     if max_change > bone_tolerance:
-        reasons.append(f"bone length changed by {100 * max_change:.1f} % (> {100 * bone_tolerance:.0f} %)")
+        reasons.append(f"bone length changed by {100 * max_change:.1f} % "
+                       f"(> {100 * bone_tolerance:.0f} %)")
     if fraction > max_angle_violation_fraction:
         reasons.append(f"{100 * fraction:.1f} % of angles outside limits "
                        f"(> {100 * max_angle_violation_fraction:.0f} %)")
@@ -115,7 +117,8 @@ def training_limits(seqs: Sequence[KeypointSequence], percentiles: tuple[float, 
 
 
 def augment_pair(seq: KeypointSequence, rng: np.random.Generator,
-                 config: AugmentConfig = AugmentConfig()) -> tuple[KeypointSequence, KeypointSequence]:
+                 config: AugmentConfig = AugmentConfig()
+                 ) -> tuple[KeypointSequence, KeypointSequence]:
     """One random augmentation (shift, rotation, maybe mirror, then hand noise), returned with
     the same sample before the noise (the frame-aligned QC reference)."""
     shift = int(rng.integers(-config.max_shift, config.max_shift + 1))

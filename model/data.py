@@ -129,7 +129,8 @@ def smooth_keep_bones(seq: KeypointSequence, window: int = 5) -> KeypointSequenc
     return seq.copy(joints=out.astype(np.float32))
 
 
-def preprocess(seq: KeypointSequence, *, fps: float = FPS, smooth_window: int = 5) -> KeypointSequence:
+def preprocess(seq: KeypointSequence, *, fps: float = FPS, smooth_window: int = 5
+               ) -> KeypointSequence:
     """Resample to `fps`, normalise (unless the reader already did), Savitzky-Golay smooth
     (bone-length preserving, `smooth_keep_bones`)."""
     out = cleaning.resample(seq, fps)
@@ -241,8 +242,10 @@ def _read_dgs_metadata(path: Path) -> dict:
         data = json.loads(path.read_text(encoding="utf-8"))
         sentence = data["sentence"]
         glosses = sentence.get("glosses") or {}
-        return {"id": str(data.get("id", path.stem)), "document_id": str(data.get("document_id", "")),
-                "german": str(sentence.get("german", "")), "english": str(sentence.get("english", "")),
+        return {"id": str(data.get("id", path.stem)),
+                "document_id": str(data.get("document_id", "")),
+                "german": str(sentence.get("german", "")),
+                "english": str(sentence.get("english", "")),
                 "sentence_timing": (float(sentence["start"]), float(sentence["end"])),
                 "gloss_timings": [(str(g), float(s), float(e)) for g, s, e in
                                   zip(glosses.get("gloss", []), glosses.get("start", []),
@@ -311,7 +314,8 @@ def _how2sign_texts(root: Path) -> dict[str, str]:
         names = files.read_text(encoding="utf-8").splitlines()
         lines = text_path.read_text(encoding="utf-8").splitlines()
         if len(names) != len(lines):
-            raise KeypointError(f"{text_path}: {len(lines)} lines but {files.name} has {len(names)}")
+            raise KeypointError(f"{text_path}: {len(lines)} lines but {files.name} has "
+                                f"{len(names)}")
         texts.update({n.strip(): t.strip() for n, t in zip(names, lines)})
     return texts
 
@@ -324,7 +328,8 @@ def _clip_split(folder: Path, root: Path) -> str | None:
     return None
 
 
-def split_by_sentence(seqs: list[KeypointSequence], fractions: tuple[float, float, float] = (0.6, 0.0, 0.4)) -> Corpus:
+def split_by_sentence(seqs: list[KeypointSequence],
+                      fractions: tuple[float, float, float] = (0.6, 0.0, 0.4)) -> Corpus:
     """Assign whole sentences (all clips with the same normalised text) to train/dev/test in
     order of first appearance, so no test sentence is ever trained on; at least one sentence
     goes to test when there are two or more."""
@@ -482,7 +487,8 @@ def check_no_leak(corpus: Corpus, *, strict_text: bool = False) -> list[str]:
     32 of its 642 sentences from train (different videos), so there a repeated sentence is
     only warned about (and returned), unless `strict_text`."""
     def key(s: KeypointSequence) -> tuple[str, str]:
-        return (str(s.meta.get("dataset", "")), str(s.meta.get("parent_id") or s.meta.get("id", "")))
+        return (str(s.meta.get("dataset", "")),
+                str(s.meta.get("parent_id") or s.meta.get("id", "")))
 
     train_ids = {key(s) for s in corpus.get("train", [])}
     train_texts = {normalize_text(s.text, s.meta.get("language", "auto"))

@@ -371,7 +371,8 @@ def normalize_text(text: str, language: str | None = "auto") -> str:
     if not isinstance(text, str):
         raise TypeError(f"normalize_text expects str, got {type(text).__name__}")
     text = unicodedata.normalize("NFKC", text)
-    text = "".join(ch for ch in text if unicodedata.category(ch) not in ("Cc", "Cf") or ch in "\t\n")
+    text = "".join(ch for ch in text
+                   if unicodedata.category(ch) not in ("Cc", "Cf") or ch in "\t\n")
     lang = resolve_language(language, text)
     if lang != "zh":
         text = text.lower()

@@ -16,7 +16,8 @@ progressive_transformers, ours, ablation_*) and one key per metric:
     fps, latency_ms     generation throughput and text -> first frame time (this machine)
     hsic, channel_swap  from the checkpoint's HLC (ours and ablations)
 Per-sequence values (`per_sequence`) feed paired t-tests of every method against ours (or
-ablation_full when ours is missing). The FGD autoencoder and the PT baseline are trained on the training split on first use and
+ablation_full when ours is missing). The FGD autoencoder and the PT baseline are trained on
+the training split on first use and
 cached under --cache-dir (out/eval_cache).
 """
 from __future__ import annotations
@@ -237,7 +238,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  trained PT baseline in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         methods["progressive_transformers"] = evaluate_generator("progressive_transformers", pt,
                                                                  test, fgd, bt)
-    methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test, fgd, bt)
+    methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test,
+                                          fgd, bt)
     ablation_paths = _pairs(args.ablation_checkpoints, "--ablation-checkpoints")
     names = list(ABLATIONS) if args.ablations else []
     names += [n for n in ablation_paths if n not in names]  # e.g. full=... (same schedule)
@@ -262,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
         "meta": {
             "split": args.split, "test_sequences": len(test), "train_sequences": len(train),
             "corpus": stats, "include_2d": args.include_2d,
-            "fgd": {"window": 32, "stride": 8, "feature_dim": 16, "cache": str(cache / "fgd_ae.pt")},
+            "fgd": {"window": 32, "stride": 8, "feature_dim": 16,
+                    "cache": str(cache / "fgd_ae.pt")},
             "back_translation": "retrieval (nearest training sentence by DTW) fitted on "
                                 f"{len(train)} training sequences: a weak signal",
             "torch_threads": args.threads, "wall_s": round(time.perf_counter() - started, 1),
@@ -270,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(payload, indent=2, ensure_ascii=False, default=float), encoding="utf-8")
+    out.write_text(json.dumps(payload, indent=2, ensure_ascii=False, default=float),
+                   encoding="utf-8")
     print(f"wrote {out}", file=sys.stderr)
     return 0
 

@@ -42,7 +42,8 @@ def test_time_scale_keeps_ends(corpus: data.Corpus) -> None:
     seq = corpus["train"][0]
     slow = time_scale(seq, 0.5)
     assert slow.num_frames == 2 * (seq.num_frames - 1) + 1
-    assert np.allclose(slow.joints[0], seq.joints[0]) and np.allclose(slow.joints[-1], seq.joints[-1])
+    assert np.allclose(slow.joints[0], seq.joints[0])
+    assert np.allclose(slow.joints[-1], seq.joints[-1])
     with pytest.raises(ValueError):
         time_scale(seq, 0.0)
 

@@ -93,9 +93,9 @@ def test_data_root_and_broken_checkpoint(shared_data: Path, tmp_path: Path) -> N
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a checkpoint")
     out = tmp_path / "eval.json"
-    code = module.main(["--shared", str(tmp_path / "no-shared-here"), "--sources", "", "--data-root",
-                        f"phoenix14t={shared_data / 'phoenix14t_pt50'}", "--max-sequences", "2",
-                        "--baselines", "nearest_neighbour", "--fgd-steps", "5",
+    code = module.main(["--shared", str(tmp_path / "no-shared-here"), "--sources", "",
+                        "--data-root", f"phoenix14t={shared_data / 'phoenix14t_pt50'}",
+                        "--max-sequences", "2", "--baselines", "nearest_neighbour", "--fgd-steps", "5",
                         "--cache-dir", str(tmp_path / "cache"), "--checkpoint", str(broken),
                         "--out", str(out)])
     assert code == 0

@@ -149,7 +149,8 @@ def test_tokenizer_never_crashes_on_any_unicode() -> None:
     samples = ["", " ", "\x00\x1f", "\ud800lone surrogate", "\U0010ffff", "٣٤٥", "Ⅻ", "ﬁ",
                "\u200b\u200d", "e\u0301"]
     for _ in range(300):
-        samples.append("".join(chr(rng.randrange(0, 0x110000)) for _ in range(rng.randrange(1, 20))))
+        length = rng.randrange(1, 20)
+        samples.append("".join(chr(rng.randrange(0, 0x110000)) for _ in range(length)))
     for text in samples:
         for t in (tok, word):
             ids = t.encode(text)
@@ -159,7 +160,8 @@ def test_tokenizer_never_crashes_on_any_unicode() -> None:
 
 
 def test_tokenizer_dict_is_json_and_weights_only_safe() -> None:
-    tok = Tokenizer.build(["今天星期几？", "他今年四岁。"], glosses=["今天 星期"], language="zh")
+    tok = Tokenizer.build(["今天星期几？", "他今年四岁。"], glosses=["今天 星期"],
+                          language="zh")
     data = json.loads(json.dumps(tok.to_dict()))
     again = Tokenizer.from_dict(data)
     assert again.itos == tok.itos and again.encode("今天几岁") == tok.encode("今天几岁")

@@ -182,7 +182,8 @@ class ProgressiveTransformerBaseline:
         out = self._run(text, language, self.net.cfg.max_frames, seed)
         joints = (out[:, :FEAT] * self.std + self.mean).numpy().reshape(-1, NUM_JOINTS, 3)
         seq = KeypointSequence(joints=joints, text=text,
-                               meta={"generator": self.name, "counter": out[:, -1].numpy().tolist()})
+                               meta={"generator": self.name,
+                                     "counter": out[:, -1].numpy().tolist()})
         if abs(speed - 1.0) > 1e-9:
             from .retrieval import time_scale
             seq = time_scale(seq, speed)

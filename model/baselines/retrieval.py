@@ -46,7 +46,8 @@ class RetrievalBaseline:
         if not self.items:
             raise ValueError("the retrieval baseline needs training sequences with text")
         self.languages = [resolve_language(s.meta.get("language"), s.text) for s in self.items]
-        grams = [_trigrams(normalize_text(s.text, lang)) for s, lang in zip(self.items, self.languages)]
+        grams = [_trigrams(normalize_text(s.text, lang))
+                 for s, lang in zip(self.items, self.languages)]
         df: collections.Counter = collections.Counter()
         for g in grams:
             df.update(set(g))
@@ -55,14 +56,16 @@ class RetrievalBaseline:
         self.vectors = [self._vector(g) for g in grams]
 
     def _vector(self, grams: collections.Counter) -> dict[str, float]:
-        vec = {k: c * self.idf.get(k, math.log(1 + len(self.items)) + 1.0) for k, c in grams.items()}
+        unseen = math.log(1 + len(self.items)) + 1.0
+        vec = {k: c * self.idf.get(k, unseen) for k, c in grams.items()}
         norm = math.sqrt(sum(v * v for v in vec.values())) or 1.0
         return {k: v / norm for k, v in vec.items()}
 
     def similarities(self, text: str, language: str | None = None) -> np.ndarray:
         lang = resolve_language(language, text)
         query = self._vector(_trigrams(normalize_text(text, lang)))
-        sims = np.array([sum(w * vec.get(k, 0.0) for k, w in query.items()) for vec in self.vectors])
+        sims = np.array([sum(w * vec.get(k, 0.0) for k, w in query.items())
+                         for vec in self.vectors])
         if lang in self.languages:
             sims = np.where(np.array(self.languages) == lang, sims, -1.0)
         return sims

@@ -108,7 +108,8 @@ def time_generation(generator: Any, texts: Sequence[str], languages: Sequence[st
         seconds.append(time.perf_counter() - start)
     frames = sum(s.num_frames for s in outputs)
     if hasattr(generator, "first_frame_latency"):
-        latency = float(np.mean([generator.first_frame_latency(t, l) for t, l in zip(texts, languages)]))
+        latency = float(np.mean([generator.first_frame_latency(t, lang)
+                                 for t, lang in zip(texts, languages)]))
     else:
         latency = float(np.mean(seconds))
     return outputs, {"fps": frames / max(sum(seconds), 1e-9), "latency_ms": 1000.0 * latency}
