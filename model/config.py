@@ -123,7 +123,7 @@ def bundled_model() -> ModelConfig:
     """Tiny model that trains in minutes on 2 CPU cores and ships in a few MB."""
     return ModelConfig(name="bundled", d_model=96, enc_layers=2, dec_layers=2, heads=4, ffn=192,
                        code_dim=32, k_top=64, k_btm=128, text_d_model=96, text_layers=2,
-                       text_heads=4, text_ffn=192, pred_layers=2, dropout=0.1)
+                       text_heads=4, text_ffn=192, pred_layers=3, dropout=0.0)
 
 
 def tiny_model() -> ModelConfig:
@@ -138,9 +138,10 @@ def thesis_train() -> TrainConfig:
 
 
 def bundled_train() -> TrainConfig:
-    # tiny corpus: fewer, larger steps (lr 1e-3, short warm-up); EMA 0.99 because there are
-    # only a few thousand steps
-    return TrainConfig(epochs=150, lr=1e-3, min_lr=1e-5, warmup_steps=100,
+    # tiny corpus (25 sentences), memorised on purpose: larger lr, short warm-up, EMA 0.99
+    # (only ~2,800 steps), no dropout, and a longer stage 2 so the text->code predictor
+    # learns its codes (stages 0-30 % / 30-85 % / 85-100 % instead of 50 / 70 / 100)
+    return TrainConfig(epochs=400, stage1_end=0.3, stage2_end=0.85, lr=1e-3, min_lr=1e-5, warmup_steps=100,
                        ema_decay=0.99, mirror_prob=0.0, batch_size=4)
 
 
