@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rig_model import axis_angle_matrix, rotation_between
+from .rig_model import axis_angle_matrix, cross, norm, rotation_between
 
 _EPS = 1e-9
 
@@ -14,7 +14,7 @@ __all__ = ["unit", "frame", "rotation_between", "axis_angle_matrix", "scale_rota
 
 def unit(v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+    return v / np.maximum(norm(v)[..., None], _EPS)
 
 
 def frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
@@ -23,7 +23,7 @@ def frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     a = unit(primary)
     b = np.asarray(secondary, dtype=np.float64)
     b = unit(b - np.sum(b * a, axis=-1, keepdims=True) * a)
-    return np.stack([a, b, np.cross(a, b)], axis=-1)
+    return np.stack([a, b, cross(a, b)], axis=-1)
 
 
 def rotation_angle(r: np.ndarray) -> np.ndarray:
@@ -37,7 +37,7 @@ def scale_rotation(r: np.ndarray, factor: float | np.ndarray, max_angle: float |
     """The rotation about the same axis by `factor` times the angle (then clamped)."""
     q = matrix_to_quaternion(r)
     q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
-    angle = 2.0 * np.arctan2(np.linalg.norm(q[..., 1:], axis=-1), q[..., 0])
+    angle = 2.0 * np.arctan2(norm(q[..., 1:]), q[..., 0])
     axis = unit(q[..., 1:])
     new = angle * factor
     if max_angle is not None:
@@ -46,32 +46,25 @@ def scale_rotation(r: np.ndarray, factor: float | np.ndarray, max_angle: float |
 
 
 def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
-    """(..., 4) unit wxyz quaternions of (..., 3, 3) rotation matrices (Shepperd's method)."""
+    """(..., 4) unit wxyz quaternions of (..., 3, 3) rotation matrices (Shepperd's method).
+
+    Row k of the symmetric matrix K below is 4 q_k q, so the row with the largest diagonal
+    (|q_k| largest: the well-conditioned case) normalised is q, with q_k > 0."""
     m = np.asarray(m, dtype=np.float64)
-    shape = m.shape[:-2]
-    m = m.reshape(-1, 3, 3)
-    q = np.empty((len(m), 4))
-    tr = m[:, 0, 0] + m[:, 1, 1] + m[:, 2, 2]
-    diag = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
-    case = np.where(tr > diag.max(axis=1), -1, diag.argmax(axis=1))
-    i = case == -1
-    s = np.sqrt(np.maximum(tr[i] + 1.0, 1e-12)) * 2
-    q[i] = np.stack([0.25 * s, (m[i, 2, 1] - m[i, 1, 2]) / s, (m[i, 0, 2] - m[i, 2, 0]) / s,
-                     (m[i, 1, 0] - m[i, 0, 1]) / s], axis=1)
-    i = case == 0
-    s = np.sqrt(np.maximum(1.0 + m[i, 0, 0] - m[i, 1, 1] - m[i, 2, 2], 1e-12)) * 2
-    q[i] = np.stack([(m[i, 2, 1] - m[i, 1, 2]) / s, 0.25 * s, (m[i, 0, 1] + m[i, 1, 0]) / s,
-                     (m[i, 0, 2] + m[i, 2, 0]) / s], axis=1)
-    i = case == 1
-    s = np.sqrt(np.maximum(1.0 + m[i, 1, 1] - m[i, 0, 0] - m[i, 2, 2], 1e-12)) * 2
-    q[i] = np.stack([(m[i, 0, 2] - m[i, 2, 0]) / s, (m[i, 0, 1] + m[i, 1, 0]) / s, 0.25 * s,
-                     (m[i, 1, 2] + m[i, 2, 1]) / s], axis=1)
-    i = case == 2
-    s = np.sqrt(np.maximum(1.0 + m[i, 2, 2] - m[i, 0, 0] - m[i, 1, 1], 1e-12)) * 2
-    q[i] = np.stack([(m[i, 1, 0] - m[i, 0, 1]) / s, (m[i, 0, 2] + m[i, 2, 0]) / s,
-                     (m[i, 1, 2] + m[i, 2, 1]) / s, 0.25 * s], axis=1)
-    q = unit(q)
-    return q.reshape(shape + (4,))
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    k = np.stack([
+        np.stack([1.0 + m00 + m11 + m22, m21 - m12, m02 - m20, m10 - m01], axis=-1),
+        np.stack([m21 - m12, 1.0 + m00 - m11 - m22, m01 + m10, m02 + m20], axis=-1),
+        np.stack([m02 - m20, m01 + m10, 1.0 + m11 - m00 - m22, m12 + m21], axis=-1),
+        np.stack([m10 - m01, m02 + m20, m12 + m21, 1.0 + m22 - m00 - m11], axis=-1)], axis=-2)
+    diag = np.einsum("...ii->...i", k)
+    # Shepperd: the w case unless a diagonal element beats the trace (ties -> diagonal).
+    best = np.where(diag[..., 0] > diag[..., 1:].max(axis=-1), 0,
+                    1 + np.argmax(diag[..., 1:], axis=-1))
+    q = np.take_along_axis(k, best[..., None, None], axis=-2)[..., 0, :]
+    return unit(q)
 
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -91,15 +84,14 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
 
 
 def continuous_quaternions(q: np.ndarray) -> np.ndarray:
-    """(T, 4) with signs flipped so neighbouring frames are on the same hemisphere (no 360
-    degree spins when Blender interpolates keys); the first frame has w >= 0."""
+    """(..., T, 4) with signs flipped so neighbouring frames are on the same hemisphere (no
+    360 degree spins when Blender interpolates keys); the first frame has w >= 0."""
     q = np.array(q, dtype=np.float64)
-    if q[0, 0] < 0:
-        q[0] *= -1
+    q[..., 0, :] *= np.where(q[..., 0, :1] < 0, -1.0, 1.0)
     # Flipping a frame flips its dot with both neighbours, so the running product of the raw
     # neighbour signs says which frames to flip.
-    step = np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0)
-    q[1:] *= np.cumprod(step)[:, None]
+    step = np.where(np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1) < 0, -1.0, 1.0)
+    q[..., 1:, :] *= np.cumprod(step, axis=-1)[..., None]
     return q
 
 

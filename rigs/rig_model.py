@@ -79,8 +79,40 @@ def orthonormalise(m: np.ndarray) -> np.ndarray:
     return r
 
 
+def nearest_rotations(m: np.ndarray) -> np.ndarray:
+    """`orthonormalise` for a stack (..., 3, 3) at once: Newton's polar iteration
+    X <- (X + X^-T) / 2 converges quadratically from rest matrices with float32 rounding
+    noise; anything it does not settle (reflections, degenerate input) goes through the SVD."""
+    x = np.array(m, dtype=np.float64)
+    for _ in range(4):
+        x = 0.5 * (x + np.swapaxes(inverse3(x), -1, -2))
+    flat = x.reshape(-1, 3, 3)
+    err = np.abs(np.swapaxes(flat, -1, -2) @ flat - np.eye(3)).max(axis=(1, 2))
+    bad = ~(err < 1e-12) | ~(np.linalg.det(flat) > 0)
+    for i in np.flatnonzero(bad):
+        flat[i] = orthonormalise(np.asarray(m, dtype=np.float64).reshape(-1, 3, 3)[i])
+    return flat.reshape(x.shape)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _EPS)
+    return v / np.maximum(norm(v)[..., None], _EPS)
+
+
+# np.cross / np.linalg.norm cost ~20-40 us of argument handling per call on small arrays;
+# these do the same arithmetic on (..., 3) vectors in a few ufunc calls.
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(..., 3) cross product of broadcastable (..., 3) arrays."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a1, a2 = a[..., [1, 2, 0]], a[..., [2, 0, 1]]
+    b1, b2 = b[..., [1, 2, 0]], b[..., [2, 0, 1]]
+    return a1 * b2 - a2 * b1
+
+
+def norm(v: np.ndarray) -> np.ndarray:
+    """(...) Euclidean length over the last axis."""
+    v = np.asarray(v, dtype=np.float64)
+    return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
 @dataclasses.dataclass
@@ -228,16 +260,49 @@ class Rig:
 
 class PoseEvaluator:
     """Memoised FK over frames, see `Rig.pose`. `posed` is the set of bones whose basis is set
-    (copy constraints are followed when their source leads to one of them)."""
+    (copy constraints are followed when their source leads to one of them).
+
+    Everything is batched over frames: each bone costs one (T,4,4) product, its rest offset
+    from the parent (inv(rest(parent)) @ rest) is computed once, and changing one bone's basis
+    (`invalidate(name)`) drops only what depends on it, so a solver that poses parents before
+    children evaluates each bone about once."""
 
     def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int) -> None:
         self.rig, self.basis, self.frames = rig, basis, frames
-        self._cache: dict[str, np.ndarray] = {}
+        self._cache: dict[str, np.ndarray] = {}    # posed (T,4,4), basis applied
+        self._local: dict[str, np.ndarray] = {}    # posed before the bone's own basis
         self._leads: dict[str, bool] = {}
+        self._rel: dict[str, np.ndarray] = {}
+        self._keys = frozenset(basis)
+        self._copy_dependents: dict[str, list[str]] | None = None
 
-    def invalidate(self) -> None:
-        self._cache.clear()
-        self._leads.clear()
+    def invalidate(self, name: str | None = None) -> None:
+        """Forget cached poses: all of them, or (after `basis[name]` changed) those of `name`
+        and of every bone that follows it (children, copy-constraint targets)."""
+        if name is None or frozenset(self.basis) != self._keys:
+            self._cache.clear()
+            self._local.clear()
+            self._leads.clear()
+            self._keys = frozenset(self.basis)
+            return
+        # A cached pose implies its inputs were cached, so the walk stops at uncached bones.
+        if self._cache.pop(name, None) is None:
+            return
+        todo = list(self._dependents(name))
+        while todo:
+            n = todo.pop()
+            self._local.pop(n, None)
+            if self._cache.pop(n, None) is not None:
+                todo.extend(self._dependents(n))
+
+    def _dependents(self, name: str) -> list[str]:
+        if self._copy_dependents is None:
+            deps: dict[str, list[str]] = {}
+            for bone in self.rig.bones.values():
+                for s in bone.copy_sources + tuple(n for n, _ in bone.copy_rotations):
+                    deps.setdefault(s, []).append(bone.name)
+            self._copy_dependents = deps
+        return self.rig.bones[name].children + self._copy_dependents.get(name, [])
 
     def _leads_to_posed(self, name: str, depth: int = 0) -> bool:
         if name in self._leads:
@@ -274,31 +339,57 @@ class PoseEvaluator:
             out[:, :3, :3] = rot * scale
         return out
 
-    def matrix(self, name: str, depth: int = 0) -> np.ndarray:
-        if name in self._cache:
-            return self._cache[name]
+    def rest_offset(self, name: str) -> np.ndarray:
+        """(4, 4) inv(rest(parent)) @ rest: the bone's rest matrix in its parent's frame."""
+        if not self._rel:   # once, for every bone with a parent, in one batch
+            bones = [b for b in self.rig.bones.values() if b.parent is not None]
+            parents = np.stack([self.rig.bones[b.parent].matrix for b in bones])
+            dets = np.linalg.det(parents[:, :3, :3])
+            if (np.abs(dets) < 1e-15).any():
+                bad = bones[int(np.argmin(np.abs(dets)))].parent
+                raise RigError(f"rig {self.rig.name!r}: bone {bad!r} has a singular rest matrix")
+            rel = affine_inverse(parents) @ np.stack([b.matrix for b in bones])
+            self._rel = {b.name: rel[i] for i, b in enumerate(bones)}
+        return self._rel[name]
+
+    def unposed(self, name: str, depth: int = 0) -> np.ndarray:
+        """(T, 4, 4) where the parent (and COPY_ROTATION) put `name` before its own basis;
+        for a bone that follows a copy source this is the source's posed matrix."""
+        local = self._local.get(name)
+        if local is not None:
+            return local
         if depth > 512:
             raise RigError(f"rig {self.rig.name!r}: constraint/parent loop at bone {name!r}")
         bone = self.rig.bones[name]
         source = self.copy_source(name) if name not in self.basis else None
         if source is not None:
-            posed = self.matrix(source, depth + 1)
+            local = self.matrix(source, depth + 1)
         else:
             if bone.parent is None:
                 local = np.broadcast_to(bone.matrix, (self.frames, 4, 4))
             else:
-                parent = self.rig.bones[bone.parent]
-                rel = np.linalg.inv(parent.matrix) @ bone.matrix
-                parent_posed = self.matrix(bone.parent, depth + 1)
-                local = parent_posed @ rel
+                rel = self.rest_offset(name)
+                local = self.matrix(bone.parent, depth + 1) @ rel
                 if not bone.inherit_rotation:
                     # Blender: the head goes where the posed parent carries it, the
                     # orientation stays what the parent's REST orientation gives.
-                    local = np.array(local)
-                    local[:, :3, :3] = (parent.matrix @ rel)[:3, :3]
+                    local[:, :3, :3] = (self.rig.bones[bone.parent].matrix @ rel)[:3, :3]
             local = self._copy_rotations(bone, local, depth)
-            b = self.basis.get(name)
-            posed = local @ b if b is not None else np.array(local)
+        self._local[name] = local
+        return local
+
+    def remember(self, name: str, posed: np.ndarray) -> None:
+        """Cache `posed` for `name`; it must equal unposed(name) @ basis[name] (a caller that
+        computed it batched saves the product)."""
+        self._cache[name] = posed
+
+    def matrix(self, name: str, depth: int = 0) -> np.ndarray:
+        posed = self._cache.get(name)
+        if posed is not None:
+            return posed
+        local = self.unposed(name, depth)
+        b = self.basis.get(name)
+        posed = local @ b if b is not None else np.array(local)
         self._cache[name] = posed
         return posed
 
@@ -311,6 +402,28 @@ def _slerp_matrices(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
                      rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
     axis = _unit(axis)
     return a @ axis_angle_matrix(axis, angle * w)
+
+
+def inverse3(a: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) inverse by the adjugate (closed form, no LAPACK call: batched
+    `np.linalg.inv` is slow and thread-bound for many tiny matrices)."""
+    a = np.asarray(a, dtype=np.float64)
+    r1, r2 = a[..., [1, 2, 0], :], a[..., [2, 0, 1], :]
+    # Cofactor C[i, j] = a[i+1, j+1] a[i+2, j+2] - a[i+1, j+2] a[i+2, j+1] (indices mod 3).
+    cof = r1[..., [1, 2, 0]] * r2[..., [2, 0, 1]] - r1[..., [2, 0, 1]] * r2[..., [1, 2, 0]]
+    det = np.sum(a[..., 0, :] * cof[..., 0, :], axis=-1)
+    return np.swapaxes(cof, -1, -2) / det[..., None, None]
+
+
+def affine_inverse(m: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) inverse of affine matrices (last row 0 0 0 1), closed form."""
+    m = np.asarray(m, dtype=np.float64)
+    inv = inverse3(m[..., :3, :3])
+    out = np.zeros(m.shape)
+    out[..., :3, :3] = inv
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", inv, m[..., :3, 3])
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def rest_matrix_from_head_tail(head: np.ndarray, tail: np.ndarray, roll: float = 0.0) -> np.ndarray:
@@ -333,15 +446,18 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a = _unit(np.asarray(a, dtype=np.float64))
     b = _unit(np.asarray(b, dtype=np.float64))
     a, b = np.broadcast_arrays(a, b)
-    v = np.cross(a, b)
+    v = cross(a, b)
     c = np.sum(a * b, axis=-1)
-    s = np.linalg.norm(v, axis=-1)
-    # Axis: v / |v|, or any perpendicular when a ~ -b.
-    perp = np.cross(a, np.array([1.0, 0.0, 0.0]))
-    small = np.linalg.norm(perp, axis=-1) < 1e-6
-    perp[small] = np.cross(a[small], np.array([0.0, 1.0, 0.0]))
-    axis = np.where((s > 1e-9)[..., None], v / np.maximum(s, 1e-12)[..., None], _unit(perp))
+    s = norm(v)
     angle = np.arctan2(s, c)
+    parallel = s <= 1e-9
+    if not parallel.any():
+        return axis_angle_matrix(v / s[..., None], angle)
+    # Axis: v / |v|, or any perpendicular when a ~ -b.
+    perp = cross(a, np.array([1.0, 0.0, 0.0]))
+    small = norm(perp) < 1e-6
+    perp[small] = cross(a[small], np.array([0.0, 1.0, 0.0]))
+    axis = np.where(parallel[..., None], _unit(perp), v / np.maximum(s, 1e-12)[..., None])
     return axis_angle_matrix(axis, angle)
 
 

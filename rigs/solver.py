@@ -29,10 +29,10 @@ from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
-                 matrix_to_quaternion, rotation_angle, rotation_between, scale_rotation,
+                 matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
 from .presets import ROLES, role_parent
-from .rig_model import PoseEvaluator, Rig, RigError
+from .rig_model import PoseEvaluator, Rig, RigError, cross, inverse3, nearest_rotations
 
 _DEG = np.pi / 180.0
 # Mapped for detection and for the baker's reference, never rotated: the data has no torso.
@@ -140,6 +140,11 @@ class _Solver:
         eye = np.broadcast_to(np.eye(4), (self.T, 4, 4))
         self.basis: dict[str, np.ndarray] = {b: np.array(eye) for b in bone_map.values()}
         self.fk = PoseEvaluator(rig, self.basis, self.T)
+        names = list(bone_map.values())
+        rests = nearest_rotations(np.stack([rig.bones[n].matrix[:3, :3] for n in names]))
+        self._rest_rot: dict[str, np.ndarray] = dict(zip(names, rests))
+        self._role_parents: dict[str, str | None] = {}
+        self._palms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
@@ -213,24 +218,43 @@ class _Solver:
     def set_role(self, role: str, delta: np.ndarray, head: np.ndarray | None = None) -> None:
         """Pose `role` so its armature-space orientation is delta @ rest (and its head at
         `head`, if given), converting to matrix_basis through the posed parents."""
-        name = self.map[role]
-        bone = self.rig.bones[name]
-        self.basis[name] = np.broadcast_to(np.eye(4), (self.T, 4, 4)).copy()
-        self.fk.invalidate()
-        local = self.fk.matrix(name)                      # posed with identity basis
-        target = np.array(local)
-        target[:, :3, :3] = delta @ bone.rotation
+        self.set_roles([role], delta[None], None if head is None else head[None])
+
+    def set_roles(self, roles: list[str], delta: np.ndarray, head: np.ndarray | None) -> None:
+        """`set_role` for R roles at once: delta (R, T, 3, 3), head (R, T, 3) or None. No role
+        may move another of the batch (e.g. the same phalanx of different fingers)."""
+        names = [self.map[r] for r in roles]
+        rest = np.stack([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
+        local = np.stack([self.fk.unposed(n) for n in names])                # posed parents
+        # basis = inv(local) @ target, target = local with the new rotation (and head).
+        inv = inverse3(local[..., :3, :3])
+        basis = np.zeros(local.shape)
+        basis[..., :3, :3] = inv @ (delta @ rest)
         if head is not None:
-            target[:, :3, 3] = head
-        basis = np.linalg.inv(local) @ target
-        if self.opt.joint_limits and bone.rotation_limits:
-            basis = self._clamp(basis, bone.rotation_limits)
-        self.basis[name] = basis
-        self.fk.invalidate()
-        posed = self.fk.matrix(name)
-        # What the bone really does after clamping (children follow the clamped pose).
-        self.delta[role] = posed[:, :3, :3] @ bone.rotation.T
-        self.head[role] = posed[:, :3, 3]
+            basis[..., :3, 3] = (inv @ (head - local[..., :3, 3])[..., None])[..., 0]
+        basis[..., 3, 3] = 1.0
+        if self.opt.joint_limits:
+            for i, name in enumerate(names):
+                limits = self.rig.bones[name].rotation_limits
+                if limits:
+                    basis[i] = self._clamp(basis[i], limits)
+        for i, name in enumerate(names):
+            self.basis[name] = basis[i]
+            self.fk.invalidate(name)
+        posed = local @ basis
+        # What the bones really do after clamping (children follow the clamped pose).
+        done = posed[..., :3, :3] @ np.swapaxes(rest, -1, -2)
+        for i, (role, name) in enumerate(zip(roles, names)):
+            self.fk.remember(name, posed[i])
+            self.delta[role] = done[i]
+            self.head[role] = posed[i, :, :3, 3]
+
+    def rest_rotation(self, name: str) -> np.ndarray:
+        """The bone's orthonormalised rest orientation (cached: it costs an SVD)."""
+        rot = self._rest_rot.get(name)
+        if rot is None:
+            rot = self._rest_rot[name] = self.rig.bones[name].rotation
+        return rot
 
     def _clamp(self, basis: np.ndarray, limits: dict[str, tuple[float, float]]) -> np.ndarray:
         e = matrix_to_euler_xyz(basis[:, :3, :3])
@@ -250,7 +274,7 @@ class _Solver:
 
     def chain_head(self, role: str) -> np.ndarray | None:
         """Head carried rigidly by the posed role parent (None: keep what the hierarchy gives)."""
-        parent = role_parent(role, self.map)
+        parent = self.role_parent(role)
         if parent is None or parent not in self.delta:
             return None
         offset = self.rest_head(role) - self.rest_head(parent)
@@ -305,6 +329,12 @@ class _Solver:
         along = unit(b[mid].head - b[hand].head)
         return along, b[idx].head - b[pinky].head
 
+    def palm(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """`palm_frame` of the (cleaned) data, canonical axes; cached per side."""
+        if side not in self._palms:
+            self._palms[side] = palm_frame(self.J, side)
+        return self._palms[side]
+
     def hand_seen(self, side: str) -> bool:
         root = HAND_START[side]
         return bool(self.seen[root:root + HAND_SIZE].all())
@@ -324,11 +354,9 @@ class _Solver:
         l1 = float(np.linalg.norm(rig.effective_end(m[ua], m[fa]) - rig.bones[m[ua]].head))
         l2 = float(np.linalg.norm(rig.effective_end(m[fa], hand_bone) - rig.bones[m[fa]].head))
         # Shoulder: where the (posed) hierarchy puts the upper arm.
-        self.basis[m[ua]] = np.broadcast_to(np.eye(4), (self.T, 4, 4)).copy()
-        self.fk.invalidate()
         shoulder = self.chain_head(ua)
         if shoulder is None:
-            shoulder = self.fk.matrix(m[ua])[:, :3, 3]
+            shoulder = self.fk.unposed(m[ua])[:, :3, 3]
         if self.opt.arm_mode == "reach" or wrist_targets is not None:
             target = (shoulder + self.vec(s_j, w_j)) if wrist_targets is None else wrist_targets
             pole = shoulder + self.vec(s_j, e_j)
@@ -338,17 +366,17 @@ class _Solver:
             u, f = self.dirs(s_j, e_j), self.dirs(e_j, w_j)
         # Upper-arm twist from the elbow's bend plane; near a straight arm fall back smoothly
         # to "the elbow bends forward" so the twist never spins.
-        c0 = np.cross(e0, f0)
-        hinge = np.cross(e0, self.forward)
+        c0 = cross(e0, f0)
+        hinge = cross(e0, self.forward)
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
         # |u x f| = sin(bend): small for straight AND folded arms, the two cases where the
         # bend plane is ill-defined. Fall back to the signer's own bend plane (differs from
         # ours in reach mode, where the rig's arm may be straight), then to "bends forward".
-        forward_bend = unit(np.cross(u, self.forward) + 0.2 * np.cross(u, -self.up))
-        source_bend = np.cross(self.dirs(s_j, e_j), self.dirs(e_j, w_j))
+        forward_bend = unit(cross(u, self.forward) + 0.2 * cross(u, -self.up))
+        source_bend = cross(self.dirs(s_j, e_j), self.dirs(e_j, w_j))
         fallback = unit(_bend_weight(source_bend) * unit(source_bend)
                         + (1 - _bend_weight(source_bend)) * forward_bend)
-        bend = np.cross(u, f)
+        bend = cross(u, f)
         w = _bend_weight(bend)
         n = unit(w * unit(bend) + (1 - w) * fallback)
         d_ua = frame(u, n) @ frame(e0, n0).T
@@ -356,10 +384,10 @@ class _Solver:
         # Forearm: direction from the data, twist from the palm (radial side), else the hinge.
         palm = self.rest_palm(side)
         if palm is not None and self.hand_seen(side):
-            _, radial, _ = palm_frame(self.J, side)
+            _, radial, _ = self.palm(side)
             m_data, m0 = radial @ self.M.T, palm[1]
         elif hand_bone is not None and self.hand_seen(side):
-            _, radial, _ = palm_frame(self.J, side)
+            _, radial, _ = self.palm(side)
             m_data, m0 = radial @ self.M.T, self.forward   # palms-down rest: thumb forward
         else:
             m_data, m0 = n, n0
@@ -378,7 +406,7 @@ class _Solver:
                 self.set_role(role, self.delta[parent], self.chain_head(role))
             self.report.append(f"{side} hand keypoints never seen: the hand follows the forearm")
             return
-        along, radial, _ = palm_frame(self.J, side)
+        along, radial, _ = self.palm(side)
         along, radial = along @ self.M.T, radial @ self.M.T
         if self.opt.max_wrist_bend_deg is not None:
             along, radial = self._clamp_wrist(side, along, radial)
@@ -391,8 +419,7 @@ class _Solver:
         d = frame(along, radial) @ frame(a0, r0).T
         self.set_role(role, d, self.chain_head(role))
         if self.opt.fingers:
-            for finger in FINGERS:
-                self.solve_finger(side, finger)
+            self.solve_fingers(side)
 
     def _clamp_wrist(self, side: str, along: np.ndarray, radial: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -407,34 +434,68 @@ class _Solver:
         excess = np.maximum(bend - limit, 0.0)
         if not excess.any():
             return along, radial
-        axis = unit(np.cross(along, f))
+        axis = unit(cross(along, f))
         back = axis_angle_matrix(axis, excess)
         self.clamped_wrists += int((excess > 0).sum())
         return (np.einsum("tij,tj->ti", back, along), np.einsum("tij,tj->ti", back, radial))
 
-    def solve_finger(self, side: str, finger: str) -> None:
+    def solve_fingers(self, side: str) -> None:
+        """Every finger of one hand, phalanx level by level, the five fingers batched (one at
+        a time where the rig hangs one finger from another)."""
+        groups = [[f] for f in FINGERS] if self._fingers_coupled(side) else [list(FINGERS)]
+        for group in groups:
+            for k in range(5):
+                self._solve_phalanges(side, group, k)
+
+    def _fingers_coupled(self, side: str) -> bool:
+        """True when a finger bone of `side` moves with another finger's bones."""
+        owner = {self.map[f"{side}_{f}_{k}"]: f for f in FINGERS for k in range(5)
+                 if f"{side}_{f}_{k}" in self.map}
+        return any(owner.get(a, f) != f for b, f in owner.items()
+                   for a in self.rig.pose_ancestors(b))
+
+    def _solve_phalanges(self, side: str, fingers: list[str], k: int) -> None:
+        """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers`: the smallest rotation that
+        takes the bone, carried by its posed parent, onto the data direction."""
         root = HAND_START[side]
-        chain = [root + k for k in FINGER_CHAINS[finger]]
-        points = [root] + chain          # wrist, then the finger's 4 points
-        roles = [f"{side}_{finger}_{k}" for k in range(5)]
-        for k, role in enumerate(roles):
+        roles, parents, rest_dirs, pairs = [], [], [], []
+        for finger in fingers:
+            chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
+            names = [f"{side}_{finger}_{j}" for j in range(5)]
+            role = names[k]
             if role not in self.map:
                 continue
-            parent = role_parent(role, self.map)
-            d_prev = self.delta.get(parent) if parent else None
-            if d_prev is None:
+            parent = self.role_parent(role)
+            if parent is None or parent not in self.delta:
                 continue
+            roles.append(role)
+            parents.append(parent)
             if k == 4:   # tip bone: no data direction, follows its parent
-                self.set_role(role, d_prev, self.chain_head(role))
                 continue
-            toward = self.next_bone(roles[k + 1:])
-            e0 = self.rig.effective_direction(self.map[role], toward=toward)
+            toward = self.next_bone(names[k + 1:])
+            rest_dirs.append(self.rig.effective_direction(self.map[role], toward=toward))
             # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
-            last = k >= 1 and not any(r in self.map for r in roles[k + 1:4])
-            target = self.dirs(points[k], points[4] if last else points[k + 1])
-            inherited = np.einsum("tij,j->ti", d_prev, e0)
+            last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
+            pairs.append((chain[k], chain[4] if last else chain[k + 1]))
+        if not roles:
+            return
+        d_prev = np.stack([self.delta[p] for p in parents])                  # (R, T, 3, 3)
+        if k == 4:
+            d = d_prev
+        else:
+            a, b = np.array(pairs).T
+            target = unit((self.J[:, b] - self.J[:, a]) @ self.M.T).swapaxes(0, 1)
+            inherited = np.einsum("rtij,rj->rti", d_prev, np.array(rest_dirs))
             d = rotation_between(inherited, target) @ d_prev
-            self.set_role(role, d, self.chain_head(role))
+        offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
+        heads = (np.stack([self.head[p] for p in parents])
+                 + np.einsum("rtij,rj->rti", d_prev, offsets))
+        self.set_roles(roles, d, heads)
+
+    def role_parent(self, role: str) -> str | None:
+        if role not in self._role_parents:
+            self._role_parents[role] = role_parent(role, self.map)
+        return self._role_parents[role]
 
     # ---- contacts ----
     def contact_targets(self) -> dict[str, np.ndarray] | None:
@@ -468,7 +529,6 @@ class _Solver:
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
         """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
-        self.fk.invalidate()
         heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
         anchor, joint = self.centre, NECK
@@ -497,9 +557,10 @@ class _Solver:
                 end = self.rig.effective_end(fa) - self.rig.bones[fa].head
                 out[:, w_j] = heads[f"{side}_forearm"] + np.einsum("tij,j->ti", self.delta[f"{side}_forearm"], end)
                 out[:, root] = out[:, w_j]
-            wrist = out[:, root].copy()
-            for k in range(1, HAND_SIZE):   # hand points without bones: data shape on the wrist
-                out[:, root + k] = wrist + (self.J[:, root + k] - self.J[:, root]) @ self.M.T * self.scale
+            # Hand points without bones: the data's hand shape on the wrist.
+            hand = slice(root + 1, root + HAND_SIZE)
+            out[:, hand] = (out[:, root:root + 1]
+                            + (self.J[:, hand] - self.J[:, root:root + 1]) @ self.M.T * self.scale)
             for finger in FINGERS:
                 chain = [root + k for k in FINGER_CHAINS[finger]]
                 roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
@@ -534,22 +595,29 @@ class _Solver:
         if self.clamped_wrists:
             self.report.append(f"wrist bend limited to {self.opt.max_wrist_bend_deg:g} deg in "
                                f"{self.clamped_wrists} hand-frames")
+        # All bones at once: (B, T, ...) quaternions, sign continuity, locations, turn check.
+        names = [name for role, name in self.map.items() if role in self.delta]
         rotations: dict[str, np.ndarray] = {}
         locations: dict[str, np.ndarray] = {}
-        tol = 1e-5 * max(self.width, 1e-6)
-        for role, name in self.map.items():
-            if role not in self.delta:
-                continue
-            basis = self.basis[name]
-            rotations[name] = continuous_quaternions(matrix_to_quaternion(basis[:, :3, :3]))
-            loc = basis[:, :3, 3]
-            if np.abs(loc).max() > tol:
-                locations[name] = loc.copy()
+        if names:
+            basis = np.stack([self.basis[n] for n in names])
+            quats = continuous_quaternions(matrix_to_quaternion(basis[..., :3, :3]))
+            tol = 1e-5 * max(self.width, 1e-6)
+            moved = np.abs(basis[..., :3, 3]).max(axis=(1, 2)) > tol
+            for i, name in enumerate(names):
+                rotations[name] = quats[i]
+                if moved[i]:
+                    locations[name] = basis[i, :, :3, 3].copy()
+            if self.T > 1:
+                turn = np.degrees(rotation_angle(quaternion_pairs(quats))).max(axis=-1)
+                big = [n for n, t in zip(names, turn) if t > 90]
+            else:
+                big = []
+        else:
+            big = []
         unposed = [r for r in self.map if r not in self.delta and r not in _TORSO_ROLES]
         if unposed:
             self.report.append(f"roles mapped but not animated: {', '.join(unposed)}")
-        big = [n for n, q in rotations.items()
-               if len(q) > 1 and np.degrees(rotation_angle(quaternion_pairs(q))).max() > 90]
         if big:
             self.report.append(f"fast turns (> 90 deg between frames) on: {', '.join(big)}")
         fitted = self.rig.to_world(self.fitted_joints())
@@ -565,10 +633,9 @@ def _bend_weight(bend: np.ndarray) -> np.ndarray:
 
 
 def quaternion_pairs(q: np.ndarray) -> np.ndarray:
-    """(T-1, 3, 3) relative rotations between neighbouring wxyz quaternions (for checks)."""
-    from .ik import quaternion_to_matrix
+    """(..., T-1, 3, 3) relative rotations between neighbouring wxyz quaternions (T, 4)."""
     m = quaternion_to_matrix(q)
-    return np.swapaxes(m[:-1], -1, -2) @ m[1:]
+    return np.swapaxes(m[..., :-1, :, :], -1, -2) @ m[..., 1:, :, :]
 
 
 def retarget(seq: KeypointSequence, rig: Rig, bone_map: Mapping[str, str], *,
