@@ -200,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baselines", default="nearest_neighbour,progressive_transformers")
     ap.add_argument("--pt-steps", type=int, default=400)
     ap.add_argument("--fgd-steps", type=int, default=600)
+    ap.add_argument("--reference", default=None,
+                    help="method the paired t-tests compare against (default ours, else "
+                         "ablation_full)")
     ap.add_argument("--cache-dir", default="out/eval_cache")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--out", default="out/eval.json")
@@ -253,8 +256,8 @@ def main(argv: list[str] | None = None) -> int:
             methods[f"ablation_{name}"] = row
 
     print_table(methods)
-    reference = next((n for n in ("ours", "ablation_full") if "per_sequence" in methods.get(n, {})),
-                     None)
+    candidates = [args.reference] if args.reference else ["ours", "ablation_full"]
+    reference = next((n for n in candidates if "per_sequence" in methods.get(n, {})), None)
     stats = data.describe(corpus)
     payload = {
         "methods": methods,
