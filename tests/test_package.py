@@ -44,6 +44,10 @@ def test_zip_holds_the_extension_and_nothing_else(built_zip):
     for banned in ("tests/", "bench/", ".venv/", ".git/", "build/", "runs/"):
         assert not any(n.startswith(banned) for n in names), banned
     assert not any(n.endswith((".pyc", ".zip")) or "__pycache__" in n for n in names)
+    if (ROOT / "model" / "assets" / "bundled.onnx").is_file():  # the model, not its training log
+        assert "model/assets/bundled.onnx" in names
+        assert not any(n.startswith("model/assets/") and n.endswith((".png", ".jsonl"))
+                       for n in names)
     assert "scripts/train.py" not in names and "scripts/setup.sh" not in names
 
 
@@ -92,6 +96,10 @@ _USER_SCRIPT = textwrap.dedent('''
     except RuntimeError as exc:
         out["missing_checkpoint"] = str(exc)
     out["unchanged"] = actions == sorted(a.name for a in bpy.data.actions)
+    # The bundled generator, as shipped in the zip.
+    prefs.checkpoint_path = ""
+    bpy.ops.signgen.sign()
+    out["signed"] = [settings.last_action, settings.plan_words]
     addon_utils.disable(name, default_set=True)
     out["left_after_disable"] = [n for n in dir(bpy.types) if "SIGNGEN" in n.upper()]
     out["scene_prop_after_disable"] = hasattr(bpy.types.Scene, "signgen")
@@ -115,6 +123,7 @@ def test_installed_zip_enables_and_bakes(built_zip, shared_rigs, shared_data, tm
     assert out["violations"] > 0
     assert "Checkpoint not found: /nonexistent/model.pt" in out["missing_checkpoint"]
     assert out["unchanged"]
+    assert out["signed"][0].startswith("SignGen") and "[generated]" in out["signed"][1]
     assert out["left_after_disable"] == [] and not out["scene_prop_after_disable"]
     installed = tmp_path / "user" / "extensions" / "user_default" / "signgen"
     assert (installed / "blender_manifest.toml").is_file()
