@@ -233,8 +233,12 @@ class Rig:
         bone = self.bones[name]
         if toward is not None:
             return self.bones[toward].head.copy()
-        ends = [self.bones[c].head for c in bone.children
-                if np.linalg.norm(self.bones[c].head - bone.head) > 1e-6]
+        ends = []
+        for c in bone.children:
+            head = self.bones[c].head
+            gap = head - bone.head
+            if float(gap @ gap) > 1e-12:     # |gap| > 1e-6
+                ends.append(head)
         if len(ends) == 1:
             return ends[0].copy()
         return bone.tail.copy()
@@ -243,9 +247,11 @@ class Rig:
         """Unit armature-space rest direction head -> `effective_end`."""
         bone = self.bones[name]
         d = self.effective_end(name, toward) - bone.head
-        if np.linalg.norm(d) < 1e-9:
+        length = float(np.sqrt(d @ d))
+        if length < 1e-9:
             d = bone.tail - bone.head
-        return _unit(d)
+            length = float(np.sqrt(d @ d))
+        return d / max(length, _EPS)
 
     # ---- forward kinematics ----
     def pose(self, basis: Mapping[str, np.ndarray], names: Iterable[str] | None = None,
@@ -288,14 +294,15 @@ class PoseEvaluator:
         # A cached pose implies its inputs were cached, so the walk stops at uncached bones.
         if self._cache.pop(name, None) is None:
             return
-        todo = list(self._dependents(name))
+        todo = list(self.dependents(name))
         while todo:
             n = todo.pop()
             self._local.pop(n, None)
             if self._cache.pop(n, None) is not None:
-                todo.extend(self._dependents(n))
+                todo.extend(self.dependents(n))
 
-    def _dependents(self, name: str) -> list[str]:
+    def dependents(self, name: str) -> list[str]:
+        """Bones whose pose reads `name`'s directly: children and constraint targets."""
         if self._copy_dependents is None:
             deps: dict[str, list[str]] = {}
             for bone in self.rig.bones.values():
@@ -408,11 +415,22 @@ def inverse3(a: np.ndarray) -> np.ndarray:
     """(..., 3, 3) inverse by the adjugate (closed form, no LAPACK call: batched
     `np.linalg.inv` is slow and thread-bound for many tiny matrices)."""
     a = np.asarray(a, dtype=np.float64)
-    r1, r2 = a[..., [1, 2, 0], :], a[..., [2, 0, 1], :]
-    # Cofactor C[i, j] = a[i+1, j+1] a[i+2, j+2] - a[i+1, j+2] a[i+2, j+1] (indices mod 3).
-    cof = r1[..., [1, 2, 0]] * r2[..., [2, 0, 1]] - r1[..., [2, 0, 1]] * r2[..., [1, 2, 0]]
-    det = np.sum(a[..., 0, :] * cof[..., 0, :], axis=-1)
-    return np.swapaxes(cof, -1, -2) / det[..., None, None]
+    a00, a01, a02 = a[..., 0, 0], a[..., 0, 1], a[..., 0, 2]
+    a10, a11, a12 = a[..., 1, 0], a[..., 1, 1], a[..., 1, 2]
+    a20, a21, a22 = a[..., 2, 0], a[..., 2, 1], a[..., 2, 2]
+    out = np.empty(a.shape)
+    out[..., 0, 0] = a11 * a22 - a12 * a21
+    out[..., 1, 0] = a12 * a20 - a10 * a22
+    out[..., 2, 0] = a10 * a21 - a11 * a20
+    out[..., 0, 1] = a02 * a21 - a01 * a22
+    out[..., 1, 1] = a00 * a22 - a02 * a20
+    out[..., 2, 1] = a01 * a20 - a00 * a21
+    out[..., 0, 2] = a01 * a12 - a02 * a11
+    out[..., 1, 2] = a02 * a10 - a00 * a12
+    out[..., 2, 2] = a00 * a11 - a01 * a10
+    det = a00 * out[..., 0, 0] + a01 * out[..., 1, 0] + a02 * out[..., 2, 0]
+    out /= det[..., None, None]
+    return out
 
 
 def affine_inverse(m: np.ndarray) -> np.ndarray:

@@ -145,6 +145,7 @@ class _Solver:
         self._rest_rot: dict[str, np.ndarray] = dict(zip(names, rests))
         self._role_parents: dict[str, str | None] = {}
         self._palms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._hands_solved: set[str] = set()         # sides whose fingers are to be solved
         self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
@@ -194,6 +195,8 @@ class _Solver:
         up = unit(up_world - np.dot(up_world, left) * left)
         forward = np.cross(left, up)
         self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
+        # (50, T, 3) every keypoint in armature axes, joint-major so segments are contiguous.
+        self.JM = np.ascontiguousarray((self.J @ self.M.T).transpose(1, 0, 2))
         self.left, self.up, self.forward = left, up, forward
 
     def _hand_only_scale(self) -> float:
@@ -209,10 +212,10 @@ class _Solver:
 
     def dirs(self, a: int, b: int) -> np.ndarray:
         """(T, 3) unit armature-space direction of the data segment joint a -> joint b."""
-        return unit((self.J[:, b] - self.J[:, a]) @ self.M.T)
+        return unit(self.JM[b] - self.JM[a])
 
     def vec(self, a: int, b: int) -> np.ndarray:
-        return (self.J[:, b] - self.J[:, a]) @ self.M.T * self.scale
+        return (self.JM[b] - self.JM[a]) * self.scale
 
     # ---- generic bone assignment ----
     def set_role(self, role: str, delta: np.ndarray, head: np.ndarray | None = None) -> None:
@@ -243,7 +246,7 @@ class _Solver:
             self.fk.invalidate(name)
         posed = local @ basis
         # What the bones really do after clamping (children follow the clamped pose).
-        done = posed[..., :3, :3] @ np.swapaxes(rest, -1, -2)
+        done = posed[..., :3, :3] @ np.ascontiguousarray(np.swapaxes(rest, -1, -2))
         for i, (role, name) in enumerate(zip(roles, names)):
             self.fk.remember(name, posed[i])
             self.delta[role] = done[i]
@@ -308,15 +311,44 @@ class _Solver:
         d = rotation_between(np.broadcast_to(ref, v.shape), v)
         self.set_role("chest", scale_rotation(d, 1.0, self.opt.max_torso_deg * _DEG))
 
-    def solve_clavicle(self, side: str) -> None:
-        role = f"{side}_shoulder"
-        shoulder = ARM_JOINTS[side][0]
-        if role not in self.map or not self.opt.clavicles or not self.seen[shoulder]:
+    def solve_clavicles(self) -> None:
+        """Both clavicles (batched unless the rig hangs one from the other)."""
+        roles, deltas = [], []
+        for side in SIDES:
+            role = f"{side}_shoulder"
+            shoulder = ARM_JOINTS[side][0]
+            if role not in self.map or not self.opt.clavicles or not self.seen[shoulder]:
+                continue
+            v = self.dirs(NECK, shoulder)
+            ref = unit(np.median(self.J[:, shoulder] - self.J[:, NECK], axis=0) @ self.M.T)
+            roles.append(role)
+            deltas.append(rotation_between(np.broadcast_to(ref, v.shape), v))
+        if not roles:
             return
-        v = self.dirs(NECK, shoulder)
-        ref = unit(np.median(self.J[:, shoulder] - self.J[:, NECK], axis=0) @ self.M.T)
-        d = rotation_between(np.broadcast_to(ref, v.shape), v)
-        self.set_role(role, scale_rotation(d, 1.0, self.opt.max_clavicle_deg * _DEG))
+        d = scale_rotation(np.stack(deltas), 1.0, self.opt.max_clavicle_deg * _DEG)
+        if len(roles) == 2 and self._coupled({self.map[r]: r for r in roles}):
+            for role, delta in zip(roles, d):
+                self.set_role(role, delta)
+        else:
+            self.set_roles(roles, d, None)
+
+    def _coupled(self, owner: dict[str, object], down: bool = False) -> bool:
+        """True when one of the bones (bone -> group) moves with a bone of another group:
+        checked up its pose ancestors, or (`down`, cheaper for bones near the leaves such as
+        fingers) down everything that follows it."""
+        for bone, group in owner.items():
+            if down:
+                todo, seen = [bone], {bone}
+                while todo:
+                    for dep in self.fk.dependents(todo.pop()):
+                        if owner.get(dep, group) != group:
+                            return True
+                        if dep not in seen:
+                            seen.add(dep)
+                            todo.append(dep)
+            elif any(owner.get(a, group) != group for a in self.rig.pose_ancestors(bone)):
+                return True
+        return False
 
     def rest_palm(self, side: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Rig's rest (along, radial) of the `side` hand from its finger roots, or None."""
@@ -379,7 +411,7 @@ class _Solver:
         bend = cross(u, f)
         w = _bend_weight(bend)
         n = unit(w * unit(bend) + (1 - w) * fallback)
-        d_ua = frame(u, n) @ frame(e0, n0).T
+        d_ua = frame(u, n) @ frame(e0, n0).T.copy()
         self.set_role(ua, d_ua, shoulder)
         # Forearm: direction from the data, twist from the palm (radial side), else the hinge.
         palm = self.rest_palm(side)
@@ -391,7 +423,7 @@ class _Solver:
             m_data, m0 = radial @ self.M.T, self.forward   # palms-down rest: thumb forward
         else:
             m_data, m0 = n, n0
-        d_fa = frame(f, m_data) @ frame(f0, m0).T
+        d_fa = frame(f, m_data) @ frame(f0, m0).T.copy()
         self.set_role(fa, d_fa, self.chain_head(fa))
         if hand_bone is not None:
             self.solve_hand(side)
@@ -416,10 +448,10 @@ class _Solver:
             r0 = self.forward
         else:
             a0, r0 = palm
-        d = frame(along, radial) @ frame(a0, r0).T
+        d = frame(along, radial) @ frame(a0, r0).T.copy()
         self.set_role(role, d, self.chain_head(role))
         if self.opt.fingers:
-            self.solve_fingers(side)
+            self._hands_solved.add(side)   # its fingers follow in solve_fingers
 
     def _clamp_wrist(self, side: str, along: np.ndarray, radial: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -439,27 +471,24 @@ class _Solver:
         self.clamped_wrists += int((excess > 0).sum())
         return (np.einsum("tij,tj->ti", back, along), np.einsum("tij,tj->ti", back, radial))
 
-    def solve_fingers(self, side: str) -> None:
-        """Every finger of one hand, phalanx level by level, the five fingers batched (one at
-        a time where the rig hangs one finger from another)."""
-        groups = [[f] for f in FINGERS] if self._fingers_coupled(side) else [list(FINGERS)]
+    def solve_fingers(self) -> None:
+        """Every finger of the solved hands, phalanx level by level, all fingers of both hands
+        batched (one finger at a time where the rig hangs one finger from another)."""
+        fingers = [(side, f) for side in SIDES if side in self._hands_solved for f in FINGERS]
+        owner = {self.map[f"{side}_{f}_{k}"]: (side, f) for side, f in fingers for k in range(5)
+                 if f"{side}_{f}_{k}" in self.map}
+        groups = [[sf] for sf in fingers] if self._coupled(owner, down=True) else [fingers]
         for group in groups:
             for k in range(5):
-                self._solve_phalanges(side, group, k)
+                self._solve_phalanges(group, k)
 
-    def _fingers_coupled(self, side: str) -> bool:
-        """True when a finger bone of `side` moves with another finger's bones."""
-        owner = {self.map[f"{side}_{f}_{k}"]: f for f in FINGERS for k in range(5)
-                 if f"{side}_{f}_{k}" in self.map}
-        return any(owner.get(a, f) != f for b, f in owner.items()
-                   for a in self.rig.pose_ancestors(b))
-
-    def _solve_phalanges(self, side: str, fingers: list[str], k: int) -> None:
-        """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers`: the smallest rotation that
-        takes the bone, carried by its posed parent, onto the data direction."""
-        root = HAND_START[side]
+    def _solve_phalanges(self, fingers: list[tuple[str, str]], k: int) -> None:
+        """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers` ((side, finger) pairs): the
+        smallest rotation that takes the bone, carried by its posed parent, onto the data
+        direction."""
         roles, parents, rest_dirs, pairs = [], [], [], []
-        for finger in fingers:
+        for side, finger in fingers:
+            root = HAND_START[side]
             chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
             names = [f"{side}_{finger}_{j}" for j in range(5)]
             role = names[k]
@@ -484,12 +513,11 @@ class _Solver:
             d = d_prev
         else:
             a, b = np.array(pairs).T
-            target = unit((self.J[:, b] - self.J[:, a]) @ self.M.T).swapaxes(0, 1)
-            inherited = np.einsum("rtij,rj->rti", d_prev, np.array(rest_dirs))
+            target = unit(self.JM[b] - self.JM[a])
+            inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
             d = rotation_between(inherited, target) @ d_prev
         offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
-        heads = (np.stack([self.head[p] for p in parents])
-                 + np.einsum("rtij,rj->rti", d_prev, offsets))
+        heads = np.stack([self.head[p] for p in parents]) + (d_prev @ offsets[:, None, :, None])[..., 0]
         self.set_roles(roles, d, heads)
 
     def role_parent(self, role: str) -> str | None:
@@ -578,18 +606,19 @@ class _Solver:
     def run(self) -> RetargetResult:
         self.solve_torso()
         self.solve_head()
-        for side in SIDES:
-            self.solve_clavicle(side)
+        self.solve_clavicles()
         for side in SIDES:
             if f"{side}_upper_arm" in self.map:
                 self.solve_arm(side)
             elif f"{side}_hand" in self.map:
                 self.solve_hand(side)   # hand-only rig
+        self.solve_fingers()
         if self.opt.keep_contacts:
             targets = self.contact_targets()
             if targets is not None:
                 for side in SIDES:
                     self.solve_arm(side, wrist_targets=targets[side])
+                self.solve_fingers()
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
         if self.clamped_wrists:
@@ -609,7 +638,9 @@ class _Solver:
                 if moved[i]:
                     locations[name] = basis[i, :, :3, 3].copy()
             if self.T > 1:
-                turn = np.degrees(rotation_angle(quaternion_pairs(quats))).max(axis=-1)
+                # turn between frames = 2 acos|q_t . q_t+1| (unit quaternions)
+                dots = np.abs(np.einsum("btk,btk->bt", quats[:, 1:], quats[:, :-1]))
+                turn = np.degrees(2.0 * np.arccos(np.clip(dots, 0.0, 1.0))).max(axis=-1)
                 big = [n for n, t in zip(names, turn) if t > 90]
             else:
                 big = []
