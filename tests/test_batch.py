@@ -83,8 +83,8 @@ def test_default_character_renders_frames_that_differ_at_the_hands(shared_data, 
 def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
     out = tmp_path / "out"
     sentences = tmp_path / "sentences.csv"
-    sentences.write_text("id,text,language\npizza,pizza essen,de\nspelled,#kind,de\n",
-                         encoding="utf-8")
+    sentences.write_text("id,text,language\npizza,pizza essen,de\nspelled,#kind,de\n"
+                         "weather,am montag regnet es,de\n", encoding="utf-8")
     pose = shared_data / "dgs_corpus_sample" / "test" / "test_10_original.pose"
     broken = tmp_path / "broken.pose"
     broken.write_bytes(b"\x00not a pose file")
@@ -96,12 +96,13 @@ def test_mixed_items_on_an_mpfb_rig(shared_data, shared_rigs, tmp_path):
     assert proc.returncode == 1, proc.stderr[-3000:]  # one item failed
     summary = json.loads((out / "summary.json").read_text())
     items = {i["id"]: i for i in summary["items"]}
-    assert list(items) == ["pizza", "spelled", "test_10_original", "broken"]
-    assert summary["ok"] == 3 and summary["failed"] == 1
+    assert list(items) == ["pizza", "spelled", "weather", "test_10_original", "broken"]
+    assert summary["ok"] == 4 and summary["failed"] == 1
     assert items["broken"]["status"] == "failed" and "broken.pose" in items["broken"]["error"]
     assert [w["kind"] for w in items["pizza"]["words"]] == ["lexicon", "lexicon"]
     assert items["spelled"]["words"] == [{"word": "kind", "kind": "fingerspelled"}]
-    for key in ("pizza", "spelled", "test_10_original"):
+    assert "generated" in {w["kind"] for w in items["weather"]["words"]}  # bundled generator
+    for key in ("pizza", "spelled", "weather", "test_10_original"):
         item = items[key]
         assert item["status"] == "ok" and item["preset"].startswith("Unreal")
         assert (out / f"{key}.glb").read_bytes()[:4] == b"glTF"
