@@ -82,6 +82,9 @@ class SIGNGEN_PT_target(_SignGenPanel, bpy.types.Panel):
         layout.prop(settings, "preset")
         row = layout.row(align=True)
         row.operator("signgen.detect_rig", icon='VIEWZOOM')
+        if settings.target_rig is not None and not settings.detected_preset \
+                and settings.detection_message:
+            layout.label(text=settings.detection_message, icon='ERROR')
         if settings.detected_preset:
             box = layout.box()
             box.label(text=f"Detected: {settings.detected_preset}", icon='CHECKMARK')

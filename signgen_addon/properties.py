@@ -70,6 +70,20 @@ def _sign_language_changed(self: "SignGenSettings", _context: bpy.types.Context)
     self.spoken_language = DEFAULT_SPOKEN.get(self.sign_language, self.spoken_language)
 
 
+def _target_changed(self: "SignGenSettings", _context: bpy.types.Context) -> None:
+    """Show the picked rig's preset right away (detection takes some 50 ms on 900 bones)."""
+    self.detected_preset, self.detection_message = "", ""
+    if self.target_rig is None:
+        return
+    try:
+        from ..operators.pipeline import match_rig
+        match = match_rig(self.target_rig, AUTO_PRESET)
+        self.detected_preset = match.detected_name or match.preset_name
+        self.detection_message = match.message[:200]
+    except Exception as exc:  # noqa: BLE001 - shown in the panel; Sign reports it again
+        self.detection_message = str(exc)[:200]
+
+
 def _violation_clicked(self: "SignGenSettings", context: bpy.types.Context) -> None:
     """Clicking a row of the violations list jumps to its first frame and selects its bone."""
     if 0 <= self.violation_index < len(self.violations):
@@ -108,7 +122,7 @@ class SignGenSettings(bpy.types.PropertyGroup):
                                   description="Language the sentence is written in")
     # Target --------------------------------------------------------------------------------
     target_rig: PointerProperty(
-        name="Target Rig", type=bpy.types.Object, poll=_poll_armature,
+        name="Target Rig", type=bpy.types.Object, poll=_poll_armature, update=_target_changed,
         description="Armature to animate; empty = the active armature")
     preset: EnumProperty(name="Rig Preset", items=preset_items,
                          description="Bone naming scheme of the target rig (override detection)")

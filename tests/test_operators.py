@@ -400,3 +400,15 @@ def test_generate_and_sign_free_text_with_the_bundled_generator(addon, character
         scene.frame_set(frame)
         moved.append(np.linalg.norm(_world(character, "DEF-hand.R") - a))
     assert max(moved) > 0.02
+
+
+def test_picking_a_target_rig_shows_its_preset(addon, shared_rigs):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / "mpfb_mixamo.glb"))
+    settings = bpy.context.scene.signgen
+    settings.target_rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    assert settings.detected_preset == "Mixamo" and "score" in settings.detection_message
+    bpy.ops.object.armature_add()
+    settings.target_rig = bpy.context.active_object  # one bone: not a humanoid
+    assert settings.detected_preset == ""
+    assert "does not look like a humanoid" in settings.detection_message
