@@ -348,16 +348,30 @@ class PoseEvaluator:
 
     def rest_offset(self, name: str) -> np.ndarray:
         """(4, 4) inv(rest(parent)) @ rest: the bone's rest matrix in its parent's frame."""
-        if not self._rel:   # once, for every bone with a parent, in one batch
-            bones = [b for b in self.rig.bones.values() if b.parent is not None]
-            parents = np.stack([self.rig.bones[b.parent].matrix for b in bones])
+        rel = self._rel.get(name)
+        if rel is None:
+            # In one batch for every bone this one or a posed bone can depend on.
+            todo, need = [name, *self.basis], set()
+            while todo:
+                n = todo.pop()
+                if n in need or n not in self.rig.bones or n in self._rel:
+                    continue
+                need.add(n)
+                bone = self.rig.bones[n]
+                todo.extend(bone.copy_sources)
+                todo.extend(s for s, _ in bone.copy_rotations)
+                if bone.parent is not None:
+                    todo.append(bone.parent)
+            bones = [self.rig.bones[n] for n in need if self.rig.bones[n].parent is not None]
+            parents = np.array([self.rig.bones[b.parent].matrix for b in bones])
             dets = np.linalg.det(parents[:, :3, :3])
             if (np.abs(dets) < 1e-15).any():
                 bad = bones[int(np.argmin(np.abs(dets)))].parent
                 raise RigError(f"rig {self.rig.name!r}: bone {bad!r} has a singular rest matrix")
-            rel = affine_inverse(parents) @ np.stack([b.matrix for b in bones])
-            self._rel = {b.name: rel[i] for i, b in enumerate(bones)}
-        return self._rel[name]
+            rels = affine_inverse(parents) @ np.array([b.matrix for b in bones])
+            self._rel.update((b.name, rels[i]) for i, b in enumerate(bones))
+            rel = self._rel[name]
+        return rel
 
     def unposed(self, name: str, depth: int = 0) -> np.ndarray:
         """(T, 4, 4) where the parent (and COPY_ROTATION) put `name` before its own basis;

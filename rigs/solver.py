@@ -371,87 +371,136 @@ class _Solver:
         root = HAND_START[side]
         return bool(self.seen[root:root + HAND_SIZE].all())
 
-    def solve_arm(self, side: str, wrist_targets: np.ndarray | None = None) -> None:
+    def solve_arms(self, wrist_targets: dict[str, np.ndarray] | None = None) -> None:
+        """Both arms and hands, each stage (upper arms, forearms, hands) batched over the
+        sides (one side at a time where the rig hangs one arm from the other)."""
         m = self.map
-        ua, fa, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
-        s_j, e_j, w_j = ARM_JOINTS[side]
-        if ua not in m or fa not in m or not self.seen[[s_j, e_j, w_j]].all():
-            if ua in m:
+        sides = []
+        for side in SIDES:
+            if f"{side}_upper_arm" not in m:
+                continue
+            if f"{side}_forearm" not in m or not self.seen[list(ARM_JOINTS[side])].all():
                 self.report.append(f"{side} arm not animated (arm bones or keypoints missing)")
-            return
-        rig = self.rig
-        hand_bone = m.get(hand)
-        e0 = rig.effective_direction(m[ua], toward=m[fa])
-        f0 = rig.effective_direction(m[fa], toward=hand_bone)
-        l1 = float(np.linalg.norm(rig.effective_end(m[ua], m[fa]) - rig.bones[m[ua]].head))
-        l2 = float(np.linalg.norm(rig.effective_end(m[fa], hand_bone) - rig.bones[m[fa]].head))
-        # Shoulder: where the (posed) hierarchy puts the upper arm.
-        shoulder = self.chain_head(ua)
-        if shoulder is None:
-            shoulder = self.fk.unposed(m[ua])[:, :3, 3]
-        if self.opt.arm_mode == "reach" or wrist_targets is not None:
-            target = (shoulder + self.vec(s_j, w_j)) if wrist_targets is None else wrist_targets
-            pole = shoulder + self.vec(s_j, e_j)
-            elbow, wrist = two_bone_ik(shoulder, target, pole, l1, l2, min_reach=0.3)
-            u, f = unit(elbow - shoulder), unit(wrist - elbow)
-        else:
-            u, f = self.dirs(s_j, e_j), self.dirs(e_j, w_j)
-        # Upper-arm twist from the elbow's bend plane; near a straight arm fall back smoothly
-        # to "the elbow bends forward" so the twist never spins.
+                continue
+            sides.append(side)
+        owner = {m[f"{side}_{p}"]: side for side in sides for p in ("upper_arm", "forearm", "hand")
+                 if f"{side}_{p}" in m}
+        groups = [[side] for side in sides] if self._coupled(owner) else [sides]
+        for group in groups:
+            if group:
+                self._solve_arm_group(group, wrist_targets)
+                self.solve_hands([side for side in group if f"{side}_hand" in m])
+
+    def _arm_constants(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
+        """The rig's rest upper-arm and forearm directions, bend-plane normal and lengths."""
+        m, rig = self.map, self.rig
+        ua, fa, hand_bone = m[f"{side}_upper_arm"], m[f"{side}_forearm"], m.get(f"{side}_hand")
+        e0 = rig.effective_direction(ua, toward=fa)
+        f0 = rig.effective_direction(fa, toward=hand_bone)
+        l1 = float(np.linalg.norm(rig.effective_end(ua, fa) - rig.bones[ua].head))
+        l2 = float(np.linalg.norm(rig.effective_end(fa, hand_bone) - rig.bones[fa].head))
         c0 = cross(e0, f0)
         hinge = cross(e0, self.forward)
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
+        return e0, f0, n0, l1, l2
+
+    def _solve_arm_group(self, sides: list[str], wrist_targets: dict[str, np.ndarray] | None
+                         ) -> None:
+        """Upper arms and forearms of `sides`, arrays stacked (S, T, ...) over the sides."""
+        m = self.map
+        consts = [self._arm_constants(side) for side in sides]
+        e0, f0, n0 = (np.array([c[i] for c in consts])[:, None] for i in range(3))   # (S, 1, 3)
+        ua_roles = [f"{side}_upper_arm" for side in sides]
+        fa_roles = [f"{side}_forearm" for side in sides]
+        # Shoulder: where the (posed) hierarchy puts the upper arm.
+        shoulder = []
+        for role in ua_roles:
+            head = self.chain_head(role)
+            shoulder.append(self.fk.unposed(m[role])[:, :3, 3] if head is None else head)
+        shoulder = np.array(shoulder)
+        joints = np.array([ARM_JOINTS[side] for side in sides])            # (S, 3)
+        s_j, e_j, w_j = joints.T
+        source_u = unit(self.JM[e_j] - self.JM[s_j])
+        source_f = unit(self.JM[w_j] - self.JM[e_j])
+        if self.opt.arm_mode == "reach" or wrist_targets is not None:
+            u, f = [], []
+            for i, side in enumerate(sides):
+                sh = shoulder[i]
+                target = (sh + self.vec(s_j[i], w_j[i])) if wrist_targets is None else wrist_targets[side]
+                pole = sh + self.vec(s_j[i], e_j[i])
+                elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=0.3)
+                u.append(unit(elbow - sh))
+                f.append(unit(wrist - elbow))
+            u, f = np.array(u), np.array(f)
+        else:
+            u, f = source_u, source_f
+        # Upper-arm twist from the elbow's bend plane; near a straight arm fall back smoothly
+        # to "the elbow bends forward" so the twist never spins.
         # |u x f| = sin(bend): small for straight AND folded arms, the two cases where the
         # bend plane is ill-defined. Fall back to the signer's own bend plane (differs from
         # ours in reach mode, where the rig's arm may be straight), then to "bends forward".
         forward_bend = unit(cross(u, self.forward) + 0.2 * cross(u, -self.up))
-        source_bend = cross(self.dirs(s_j, e_j), self.dirs(e_j, w_j))
+        source_bend = cross(source_u, source_f)
         fallback = unit(_bend_weight(source_bend) * unit(source_bend)
                         + (1 - _bend_weight(source_bend)) * forward_bend)
         bend = cross(u, f)
         w = _bend_weight(bend)
         n = unit(w * unit(bend) + (1 - w) * fallback)
-        d_ua = frame(u, n) @ frame(e0, n0).T.copy()
-        self.set_role(ua, d_ua, shoulder)
+        d_ua = frame(u, n) @ np.ascontiguousarray(np.swapaxes(frame(e0, n0), -1, -2))
+        self.set_roles(ua_roles, d_ua, shoulder)
         # Forearm: direction from the data, twist from the palm (radial side), else the hinge.
-        palm = self.rest_palm(side)
-        if palm is not None and self.hand_seen(side):
-            _, radial, _ = self.palm(side)
-            m_data, m0 = radial @ self.M.T, palm[1]
-        elif hand_bone is not None and self.hand_seen(side):
-            _, radial, _ = self.palm(side)
-            m_data, m0 = radial @ self.M.T, self.forward   # palms-down rest: thumb forward
-        else:
-            m_data, m0 = n, n0
-        d_fa = frame(f, m_data) @ frame(f0, m0).T.copy()
-        self.set_role(fa, d_fa, self.chain_head(fa))
-        if hand_bone is not None:
-            self.solve_hand(side)
+        m_data, m0 = [], []
+        for i, side in enumerate(sides):
+            palm = self.rest_palm(side)
+            if palm is not None and self.hand_seen(side):
+                m_data.append(self.palm(side)[1] @ self.M.T)
+                m0.append(palm[1])
+            elif f"{side}_hand" in m and self.hand_seen(side):
+                m_data.append(self.palm(side)[1] @ self.M.T)
+                m0.append(self.forward)             # palms-down rest: thumb forward
+            else:
+                m_data.append(n[i])
+                m0.append(n0[i, 0])
+        m0 = np.array(m0)[:, None]
+        d_fa = frame(f, np.array(m_data)) @ np.ascontiguousarray(np.swapaxes(frame(f0, m0), -1, -2))
+        self.set_roles(fa_roles, d_fa, np.array([self.chain_head(r) for r in fa_roles]))
 
-    def solve_hand(self, side: str) -> None:
-        role = f"{side}_hand"
-        if role not in self.map:
+    def solve_hands(self, sides: list[str]) -> None:
+        """The hands of `sides` (batched) from the palm frame; a hand never seen follows its
+        forearm."""
+        roles, deltas, heads = [], [], []
+        for side in sides:
+            role = f"{side}_hand"
+            if role not in self.map:
+                continue
+            if not self.hand_seen(side):
+                parent = self.role_parent(role)
+                if parent in self.delta:
+                    self.set_role(role, self.delta[parent], self.chain_head(role))
+                self.report.append(f"{side} hand keypoints never seen: the hand follows the forearm")
+                continue
+            along, radial, _ = self.palm(side)
+            along, radial = along @ self.M.T, radial @ self.M.T
+            if self.opt.max_wrist_bend_deg is not None:
+                along, radial = self._clamp_wrist(side, along, radial)
+            palm = self.rest_palm(side)
+            if palm is None:
+                a0 = self.rig.effective_direction(self.map[role])
+                r0 = self.forward
+            else:
+                a0, r0 = palm
+            roles.append(role)
+            deltas.append(frame(along, radial) @ frame(a0, r0).T.copy())
+            heads.append(self.chain_head(role))
+            if self.opt.fingers:
+                self._hands_solved.add(side)   # its fingers follow in solve_fingers
+        if not roles:
             return
-        if not self.hand_seen(side):
-            parent = role_parent(role, self.map)
-            if parent in self.delta:
-                self.set_role(role, self.delta[parent], self.chain_head(role))
-            self.report.append(f"{side} hand keypoints never seen: the hand follows the forearm")
-            return
-        along, radial, _ = self.palm(side)
-        along, radial = along @ self.M.T, radial @ self.M.T
-        if self.opt.max_wrist_bend_deg is not None:
-            along, radial = self._clamp_wrist(side, along, radial)
-        palm = self.rest_palm(side)
-        if palm is None:
-            a0 = self.rig.effective_direction(self.map[role])
-            r0 = self.forward
+        if any(h is None for h in heads):      # a hand without a posed parent role
+            for role, d, h in zip(roles, deltas, heads):
+                self.set_role(role, d, h)
         else:
-            a0, r0 = palm
-        d = frame(along, radial) @ frame(a0, r0).T.copy()
-        self.set_role(role, d, self.chain_head(role))
-        if self.opt.fingers:
-            self._hands_solved.add(side)   # its fingers follow in solve_fingers
+            self.set_roles(roles, np.array(deltas), np.array(heads))
 
     def _clamp_wrist(self, side: str, along: np.ndarray, radial: np.ndarray
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -607,17 +656,14 @@ class _Solver:
         self.solve_torso()
         self.solve_head()
         self.solve_clavicles()
-        for side in SIDES:
-            if f"{side}_upper_arm" in self.map:
-                self.solve_arm(side)
-            elif f"{side}_hand" in self.map:
-                self.solve_hand(side)   # hand-only rig
+        self.solve_arms()
+        self.solve_hands([side for side in SIDES                 # hand-only rigs
+                          if f"{side}_upper_arm" not in self.map and f"{side}_hand" in self.map])
         self.solve_fingers()
         if self.opt.keep_contacts:
             targets = self.contact_targets()
             if targets is not None:
-                for side in SIDES:
-                    self.solve_arm(side, wrist_targets=targets[side])
+                self.solve_arms(wrist_targets=targets)
                 self.solve_fingers()
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
@@ -658,9 +704,9 @@ class _Solver:
 
 
 def _bend_weight(bend: np.ndarray) -> np.ndarray:
-    """(T, 1) trust in a bend plane from |u x f| = sin(angle): 0 below 10 deg, 1 above 30."""
+    """(..., T, 1) trust in a bend plane from |u x f| = sin(angle): 0 below 10 deg, 1 above 30."""
     angle = np.degrees(np.arcsin(np.clip(np.linalg.norm(bend, axis=-1), 0.0, 1.0)))
-    return np.clip((angle - 10.0) / 20.0, 0.0, 1.0)[:, None]
+    return np.clip((angle - 10.0) / 20.0, 0.0, 1.0)[..., None]
 
 
 def quaternion_pairs(q: np.ndarray) -> np.ndarray:
