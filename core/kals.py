@@ -32,13 +32,20 @@ RULES: tuple[str, ...] = ("bone_length", "joint_angle", "symmetry", "torso")
 
 @dataclasses.dataclass
 class KalsThresholds:
+    """Tolerances of the rules. `limits` None = the calibrated limits (anatomical ranges widened
+    to the training percentiles, as the thesis refines them); `anatomical()` gives the strict
+    textbook ranges."""
     bone_tolerance: float = 0.05
-    limits: np.ndarray | None = None  # (A, 2) degrees; None = anatomical limits
+    limits: np.ndarray | None = None  # (A, 2) degrees
     symmetry_tolerance: float = 0.25  # shoulder widths
     torso_margin: float | None = 0.05  # shoulder widths; None switches the torso rule off
 
+    @classmethod
+    def anatomical(cls, **changes: object) -> "KalsThresholds":
+        return cls(limits=kin.limits_array(), **changes)  # type: ignore[arg-type]
+
     def angle_limits(self) -> np.ndarray:
-        return kin.limits_array() if self.limits is None else np.asarray(self.limits, float)
+        return calibrated_limits() if self.limits is None else np.asarray(self.limits, float)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -226,11 +233,18 @@ def calibrated_limits() -> np.ndarray:
     """(A, 2) anatomical limits widened to the 1-99 % percentiles of the training split.
 
     Written by `scripts/calibrate_kals.py` (the thesis refines anatomical limits with training
-    percentiles). Falls back to the anatomical limits when the file is absent.
+    percentiles). Falls back to the anatomical limits when the file is absent. Read once.
     """
-    if not _CALIBRATED_LIMITS_FILE.is_file():
-        return kin.limits_array()
-    data = json.loads(_CALIBRATED_LIMITS_FILE.read_text(encoding="utf-8"))
-    by_name = {row["angle"]: (row["low"], row["high"]) for row in data["limits"]}
-    return np.array([by_name.get(name, (lim.low, lim.high))
-                     for name, lim in zip(kin.ANGLE_NAMES, kin.ANATOMICAL_LIMITS)], dtype=np.float64)
+    global _calibrated_cache
+    if _calibrated_cache is None:
+        limits = kin.limits_array()
+        if _CALIBRATED_LIMITS_FILE.is_file():
+            data = json.loads(_CALIBRATED_LIMITS_FILE.read_text(encoding="utf-8"))
+            by_name = {row["angle"]: (row["low"], row["high"]) for row in data["limits"]}
+            limits = np.array([by_name.get(name, tuple(row)) for name, row
+                               in zip(kin.ANGLE_NAMES, limits)], dtype=np.float64)
+        _calibrated_cache = limits
+    return _calibrated_cache.copy()
+
+
+_calibrated_cache: np.ndarray | None = None

@@ -2,7 +2,9 @@
 
     .venv/bin/python scripts/calibrate_kals.py [--percentiles 1 99]
 
-Uses the training splits only (PHOENIX14T train, DGS Corpus train): 3D sources; How2Sign is 2D.
+Uses the PHOENIX14T training split only: the one 3-D source whose depth is usable (the DGS
+Corpus sample's MediaPipe depth is flattened, so its angles are those of a projection, and
+How2Sign is 2-D). Dev and test sentences are never used.
 """
 from __future__ import annotations
 
@@ -20,15 +22,11 @@ signgen_bootstrap.load_package()
 import numpy as np  # noqa: E402
 
 from signgen.core import kinematics as kin  # noqa: E402
-from signgen.core.io.posefile import read_pose  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
 
 
 def training_sequences(data: Path) -> list:
-    sequences = read_skels(data / "phoenix14t_pt50" / "train.skels")
-    for path in sorted((data / "dgs_corpus_sample" / "train").glob("*.pose")):
-        sequences += read_pose(path)
-    return sequences
+    return read_skels(data / "phoenix14t_pt50" / "train.skels")
 
 
 def main() -> None:

@@ -62,11 +62,12 @@ def _rotate(points: np.ndarray, centre: np.ndarray, axis: np.ndarray, angle: flo
 def test_elbow_bent_past_its_limit_is_found(phoenix):
     """Bend elbows that were inside the anatomical range (0-150) to 165 degrees on known frames."""
     angle = kin.ANGLE_NAMES.index("left_elbow_flexion")
-    limit = kin.limits_array()[angle, 1]
+    anatomical = kals.KalsThresholds.anatomical()
+    limit = anatomical.angle_limits()[angle, 1]
     tested = 0
     for seq in phoenix:
         joints = seq.joints.astype(np.float64)
-        before = kals.check(joints, seq.mask)
+        before = kals.check(joints, seq.mask, thresholds=anatomical)
         inside = np.flatnonzero(before.angle_excess[:, angle] == 0)
         frames = [int(f) for f in inside[1::2][:15]]  # every other one: isolated spans too
         if len(frames) < 5:
@@ -79,7 +80,7 @@ def test_elbow_bent_past_its_limit_is_found(phoenix):
             axis = np.cross(elbow - shoulder, wrist - elbow)
             current = kin.joint_angles(joints[f])[angle]
             bent[f, moved] = _rotate(joints[f, moved], elbow, axis, np.radians(limit + 15 - current))
-        after = kals.check(bent, seq.mask, kin.reference_bone_lengths(joints, seq.mask))
+        after = kals.check(bent, seq.mask, kin.reference_bone_lengths(joints, seq.mask), anatomical)
         assert np.allclose(kin.joint_angles(bent[frames])[:, angle], limit + 15, atol=1e-3)
         precision, recall = _precision_recall(_pairs(after, "joint_angle", sk.L_ELBOW),
                                               _pairs(before, "joint_angle", sk.L_ELBOW), set(frames))
@@ -93,9 +94,8 @@ def test_elbow_bent_past_its_limit_is_found(phoenix):
 
 def test_flags_on_the_unmodified_sample_are_its_own_measurements(phoenix):
     """Every flag on real data is backed by a measured excess; with calibrated limits few remain."""
-    calibrated = kals.KalsThresholds(limits=kals.calibrated_limits())
-    for seq in phoenix:
-        result = kals.check(seq.joints, seq.mask, thresholds=calibrated)
+    for seq in phoenix:  # default thresholds = the calibrated limits
+        result = kals.check(seq.joints, seq.mask)
         for span in result.spans:
             assert span.peak > 0
             if span.rule == "bone_length":
@@ -106,6 +106,8 @@ def test_flags_on_the_unmodified_sample_are_its_own_measurements(phoenix):
                 assert (result.angle_excess[span.start:span.end + 1, a] > 0).all()
         # limits calibrated on the training split leave only the tails of unseen sentences
         assert (result.angle_excess > 0).mean() < 0.03
+        strict = kals.check(seq.joints, seq.mask, thresholds=kals.KalsThresholds.anatomical())
+        assert (strict.angle_excess > 0).sum() >= (result.angle_excess > 0).sum()
 
 
 def test_symmetry_rule_only_when_asked_and_text_gate():
