@@ -227,26 +227,37 @@ class _Solver:
         """`set_role` for R roles at once: delta (R, T, 3, 3), head (R, T, 3) or None. No role
         may move another of the batch (e.g. the same phalanx of different fingers)."""
         names = [self.map[r] for r in roles]
-        rest = np.stack([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
-        local = np.stack([self.fk.unposed(n) for n in names])                # posed parents
+        rest = np.array([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
+        local = np.array([self.fk.unposed(n) for n in names])                # posed parents
         # basis = inv(local) @ target, target = local with the new rotation (and head).
         inv = inverse3(local[..., :3, :3])
+        rotation = delta @ rest                                              # target rotation
         basis = np.zeros(local.shape)
-        basis[..., :3, :3] = inv @ (delta @ rest)
+        basis[..., :3, :3] = inv @ rotation
         if head is not None:
             basis[..., :3, 3] = (inv @ (head - local[..., :3, 3])[..., None])[..., 0]
         basis[..., 3, 3] = 1.0
+        clamped = False
         if self.opt.joint_limits:
             for i, name in enumerate(names):
                 limits = self.rig.bones[name].rotation_limits
                 if limits:
                     basis[i] = self._clamp(basis[i], limits)
+                    clamped = True
         for i, name in enumerate(names):
             self.basis[name] = basis[i]
             self.fk.invalidate(name)
-        posed = local @ basis
-        # What the bones really do after clamping (children follow the clamped pose).
-        done = posed[..., :3, :3] @ np.ascontiguousarray(np.swapaxes(rest, -1, -2))
+        if clamped:
+            # What the bones really do after clamping (children follow the clamped pose).
+            posed = local @ basis
+            done = posed[..., :3, :3] @ np.ascontiguousarray(np.swapaxes(rest, -1, -2))
+        else:
+            # local @ basis is the target itself (to rounding): skip the products.
+            posed = np.zeros(local.shape)
+            posed[..., :3, :3] = rotation
+            posed[..., :3, 3] = local[..., :3, 3] if head is None else head
+            posed[..., 3, 3] = 1.0
+            done = delta
         for i, (role, name) in enumerate(zip(roles, names)):
             self.fk.remember(name, posed[i])
             self.delta[role] = done[i]
