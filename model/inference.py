@@ -22,6 +22,7 @@ import numpy as np
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import L_SHOULDER, NECK, NUM_JOINTS, R_SHOULDER
 from .errors import GeneratorError
+from .postprocess import kinematic_cleanup
 from .text import Tokenizer, normalize_text, split_phrases
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -191,8 +192,10 @@ class Generator:
                                                axis=-1)))
         return (joints / max(width, 1e-6)).astype(np.float32)
 
-    def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0
-                 ) -> KeypointSequence:
+    def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0,
+                 cleanup: bool = True) -> KeypointSequence:
+        """cleanup: project the output onto constant bone lengths and the elbow/finger angle
+        limits (model.postprocess); False returns the network's raw joints."""
         if not isinstance(text, str):
             raise GeneratorError(f"text must be a string, got {type(text).__name__}")
         if not text.strip():
@@ -210,10 +213,13 @@ class Generator:
             dphis.append(dphi)
             oov += [c for c in self.tokenizer.oov(phrase, language=language) if c not in oov]
         joints, bounds = join_phrases(parts, CROSSFADE)
+        if cleanup:
+            joints = kinematic_cleanup(joints)
         meta = {"source": "signgen-generator", "format": "generated", "generator": self.info,
                 "phrases": phrases, "phrase_bounds": bounds, "oov": oov,
                 "unknown_characters": len(oov), "seed": int(seed), "speed": float(speed),
                 "language": language, "backend": self.backend.name,
+                "kinematic_cleanup": bool(cleanup),
                 "phase_speed": np.concatenate(dphis)[: joints.shape[0]].round(4).tolist(),
                 "generation_ms": round((time.perf_counter() - t0) * 1000.0, 2)}
         return KeypointSequence(joints, fps=25.0, text=text, meta=meta)

@@ -163,7 +163,7 @@ def test_speed_scales_the_length(trained) -> None:
 
 def test_long_text_is_split_and_joined_continuously(trained) -> None:
     gen = Generator.load(trained[2])
-    seq = gen.generate(LONG, seed=5)
+    seq = gen.generate(LONG, seed=5, cleanup=False)
     phrases = seq.meta["phrases"]
     assert len(phrases) == 4 and phrases[0].endswith(",")  # cut at , . ; .
     # the output is exactly the cross-faded phrases, each generated on its own
