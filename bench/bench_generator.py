@@ -27,9 +27,10 @@ signgen_bootstrap.load_package()
 
 from signgen.model.inference import BUNDLED, Generator  # noqa: E402
 
-# PHOENIX-style weather sentence: about 10 s of signing at the training data's pace
+# a PHOENIX training sentence (7.4 s in the data), generated at speed 0.75: ~10 s of motion
 SENTENCE = ("im nordwesten bleibt es heute nacht meist trocken sonst muss mit teilweise "
-            "kräftigen schauern gerechnet werden örtlich mit blitz und donner")
+            "kräftigen schauern gerechnet werden örtlich mit blitz und donner .")
+SPEED = 0.75
 
 
 def _peak_mb() -> float:
@@ -37,16 +38,20 @@ def _peak_mb() -> float:
 
 
 def measure(gen: Generator, repeat: int) -> dict:
-    gen.generate(SENTENCE, seed=0)  # warm-up (session / allocator)
-    times, frames = [], 0
+    gen.generate(SENTENCE, seed=0, speed=SPEED)  # warm-up (session / allocator)
+    times, raw_times, frames = [], [], 0
     for k in range(repeat):
         t0 = time.perf_counter()
-        seq = gen.generate(SENTENCE, seed=k)
+        seq = gen.generate(SENTENCE, seed=k, speed=SPEED)
         times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        gen.generate(SENTENCE, seed=k, speed=SPEED, cleanup=False)
+        raw_times.append(time.perf_counter() - t0)
         frames = seq.num_frames
     med = statistics.median(times)
     return {"latency_ms": round(med * 1000, 2), "frames": frames,
-            "frames_per_s": round(frames / med, 1), "seconds_of_motion": frames / 25.0}
+            "frames_per_s": round(frames / med, 1), "seconds_of_motion": frames / 25.0,
+            "network_ms": round(statistics.median(raw_times) * 1000, 2)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -68,14 +73,17 @@ def main(argv: list[str] | None = None) -> int:
     torch_load = time.perf_counter() - t0
     base = measure(ref, args.repeat)
     print(f"onnxruntime: {ours['latency_ms']} ms for {ours['frames']} frames "
-          f"({ours['frames_per_s']} frames/s), load {onnx_load:.2f} s")
+          f"({ours['frames_per_s']} frames/s; {ours['network_ms']} ms without the kinematic "
+          f"clean-up), load {onnx_load:.2f} s")
     print(f"torch      : {base['latency_ms']} ms for {base['frames']} frames "
-          f"({base['frames_per_s']} frames/s), load {torch_load:.2f} s")
+          f"({base['frames_per_s']} frames/s; {base['network_ms']} ms without the kinematic "
+          f"clean-up), load {torch_load:.2f} s")
     print(f"speed-up onnx vs torch: {base['latency_ms'] / max(ours['latency_ms'], 1e-9):.2f}x")
     print(json.dumps({
         "bench": "generator", "sentence_frames": ours["frames"],
         "latency_ms": ours["latency_ms"], "frames_per_s": ours["frames_per_s"],
-        "peak_mb": round(peak_onnx, 1), "torch_loaded_during_onnx_runs": torch_imported_before,
+        "peak_mb": round(peak_onnx, 1), "network_ms": ours["network_ms"],
+        "baseline_network_ms": base["network_ms"], "torch_loaded_during_onnx_runs": torch_imported_before,
         "baseline": "torch backend (same checkpoint, same process)",
         "baseline_latency_ms": base["latency_ms"], "baseline_frames_per_s": base["frames_per_s"],
         "baseline_peak_mb": round(_peak_mb(), 1),
