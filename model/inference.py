@@ -186,11 +186,7 @@ class Generator:
 
     def to_canonical(self, feats: np.ndarray) -> np.ndarray:
         """Denormalise (T, 150) features to joints: neck at origin, shoulder width 1."""
-        joints = (feats * self.std + self.mean).reshape(-1, NUM_JOINTS, 3)
-        joints = joints - joints[:, NECK:NECK + 1]
-        width = float(np.median(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER],
-                                               axis=-1)))
-        return (joints / max(width, 1e-6)).astype(np.float32)
+        return canonical_scale((feats * self.std + self.mean).reshape(-1, NUM_JOINTS, 3))
 
     def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0,
                  cleanup: bool = True) -> KeypointSequence:
@@ -214,7 +210,7 @@ class Generator:
             oov += [c for c in self.tokenizer.oov(phrase, language=language) if c not in oov]
         joints, bounds = join_phrases(parts, CROSSFADE)
         if cleanup:
-            joints = kinematic_cleanup(joints)
+            joints = canonical_scale(kinematic_cleanup(joints))
         meta = {"source": "signgen-generator", "format": "generated", "generator": self.info,
                 "phrases": phrases, "phrase_bounds": bounds, "oov": oov,
                 "unknown_characters": len(oov), "seed": int(seed), "speed": float(speed),
@@ -223,6 +219,14 @@ class Generator:
                 "phase_speed": np.concatenate(dphis)[: joints.shape[0]].round(4).tolist(),
                 "generation_ms": round((time.perf_counter() - t0) * 1000.0, 2)}
         return KeypointSequence(joints, fps=25.0, text=text, meta=meta)
+
+
+def canonical_scale(joints: np.ndarray) -> np.ndarray:
+    """Neck at the origin in every frame, median shoulder width 1."""
+    joints = joints - joints[:, NECK:NECK + 1]
+    width = float(np.median(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER],
+                                           axis=-1)))
+    return (joints / max(width, 1e-6)).astype(np.float32)
 
 
 def join_phrases(parts: list[np.ndarray], fade: int = CROSSFADE
