@@ -67,13 +67,16 @@ class OnnxBackend:
         except json.JSONDecodeError as exc:
             raise GeneratorError(f"{path}: SignGen metadata is not valid JSON: {exc}") from exc
         self.path = path
+        # inputs a graph does not use are dropped by the exporter (speed without RTP)
+        self.inputs = {i.name for i in self.session.get_inputs()}
 
     def run(self, tokens: np.ndarray, noise: np.ndarray, temperature: float, speed: float
             ) -> tuple[np.ndarray, float, np.ndarray]:
-        feats, log_len, dphi = self.session.run(None, {
-            "tokens": tokens.astype(np.int64), "noise": noise.astype(np.float32),
-            "temperature": np.array([temperature], dtype=np.float32),
-            "speed": np.array([speed], dtype=np.float32)})
+        feeds = {"tokens": tokens.astype(np.int64), "noise": noise.astype(np.float32),
+                 "temperature": np.array([temperature], dtype=np.float32),
+                 "speed": np.array([speed], dtype=np.float32)}
+        feats, log_len, dphi = self.session.run(
+            None, {k: v for k, v in feeds.items() if k in self.inputs})
         return feats[0], float(log_len[0]), dphi[0]
 
 

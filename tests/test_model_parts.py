@@ -86,3 +86,25 @@ def test_presets_have_the_thesis_sizes() -> None:
 def test_hf_text_encoder_needs_a_local_folder(tmp_path) -> None:
     with pytest.raises(FileNotFoundError, match="not a Hugging Face model folder"):
         HFTextEncoder(tiny_model(), str(tmp_path / "missing"))
+
+
+@pytest.mark.parametrize("flag", ["use_hierarchy", "use_rtp"])
+def test_ablated_models_train_export_and_generate(flag: str, tmp_path, shared_data) -> None:
+    from signgen.model.data import load_corpus
+    from signgen.model.inference import Generator
+    from signgen.model.onnx_export import export_onnx
+    from signgen.model.text import Tokenizer
+    from signgen.model.trainer import Trainer
+    torch.manual_seed(0)
+    train = load_corpus(shared_data, sources=("phoenix14t",))["train"][:3]
+    mcfg, tcfg = preset("tiny")
+    mcfg = dataclasses.replace(mcfg, **{flag: False})
+    tcfg.epochs, tcfg.max_frames = 3, 48
+    tcfg.stage1_end, tcfg.stage2_end = 1 / 3, 2 / 3
+    tok = Tokenizer.build([s.text for s in train])
+    path = Trainer(SignGenerator(mcfg, tok.vocab_size), tok, tcfg, train, tmp_path / "a.pt",
+                   progress=False).train()
+    onnx = export_onnx(path)
+    a = Generator.load(onnx, backend="onnx").generate("regen und schnee", seed=2)
+    b = Generator.load(path, backend="torch").generate("regen und schnee", seed=2)
+    assert float(np.abs(a.joints - b.joints).max()) <= 1e-4
