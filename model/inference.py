@@ -150,6 +150,11 @@ class Generator:
         return cls(TorchBackend(pt), pt)
 
     @property
+    def model(self) -> Any:
+        """The torch SignGenerator behind the torch backend (None for onnx), for evaluation."""
+        return getattr(self.backend, "model", None)
+
+    @property
     def info(self) -> dict[str, Any]:
         meta = self.backend.meta
         return {"backend": self.backend.name, "checkpoint": str(self.checkpoint),
