@@ -52,6 +52,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--epochs", type=int, default=None)
     ap.add_argument("--batch-size", type=int, default=None)
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--stage-ends", default=None,
+                    help="fractions of the epochs where stages 1 and 2 end, e.g. 0.5,0.7")
     ap.add_argument("--state-dir", default=None, help="default runs/<out stem>")
     ap.add_argument("--splits", default="train", help="comma list of corpus splits to train on")
     ap.add_argument("--shared", default=None, help="shared data root (default ../shared/data)")
@@ -79,6 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         tcfg.epochs = args.epochs
     if args.batch_size:
         tcfg.batch_size = args.batch_size
+    if args.stage_ends:
+        tcfg.stage1_end, tcfg.stage2_end = (float(x) for x in args.stage_ends.split(","))
     tcfg.num_threads = args.threads
 
     corpus, summary = load_training_corpus(Path(args.shared) if args.shared else None)
