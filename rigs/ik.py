@@ -48,22 +48,30 @@ def scale_rotation(r: np.ndarray, factor: float | np.ndarray, max_angle: float |
 def matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
     """(..., 4) unit wxyz quaternions of (..., 3, 3) rotation matrices (Shepperd's method).
 
-    Row k of the symmetric matrix K below is 4 q_k q, so the row with the largest diagonal
-    (|q_k| largest: the well-conditioned case) normalised is q, with q_k > 0."""
+    Row k of the symmetric matrix K = [[1+tr, a, b, c], [a, 1+2 m00-tr, d, e], ...] is
+    4 q_k q, so the row with the largest diagonal (|q_k| largest: the well-conditioned case),
+    normalised, is q with q_k > 0."""
     m = np.asarray(m, dtype=np.float64)
     m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    k = np.stack([
-        np.stack([1.0 + m00 + m11 + m22, m21 - m12, m02 - m20, m10 - m01], axis=-1),
-        np.stack([m21 - m12, 1.0 + m00 - m11 - m22, m01 + m10, m02 + m20], axis=-1),
-        np.stack([m02 - m20, m01 + m10, 1.0 + m11 - m00 - m22, m12 + m21], axis=-1),
-        np.stack([m10 - m01, m02 + m20, m12 + m21, 1.0 + m22 - m00 - m11], axis=-1)], axis=-2)
-    diag = np.einsum("...ii->...i", k)
-    # Shepperd: the w case unless a diagonal element beats the trace (ties -> diagonal).
-    best = np.where(diag[..., 0] > diag[..., 1:].max(axis=-1), 0,
-                    1 + np.argmax(diag[..., 1:], axis=-1))
-    q = np.take_along_axis(k, best[..., None, None], axis=-2)[..., 0, :]
+    k00 = 1.0 + m00 + m11 + m22
+    k11 = 1.0 + m00 - m11 - m22
+    k22 = 1.0 + m11 - m00 - m22
+    k33 = 1.0 + m22 - m00 - m11
+    a, b, c = m21 - m12, m02 - m20, m10 - m01
+    d, e, f = m01 + m10, m02 + m20, m12 + m21
+    # Shepperd: the w case unless a diagonal element beats the trace; among the diagonal
+    # the first largest.
+    use_w = k00 > np.maximum(np.maximum(k11, k22), k33)
+    use_x = ~use_w & (k11 >= k22) & (k11 >= k33)
+    use_y = ~use_w & ~use_x & (k22 >= k33)
+
+    def pick(w: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return np.where(use_w, w, np.where(use_x, x, np.where(use_y, y, z)))
+
+    q = np.stack([pick(k00, a, b, c), pick(a, k11, d, e), pick(b, d, k22, f),
+                  pick(c, e, f, k33)], axis=-1)
     return unit(q)
 
 
@@ -90,7 +98,7 @@ def continuous_quaternions(q: np.ndarray) -> np.ndarray:
     q[..., 0, :] *= np.where(q[..., 0, :1] < 0, -1.0, 1.0)
     # Flipping a frame flips its dot with both neighbours, so the running product of the raw
     # neighbour signs says which frames to flip.
-    step = np.where(np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1) < 0, -1.0, 1.0)
+    step = np.where(np.einsum("...i,...i->...", q[..., 1:, :], q[..., :-1, :]) < 0, -1.0, 1.0)
     q[..., 1:, :] *= np.cumprod(step, axis=-1)[..., None]
     return q
 

@@ -88,7 +88,7 @@ def nearest_rotations(m: np.ndarray) -> np.ndarray:
         x = 0.5 * (x + np.swapaxes(inverse3(x), -1, -2))
     flat = x.reshape(-1, 3, 3)
     err = np.abs(np.swapaxes(flat, -1, -2) @ flat - np.eye(3)).max(axis=(1, 2))
-    bad = ~(err < 1e-12) | ~(np.linalg.det(flat) > 0)
+    bad = ~(err < 1e-12) | ~(det3(flat) > 0)
     for i in np.flatnonzero(bad):
         flat[i] = orthonormalise(np.asarray(m, dtype=np.float64).reshape(-1, 3, 3)[i])
     return flat.reshape(x.shape)
@@ -219,12 +219,13 @@ class Rig:
     def to_world(self, points: np.ndarray) -> np.ndarray:
         """(..., 3) armature-space points -> world space."""
         p = np.asarray(points, dtype=np.float64)
-        return p @ self.world_matrix[:3, :3].T + self.world_matrix[:3, 3]
+        flat = p.reshape(-1, 3) @ self.world_matrix[:3, :3].T   # 2-D: one BLAS call
+        return (flat + self.world_matrix[:3, 3]).reshape(p.shape)
 
     def direction_to_armature(self, world_direction: np.ndarray) -> np.ndarray:
         """A world-space direction expressed (unit length) in armature space."""
         linear = self.world_matrix[:3, :3]
-        return _unit(np.linalg.solve(linear, np.asarray(world_direction, float)))
+        return _unit(inverse3(linear) @ np.asarray(world_direction, float))
 
     def effective_end(self, name: str, toward: str | None = None) -> np.ndarray:
         """Where a bone really points at rest: the head of `toward` (the next bone of the
@@ -364,7 +365,7 @@ class PoseEvaluator:
                     todo.append(bone.parent)
             bones = [self.rig.bones[n] for n in need if self.rig.bones[n].parent is not None]
             parents = np.array([self.rig.bones[b.parent].matrix for b in bones])
-            dets = np.linalg.det(parents[:, :3, :3])
+            dets = det3(parents[:, :3, :3])
             if (np.abs(dets) < 1e-15).any():
                 bad = bones[int(np.argmin(np.abs(dets)))].parent
                 raise RigError(f"rig {self.rig.name!r}: bone {bad!r} has a singular rest matrix")
@@ -447,6 +448,14 @@ def inverse3(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def det3(a: np.ndarray) -> np.ndarray:
+    """(...) determinants of (..., 3, 3) matrices, closed form."""
+    a = np.asarray(a, dtype=np.float64)
+    return (a[..., 0, 0] * (a[..., 1, 1] * a[..., 2, 2] - a[..., 1, 2] * a[..., 2, 1])
+            + a[..., 0, 1] * (a[..., 1, 2] * a[..., 2, 0] - a[..., 1, 0] * a[..., 2, 2])
+            + a[..., 0, 2] * (a[..., 1, 0] * a[..., 2, 1] - a[..., 1, 1] * a[..., 2, 0]))
+
+
 def affine_inverse(m: np.ndarray) -> np.ndarray:
     """(..., 4, 4) inverse of affine matrices (last row 0 0 0 1), closed form."""
     m = np.asarray(m, dtype=np.float64)
@@ -480,17 +489,38 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     a, b = np.broadcast_arrays(a, b)
     v = cross(a, b)
     c = np.sum(a * b, axis=-1)
+    # Rodrigues with sin = |v|, cos = c: R = c I + [v]x + v v^T / (1 + c), no trigonometry;
+    # near-opposite directions (1 + c small) take the axis-angle route below.
+    h = 1.0 / np.maximum(1.0 + c, 0.1)
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    hx, hy, hz = h * vx, h * vy, h * vz
+    out = np.empty(v.shape[:-1] + (3, 3))
+    out[..., 0, 0] = c + hx * vx
+    out[..., 0, 1] = hx * vy - vz
+    out[..., 0, 2] = hx * vz + vy
+    out[..., 1, 0] = hx * vy + vz
+    out[..., 1, 1] = c + hy * vy
+    out[..., 1, 2] = hy * vz - vx
+    out[..., 2, 0] = hx * vz - vy
+    out[..., 2, 1] = hy * vz + vx
+    out[..., 2, 2] = c + hz * vz
+    far = c < -0.9
+    if far.any():
+        out[far] = _rotation_between_axis_angle(a[far], b[far])
+    return out
+
+
+def _rotation_between_axis_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """`rotation_between` for (N, 3) unit vectors by axis and angle (robust near opposite)."""
+    v = cross(a, b)
+    c = np.sum(a * b, axis=-1)
     s = norm(v)
-    angle = np.arctan2(s, c)
-    parallel = s <= 1e-9
-    if not parallel.any():
-        return axis_angle_matrix(v / s[..., None], angle)
     # Axis: v / |v|, or any perpendicular when a ~ -b.
     perp = cross(a, np.array([1.0, 0.0, 0.0]))
     small = norm(perp) < 1e-6
     perp[small] = cross(a[small], np.array([0.0, 1.0, 0.0]))
-    axis = np.where(parallel[..., None], _unit(perp), v / np.maximum(s, 1e-12)[..., None])
-    return axis_angle_matrix(axis, angle)
+    axis = np.where((s > 1e-9)[..., None], v / np.maximum(s, 1e-12)[..., None], _unit(perp))
+    return axis_angle_matrix(axis, np.arctan2(s, c))
 
 
 def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

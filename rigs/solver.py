@@ -626,7 +626,8 @@ class _Solver:
             if side is not None:
                 anchor, joint = heads[f"{side}_hand"], HAND_START[side]
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
-        out[:] = anchor + ((self.J - self.J[:, joint:joint + 1]) @ self.M.T) * self.scale
+        jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
+        out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
 
         def place(joint: int, role: str) -> None:
             if role in heads:
@@ -647,8 +648,7 @@ class _Solver:
                 out[:, root] = out[:, w_j]
             # Hand points without bones: the data's hand shape on the wrist.
             hand = slice(root + 1, root + HAND_SIZE)
-            out[:, hand] = (out[:, root:root + 1]
-                            + (self.J[:, hand] - self.J[:, root:root + 1]) @ self.M.T * self.scale)
+            out[:, hand] = out[:, root:root + 1] + (jm[:, hand] - jm[:, root:root + 1]) * self.scale
             for finger in FINGERS:
                 chain = [root + k for k in FINGER_CHAINS[finger]]
                 roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
