@@ -419,11 +419,11 @@ class PoseEvaluator:
 def _slerp_matrices(a: np.ndarray, b: np.ndarray, w: float) -> np.ndarray:
     """Rotation w of the way from a to b, (T, 3, 3)."""
     rel = np.swapaxes(a, -1, -2) @ b
-    angle = np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0))
     axis = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
-                     rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)
-    axis = _unit(axis)
-    return a @ axis_angle_matrix(axis, angle * w)
+                     rel[:, 1, 0] - rel[:, 0, 1]], axis=-1)     # 2 sin(angle) * axis
+    # atan2, not arccos of the trace: arccos loses half the digits for small turns.
+    angle = np.arctan2(norm(axis), np.trace(rel, axis1=-2, axis2=-1) - 1.0)
+    return a @ axis_angle_matrix(_unit(axis), angle * w)
 
 
 def inverse3(a: np.ndarray) -> np.ndarray:

@@ -242,3 +242,38 @@ def test_closed_form_inverses_and_rotations():
     reflected = noisy.copy()
     reflected[0, :, 0] *= -1                                  # falls back to the SVD
     assert np.abs(nearest_rotations(reflected)[0] - orthonormalise(reflected[0])).max() < 1e-12
+
+
+def _load_armature(path: Path):
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if path.suffix == ".blend":
+        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
+            dst.objects = list(src.objects)
+        for ob in dst.objects:
+            if ob is not None:
+                bpy.context.scene.collection.objects.link(ob)
+    else:
+        bpy.ops.import_scene.gltf(filepath=str(path))
+    return max((o for o in bpy.data.objects if o.type == "ARMATURE"), key=lambda o: len(o.data.bones))
+
+
+@pytest.mark.parametrize("rig_file", ["mpfb_game_engine.glb", "mpfb_rigify.blend"])
+def test_real_rigs_match_the_references(phoenix, shared_rigs, rig_file, monkeypatch):
+    """Real rig structures (the Rigify file has COPY_TRANSFORMS chains and COPY_ROTATION)."""
+    bpy = pytest.importorskip("bpy")
+    from signgen.rigs.blender_rig import rig_from_armature
+    from signgen.rigs.presets import detect_preset
+    try:
+        rig = rig_from_armature(_load_armature(shared_rigs / rig_file))
+        bone_map = detect_preset(rig).mapped
+        seq = phoenix[1]
+        batched = [retarget(seq, rig, bone_map, options=o) for o in OPTIONS]
+        assert_fk_matches_reference(rig, batched[0], seq.num_frames, step=10)
+        with monkeypatch.context() as patch:
+            one_at_a_time(patch)
+            single = [retarget(seq, rig, bone_map, options=o) for o in OPTIONS]
+        for a, b in zip(batched, single):
+            same_results(a, b)
+    finally:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
