@@ -62,10 +62,15 @@ class RetargetOptions:
     #                                          detector flips, re-filled from good frames
     max_wrist_bend_deg: float | None = None  # e.g. 80: the palm swings back towards the
     #                                          forearm beyond this bend (anatomical guidance)
+    palm_roll_smoothing: float | None = None  # e.g. 2: Gaussian sigma (frames) on the palm's
+    #                     roll about wrist->middle MCP (forearm twist); the pointing is kept
 
     def __post_init__(self) -> None:
         if self.arm_mode not in ("direction", "reach"):
             raise ValueError(f"arm_mode must be 'direction' or 'reach', got {self.arm_mode!r}")
+        if self.palm_roll_smoothing is not None and not self.palm_roll_smoothing > 0:
+            raise ValueError("palm_roll_smoothing must be a positive number of frames or None, "
+                             f"got {self.palm_roll_smoothing!r}")
 
 
 @dataclasses.dataclass
@@ -373,9 +378,14 @@ class _Solver:
         return along, b[idx].head - b[pinky].head
 
     def palm(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """`palm_frame` of the (cleaned) data, canonical axes; cached per side."""
+        """`palm_frame` of the (cleaned) data, canonical axes; cached per side. With
+        `palm_roll_smoothing` the radial axis is smoothed over time (see `smooth_palm_roll`)."""
         if side not in self._palms:
-            self._palms[side] = palm_frame(self.J, side)
+            along, radial, palmar = palm_frame(self.J, side)
+            if self.opt.palm_roll_smoothing is not None and self.T > 1:
+                radial = smooth_palm_roll(along, radial, self.opt.palm_roll_smoothing)
+                palmar = cross(radial, along) if side == "right" else cross(along, radial)
+            self._palms[side] = (along, radial, palmar)
         return self._palms[side]
 
     def hand_seen(self, side: str) -> bool:
@@ -712,6 +722,24 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map))
+
+
+def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:
+    """(T, 3) radial axes whose roll about `along` is smoothed in time.
+
+    The palm frames become sign-continuous quaternions, are averaged with a Gaussian of
+    `sigma` frames (edges held) and renormalised; the smoothed radial axis is then made
+    orthogonal to the data's own `along` again, so the palm still points exactly where the
+    data does and only its roll (what drives the forearm twist) is filtered. A detector flip
+    of the radial axis lasting a frame or two is outvoted by its neighbours."""
+    q = continuous_quaternions(matrix_to_quaternion(frame(along, radial)))
+    half = max(1, int(np.ceil(3 * sigma)))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    padded = np.pad(q, ((half, half), (0, 0)), mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, len(kernel), axis=0)
+    smoothed = quaternion_to_matrix(unit(windows @ kernel))[..., :, 1]
+    return unit(smoothed - np.sum(smoothed * along, axis=-1, keepdims=True) * along)
 
 
 def _bend_weight(bend: np.ndarray) -> np.ndarray:

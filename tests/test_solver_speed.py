@@ -21,9 +21,9 @@ from signgen.core.io import load_keypoints
 from signgen.core.kinematics import palm_frame
 from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
 from signgen.rigs import solver as solver_mod
-from signgen.rigs.ik import quaternion_to_matrix
+from signgen.rigs.ik import quaternion_to_matrix, rotation_angle
 from signgen.rigs.rig_model import Rig, affine_inverse, inverse3, nearest_rotations, orthonormalise
-from signgen.rigs.solver import RetargetOptions, retarget
+from signgen.rigs.solver import RetargetOptions, quaternion_pairs, retarget
 
 # The synthetic A-pose rig of test_solver.py (tests are not a package: load it by path).
 _spec = importlib.util.spec_from_file_location("_solver_tests", Path(__file__).with_name("test_solver.py"))
@@ -277,3 +277,31 @@ def test_real_rigs_match_the_references(phoenix, shared_rigs, rig_file, monkeypa
             same_results(a, b)
     finally:
         bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+def test_palm_roll_smoothing_calms_the_forearm_and_keeps_directions(shared_data):
+    """PHOENIX's lifted 3-D hands flip their radial axis; smoothing the palm roll (off by
+    default) must cut the forearm's > 45 deg/frame jumps while every bone direction and the
+    palm's pointing stay exactly the data's."""
+    seqs = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:12]
+    rig, bone_map = synthetic_rig()
+    smooth = RetargetOptions(palm_roll_smoothing=2.0)
+    jumps = {None: [], 2.0: []}
+    for seq in seqs:
+        for sigma, options in ((None, RetargetOptions()), (2.0, smooth)):
+            result = retarget(seq, rig, bone_map, options=options)
+            jumps[sigma].append(np.degrees(rotation_angle(quaternion_pairs(result.rotations["farm.R"]))))
+        err = _solver_tests.direction_errors(rig, bone_map, seq, result)
+        assert err.max() < 1e-4, err.max()
+        basis = basis_of(result, seq.num_frames)
+        hand = rig.bones["hand.R"]
+        posed = rig.pose(basis, names=["hand.R"], frames=seq.num_frames)["hand.R"]
+        a0 = rig.bones["middle1.R"].head - hand.head
+        got = posed[:, :3, :3] @ orthonormalise(hand.matrix[:3, :3]).T @ a0
+        want = canonical_to_blender(palm_frame(seq.joints, "right")[0])
+        assert _angle_deg(got, want).max() < 1e-4
+    before, after = (float((np.concatenate(jumps[k]) > 45).mean()) for k in (None, 2.0))
+    print(f"forearm > 45 deg/frame: {before:.3f} -> {after:.3f}")
+    assert before > 0.08 and after < 0.6 * before, (before, after)
+    with pytest.raises(ValueError, match="palm_roll_smoothing"):
+        RetargetOptions(palm_roll_smoothing=0)
