@@ -31,8 +31,11 @@ PLATFORMS = {
     "windows-x64": "win_amd64",
     "macos-arm64": "macosx_14_0_arm64",  # onnxruntime 1.32 needs macOS 14+
 }
-# onnxruntime's runtime dependencies Blender does not bundle (numpy it does); pure Python.
-PURE_DEPENDENCIES = ("flatbuffers==25.12.19", "protobuf==7.37.0", "packaging==26.4")
+# onnxruntime's runtime dependencies Blender does not bundle (numpy it does), and pose-format
+# for `.pose` import (it needs only numpy to read and write; checked with tqdm/scipy blocked);
+# all pure Python.
+PURE_DEPENDENCIES = ("flatbuffers==25.12.19", "protobuf==7.37.0", "packaging==26.4",
+                     "pose-format==0.15.0")
 # Paths the zip must never contain, checked against the manifest's [build] patterns.
 MUST_EXCLUDE = ("/tests/", "/bench/", "/.venv/", "/.git/", "/runs/", "/build/", "/dist/")
 REQUIRED_FIELDS = ("schema_version", "id", "version", "name", "tagline", "maintainer", "type",
