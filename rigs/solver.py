@@ -142,8 +142,9 @@ class _Solver:
                                        f"{options.max_hand_turn_deg:g} deg/frame, re-filled")
             self.J, self.seen = fill_masked(seq.joints, mask)
         # Identity bases for every mapped bone up front: copy constraints resolve to them.
+        # (one shared read-only identity: set_roles replaces it for every bone it poses)
         eye = np.broadcast_to(np.eye(4), (self.T, 4, 4))
-        self.basis: dict[str, np.ndarray] = {b: np.array(eye) for b in bone_map.values()}
+        self.basis: dict[str, np.ndarray] = {b: eye for b in bone_map.values()}
         self.fk = PoseEvaluator(rig, self.basis, self.T)
         names = list(bone_map.values())
         rests = nearest_rotations(np.stack([rig.bones[n].matrix[:3, :3] for n in names]))
@@ -201,7 +202,8 @@ class _Solver:
         forward = np.cross(left, up)
         self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
         # (50, T, 3) every keypoint in armature axes, joint-major so segments are contiguous.
-        self.JM = np.ascontiguousarray((self.J @ self.M.T).transpose(1, 0, 2))
+        flat = self.J.reshape(-1, 3) @ self.M.T                 # 2-D: one BLAS call
+        self.JM = np.ascontiguousarray(flat.reshape(self.J.shape).transpose(1, 0, 2))
         self.left, self.up, self.forward = left, up, forward
 
     def _hand_only_scale(self) -> float:
@@ -303,19 +305,50 @@ class _Solver:
         return next((self.map[r] for r in roles if r in self.map), None)
 
     # ---- body parts ----
-    def solve_head(self) -> None:
-        if not (self.opt.head and self.seen[NOSE] and self.seen[NECK]):
-            if "neck" in self.map or "head" in self.map:
-                self.report.append("neck/head not animated (no nose keypoint)")
+    def solve_head_and_clavicles(self) -> None:
+        """Neck, head (from the nose) and clavicles (from the shoulder keypoints), each turned
+        from its median direction and clamped; the neck and both clavicles in one batch, then
+        the head (one at a time where the rig hangs one of them from another)."""
+        m = self.map
+        head_on = self.opt.head and self.seen[NOSE] and self.seen[NECK]
+        if not head_on and ("neck" in m or "head" in m):
+            self.report.append("neck/head not animated (no nose keypoint)")
+        parts = [("head", NOSE, self.opt.max_head_deg)] if head_on and ("neck" in m or "head" in m) else []
+        parts += [(f"{side}_shoulder", ARM_JOINTS[side][0], self.opt.max_clavicle_deg)
+                  for side in SIDES if f"{side}_shoulder" in m and self.opt.clavicles
+                  and self.seen[ARM_JOINTS[side][0]]]
+        if not parts:
             return
-        v = self.dirs(NECK, NOSE)
-        ref = unit(np.median(self.J[:, NOSE] - self.J[:, NECK], axis=0) @ self.M.T)
-        d = rotation_between(np.broadcast_to(ref, v.shape), v)
-        d = scale_rotation(d, 1.0, self.opt.max_head_deg * _DEG)
-        if "neck" in self.map:
-            self.set_role("neck", scale_rotation(d, 0.5 if "head" in self.map else 1.0))
-        if "head" in self.map:
-            self.set_role("head", d)
+        joints = np.array([j for _, j, _ in parts])
+        v = unit(self.JM[joints] - self.JM[NECK])                           # (P, T, 3)
+        ref = unit(np.median(self.J[:, joints] - self.J[:, NECK:NECK + 1], axis=0) @ self.M.T)
+        turn = rotation_between(np.broadcast_to(ref[:, None], v.shape), v)
+        limit = np.array([deg for _, _, deg in parts])[:, None] * _DEG
+        turn = scale_rotation(turn, 1.0, limit)
+        deltas = dict(zip((role for role, _, _ in parts), turn))
+        if "head" in deltas:
+            d = deltas.pop("head")
+            if "neck" in m:
+                deltas = {"neck": scale_rotation(d, 0.5 if "head" in m else 1.0), **deltas}
+            head = d if "head" in m else None
+        else:
+            head = None
+        roles = list(deltas)
+        owner = {m[r]: r for r in roles}
+        if head is not None:
+            owner[m["head"]] = "neck" if "neck" in owner else "head"
+        if len(owner) > 1 and self._coupled(owner):
+            # The unbatched order: neck, head, then the clavicles.
+            order = [("neck", deltas["neck"])] if "neck" in deltas else []
+            order += [("head", head)] if head is not None else []
+            order += [(r, deltas[r]) for r in roles if r != "neck"]
+            for role, delta in order:
+                self.set_role(role, delta)
+            return
+        if roles:
+            self.set_roles(roles, np.array([deltas[r] for r in roles]), None)
+        if head is not None:
+            self.set_role("head", head)
 
     def solve_torso(self) -> None:
         """Chest turned (yaw and roll) with the shoulder line, relative to its median."""
@@ -326,27 +359,6 @@ class _Solver:
         ref = unit(np.median(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=0) @ self.M.T)
         d = rotation_between(np.broadcast_to(ref, v.shape), v)
         self.set_role("chest", scale_rotation(d, 1.0, self.opt.max_torso_deg * _DEG))
-
-    def solve_clavicles(self) -> None:
-        """Both clavicles (batched unless the rig hangs one from the other)."""
-        roles, deltas = [], []
-        for side in SIDES:
-            role = f"{side}_shoulder"
-            shoulder = ARM_JOINTS[side][0]
-            if role not in self.map or not self.opt.clavicles or not self.seen[shoulder]:
-                continue
-            v = self.dirs(NECK, shoulder)
-            ref = unit(np.median(self.J[:, shoulder] - self.J[:, NECK], axis=0) @ self.M.T)
-            roles.append(role)
-            deltas.append(rotation_between(np.broadcast_to(ref, v.shape), v))
-        if not roles:
-            return
-        d = scale_rotation(np.stack(deltas), 1.0, self.opt.max_clavicle_deg * _DEG)
-        if len(roles) == 2 and self._coupled({self.map[r]: r for r in roles}):
-            for role, delta in zip(roles, d):
-                self.set_role(role, delta)
-        else:
-            self.set_roles(roles, d, None)
 
     def _coupled(self, owner: dict[str, object], down: bool = False) -> bool:
         """True when one of the bones (bone -> group) moves with a bone of another group:
@@ -675,8 +687,7 @@ class _Solver:
 
     def run(self) -> RetargetResult:
         self.solve_torso()
-        self.solve_head()
-        self.solve_clavicles()
+        self.solve_head_and_clavicles()
         self.solve_arms()
         self.solve_hands([side for side in SIDES                 # hand-only rigs
                           if f"{side}_upper_arm" not in self.map and f"{side}_hand" in self.map])
