@@ -400,6 +400,32 @@ class PoseEvaluator:
         self._local[name] = local
         return local
 
+    def unposed_many(self, names: list[str]) -> np.ndarray:
+        """(R, T, 4, 4) `unposed` of several bones; the plain ones (posed parent already
+        evaluated, no constraints) in one batched product."""
+        out: list[np.ndarray | None] = []
+        plain: list[int] = []
+        for i, name in enumerate(names):
+            local = self._local.get(name)
+            bone = self.rig.bones[name]
+            if (local is None and name in self.basis and bone.parent in self._cache
+                    and bone.inherit_rotation and not bone.copy_rotations):
+                plain.append(i)
+                out.append(None)
+            else:
+                out.append(local if local is not None else self.unposed(name))
+        if plain:
+            parents = np.array([self._cache[self.rig.bones[names[i]].parent] for i in plain])
+            rels = np.array([self.rest_offset(names[i]) for i in plain])[:, None]
+            locals_ = parents @ rels
+            if len(plain) == len(names):
+                for i in plain:
+                    self._local[names[i]] = locals_[i]
+                return locals_
+            for j, i in enumerate(plain):
+                out[i] = self._local[names[i]] = locals_[j]
+        return np.array(out)
+
     def remember(self, name: str, posed: np.ndarray) -> None:
         """Cache `posed` for `name`; it must equal unposed(name) @ basis[name] (a caller that
         computed it batched saves the product)."""

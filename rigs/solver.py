@@ -235,7 +235,7 @@ class _Solver:
         may move another of the batch (e.g. the same phalanx of different fingers)."""
         names = [self.map[r] for r in roles]
         rest = np.array([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
-        local = np.array([self.fk.unposed(n) for n in names])                # posed parents
+        local = self.fk.unposed_many(names)                                  # posed parents
         # basis = inv(local) @ target, target = local with the new rotation (and head).
         inv = inverse3(local[..., :3, :3])
         rotation = delta @ rest                                              # target rotation
