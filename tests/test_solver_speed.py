@@ -39,8 +39,8 @@ def phoenix(shared_data):
 
 def constrained_rig() -> tuple[Rig, dict[str, str]]:
     """The synthetic rig with Rigify-like constraint wiring: fingers hang from a DEF hand
-    that COPY_TRANSFORMS the mapped hand (its first source is missing), the neck half-follows the hips (COPY_ROTATION 0.5),
-    the head does not inherit rotation."""
+    that COPY_TRANSFORMS the mapped hand (its first source is missing), the neck half-follows
+    the hips (COPY_ROTATION 0.5), the head does not inherit rotation."""
     rig, bone_map = synthetic_rig()
     data = rig.to_dict()
     by_name = {b["name"]: b for b in data["bones"]}
