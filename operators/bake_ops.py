@@ -43,7 +43,7 @@ class SIGNGEN_OT_detect_rig(SignGenOperatorMixin, bpy.types.Operator):
 
     bl_idname = "signgen.detect_rig"
     bl_label = "Detect Preset"
-    bl_options = {'REGISTER'}
+    bl_options = {'REGISTER', 'UNDO'}  # it writes the detection into the scene's settings
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:

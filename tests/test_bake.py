@@ -272,15 +272,15 @@ def test_rigify_keys_fk_controls_and_switches_limbs_to_fk(rigify_file):
     _fresh()
 
 
-def test_bulk_bake_is_fast(mpfb):
-    import time
+def test_long_bake_writes_every_curve_whole(mpfb):
+    """Speed is the benchmark's job (bench/bench_retarget.py, no timed test); here a long bake
+    of 50 bones x 500 frames writes every curve with every key."""
     bones = [b.name for b in mpfb.pose.bones][:50]
     rotations = _swept_rotations(bones, 500, seed=8)
-    t0 = time.perf_counter()
-    action = bake.bake_result(mpfb, _result(rotations), action_name="fast", scene_fps=25)
-    elapsed = time.perf_counter() - t0
-    assert len(act.action_fcurves(action)) == 4 * len(bones)
-    assert elapsed < 2.0, f"bake of 50 bones x 500 frames took {elapsed:.2f} s"
+    action = bake.bake_result(mpfb, _result(rotations), action_name="long", scene_fps=25)
+    curves = act.action_fcurves(action)
+    assert len(curves) == 4 * len(bones)
+    assert all(len(c.keyframe_points) == 500 for c in curves)
 
 
 def test_bone_locations_and_preset_switches_are_keyed(shared_rigs):
