@@ -118,3 +118,53 @@ def test_angle_violations_measure_degrees_outside():
     assert np.isclose(violations[elbow], 10.0)
     refined = kin.refine_limits(np.full((10, kin.NUM_ANGLES), 170.0))
     assert refined[elbow, 1] >= 170.0
+
+
+def test_wrist_deviation_sign_and_size():
+    """Bending the hand towards the thumb (radial) is positive deviation."""
+    pose = _straight_pose()
+    side = "left"
+    root = sk.HAND_START[side]
+    along, radial, _ = kin.palm_frame(pose, side)
+    wrist = pose[root].copy()
+    angle = np.radians(15)
+    deviated = pose.copy()
+    for local in range(1, 21):
+        d = pose[root + local] - wrist
+        a, r = d @ along, d @ radial
+        rest = d - a * along - r * radial
+        deviated[root + local] = wrist + rest + (a * np.cos(angle) - r * np.sin(angle)) * along \
+            + (a * np.sin(angle) + r * np.cos(angle)) * radial
+    column = kin.ANGLE_NAMES.index("left_wrist_deviation")
+    assert np.isclose(kin.joint_angles(deviated)[column], 15.0, atol=1e-6)
+    assert np.isclose(kin.joint_angles(pose)[column], 0.0, atol=1e-6)
+
+
+def test_finger_and_thumb_joint_angles_are_per_joint():
+    """Curl one joint of the right index and the thumb IP: only that angle changes, by the curl."""
+    pose = _straight_pose()
+    root = sk.HAND_START["right"]
+    _, _, palmar = kin.palm_frame(pose, "right")
+
+    def curl(joints, pivot_local, tail_locals, degrees):
+        out = joints.copy()
+        pivot = joints[root + pivot_local]
+        axis = np.cross(joints[root + pivot_local] - joints[root + pivot_local - 1], palmar)
+        axis /= np.linalg.norm(axis)
+        a = np.radians(degrees)
+        for local in tail_locals:
+            d = joints[root + local] - pivot
+            out[root + local] = pivot + d * np.cos(a) + np.cross(axis, d) * np.sin(a) \
+                + axis * (axis @ d) * (1 - np.cos(a))
+        return out
+
+    before = kin.joint_angles(pose)
+    curled = curl(pose, 6, (7, 8), 40.0)  # index PIP: the middle and distal phalanx turn
+    after = kin.joint_angles(curled)
+    pip = kin.ANGLE_NAMES.index("right_index_pip")
+    assert np.isclose(after[pip], 40.0, atol=1e-6)
+    changed = {kin.ANGLE_NAMES[i] for i in np.flatnonzero(~np.isclose(after, before, atol=1e-6))}
+    assert changed == {"right_index_pip"}
+    thumb = curl(pose, 3, (4,), 25.0)  # thumb IP
+    assert np.isclose(kin.joint_angles(thumb)[kin.ANGLE_NAMES.index("right_thumb_ip")], 25.0)
+    assert kin.ANGLE_JOINTS[kin.ANGLE_NAMES.index("right_thumb_ip")] == root + 3
