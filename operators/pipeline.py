@@ -1,6 +1,7 @@
 """The steps every SignGen entry point shares (panel operators and the batch script):
 find and check the target rig, produce keypoints (generator / planner / file), retarget, bake,
-check KALS on the baked joints and record the violations.
+check KALS on the source keypoints and on the baked rig (operators.kals_layers) and record the
+violations of both layers.
 
 Each step is a thin call into the owning area's API (core.io, model, rigs, core.kals); they are
 imported inside the functions so the Blender layer registers even while an area is incomplete,
@@ -40,6 +41,7 @@ class TakeOptions:
     symmetry_tolerance: float = 0.25
     torso_margin: float = 0.05
     symmetry_check: str = 'AUTO'    # 'AUTO' | 'ON' | 'OFF'
+    kals_limits: str = 'CALIBRATED'  # 'CALIBRATED' (training percentiles) | 'ANATOMICAL'
     highlight: bool = True
     highlight_spheres: bool = False  # red spheres on violating bones (visible in renders)
 
@@ -51,6 +53,7 @@ class TakeOptions:
                    bone_tolerance=settings.bone_tolerance,
                    symmetry_tolerance=settings.symmetry_tolerance,
                    torso_margin=settings.torso_margin, symmetry_check=settings.symmetry_check,
+                   kals_limits=getattr(settings, "kals_limits", 'CALIBRATED'),
                    highlight=settings.highlight)
 
 
@@ -68,8 +71,8 @@ class RigMatch:
 class TakeResult:
     action: Any
     match: RigMatch
-    kals: Any                       # core.kals.KalsResult on the baked joints
-    spans: list                     # core.kals.ViolationSpan, frames in the clip's frames
+    kals: Any                       # kals_layers.LayeredKals: .source, .rig and their union
+    spans: list                     # kals_layers.LayeredSpan (with .layer), clip frames
     frame_start: int
     frame_end: int
     scene_fps: float
@@ -326,34 +329,53 @@ def scene_fps(scene: bpy.types.Scene) -> float:
     return scene.render.fps / scene.render.fps_base
 
 
-def _baked_canonical(fitted: np.ndarray, seq: KeypointSequence) -> np.ndarray:
-    """The retargeter's fitted world joints (Blender axes) in the canonical frame KALS expects:
-    axes swapped, neck at the origin, shoulder width 1, facing +Z."""
-    from ..core.skeleton import blender_to_canonical
-    joints = blender_to_canonical(np.asarray(fitted, dtype=np.float64)).astype(np.float32)
+def kals_thresholds(options: TakeOptions) -> Any:
+    from .kals_layers import thresholds
     try:
-        from ..core.cleaning import normalise
-        return normalise(seq.copy(joints=joints)).joints
-    except ImportError:  # cleaning not available: at least centre and scale
-        from ..core.skeleton import L_SHOULDER, NECK, R_SHOULDER
-        joints = joints - joints[:, NECK:NECK + 1]
-        width = np.nanmedian(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER], axis=-1))
-        return joints / max(float(width), 1e-6)
+        return thresholds(options.kals_limits, bone_tolerance=options.bone_tolerance,
+                          symmetry_tolerance=options.symmetry_tolerance,
+                          torso_margin=options.torso_margin)
+    except ValueError as exc:
+        raise SignGenError(str(exc)) from exc
+
+
+def is_symmetric(text: str, gloss: str, options: TakeOptions) -> bool:
+    from ..core import kals
+    if options.symmetry_check == 'ON':
+        return True
+    if options.symmetry_check == 'OFF':
+        return False
+    return kals.is_symmetric_text(text, gloss)
 
 
 def run_kals(joints: np.ndarray, mask: np.ndarray | None, text: str, gloss: str,
-             options: TakeOptions) -> Any:
+             options: TakeOptions, reference_lengths: np.ndarray | None = None) -> Any:
+    """core.kals.check with the take's thresholds and symmetry gate."""
     from ..core import kals
-    thresholds = kals.KalsThresholds(bone_tolerance=options.bone_tolerance,
-                                     symmetry_tolerance=options.symmetry_tolerance,
-                                     torso_margin=options.torso_margin)
-    if options.symmetry_check == 'ON':
-        symmetric = True
-    elif options.symmetry_check == 'OFF':
-        symmetric = False
-    else:
-        symmetric = kals.is_symmetric_text(text, gloss)
-    return kals.check(joints, mask=mask, thresholds=thresholds, symmetric=symmetric)
+    return kals.check(joints, mask=mask, reference_lengths=reference_lengths,
+                      thresholds=kals_thresholds(options),
+                      symmetric=is_symmetric(text, gloss, options))
+
+
+def take_frames(start_frame: int, num_frames: int, scene_fps_: float, source_fps: float
+                ) -> np.ndarray:
+    """Scene frame (float: retimed takes fall between frames) of every keypoint frame."""
+    return start_frame + np.arange(num_frames) * (scene_fps_ / source_fps)
+
+
+def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointSequence,
+               match: RigMatch, result: Any, options: TakeOptions, fps: float,
+               src_fps: float) -> Any:
+    """KALS on both layers: the source clip as given, and the baked rig evaluated through the
+    depsgraph on the take's frames. Returns a kals_layers.LayeredKals."""
+    from . import kals_layers
+    source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
+    rig = kals_layers.rig_check(
+        context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
+        getattr(result, "fitted_joints", None), seq.joints,
+        take_frames(options.start_frame, seq.num_frames, fps, src_fps),
+        kals_thresholds(options), is_symmetric(seq.text, seq.gloss, options))
+    return kals_layers.combine(source, rig)
 
 
 def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
@@ -402,9 +424,7 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         last = options.start_frame + int(math.floor((seq.num_frames - 1) * fps / src_fps + 1e-6))
         if options.set_frame_range:
             scene.frame_start, scene.frame_end = options.start_frame, max(last, options.start_frame)
-        fitted = getattr(result, "fitted_joints", None)
-        joints = _baked_canonical(fitted, seq) if fitted is not None else seq.joints
-        kals_result = run_kals(joints, seq.mask, seq.text, seq.gloss, options)
+        kals_result = check_take(context, obj, seq, match, result, options, fps, src_fps)
         fill_violations(scene, obj, kals_result.spans, joint_bones(match.bone_map),
                         options.start_frame, fps / src_fps)
         if options.highlight:
@@ -468,6 +488,7 @@ def fill_violations(scene: bpy.types.Scene, obj: bpy.types.Object, spans: list,
     for span in spans:
         item = settings.violations.add()
         item.rule, item.joint, item.detail = span.rule, span.joint, span.detail
+        item.layer = getattr(span, "layer", "")
         item.bone = bones.get(span.joint, "")
         item.rig = obj.name
         item.frame_start = start_frame + int(round(span.start * frame_scale))

@@ -1,7 +1,8 @@
 """Show KALS violations on a baked rig, and take every trace of them off again.
 
 `apply_highlights(obj, kals_result, bone_for_joint)` adds, for the rig's current take:
-  * a timeline marker "KALS <rule> <joint>" at the first frame of every violating span;
+  * a timeline marker "KALS <rule> <joint>" at the first frame of every violating span
+    ("KALS <layer> <rule> <joint>" for spans that carry a `layer`, as the pipeline's do);
   * a 0/1 pose-bone custom property `signgen_kals` per violating bone, keyed with constant
     interpolation (Graph Editor / Dope Sheet show exactly when each bone violates);
   * the bone coloured red on exactly those frames (see "colour" below);
@@ -234,7 +235,8 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
         entry.update(bone=bone, scene_start=start + on, scene_end=start + off - 1)
         entries.append(entry)
         if markers:
-            name = f"{MARKER_PREFIX}{span.rule} {span.joint}"
+            layer = getattr(span, "layer", "")  # layered spans: "KALS <layer> <rule> <joint>"
+            name = f"{MARKER_PREFIX}{layer + ' ' if layer else ''}{span.rule} {span.joint}"
             scene.timeline_markers.new(name, frame=start + on)
             record["markers"].append([name, start + on])
 

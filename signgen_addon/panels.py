@@ -113,6 +113,7 @@ class SIGNGEN_PT_options(_SignGenPanel, bpy.types.Panel):
         col.prop(settings, "seed")
         col.prop(settings, "output_mode")
         col = layout.column(heading="KALS")
+        col.prop(settings, "kals_limits")
         col.prop(settings, "bone_tolerance")
         col.prop(settings, "torso_margin")
         col.prop(settings, "symmetry_check")
@@ -138,7 +139,9 @@ class SIGNGEN_PT_violations(_SignGenPanel, bpy.types.Panel):
                              settings, "violation_index", rows=4)
         if 0 <= settings.violation_index < len(settings.violations):
             item = settings.violations[settings.violation_index]
-            layout.label(text=f"Bone {item.bone or '(none)'}: {item.detail}, peak {item.peak:.3g}")
+            layer = f"{item.layer}, " if item.layer else ""
+            layout.label(text=f"{layer}bone {item.bone or '(none)'}: {item.detail}, "
+                              f"peak {item.peak:.3g}")
         layout.operator("signgen.clear_highlights", icon='BRUSH_DATA')
 
 

@@ -1,6 +1,6 @@
 """Scene data of the add-on: one PropertyGroup per kind of data.
 
-`SignGenViolation`  one KALS violation span on the baked rig (rule, joint, bone, frames)
+`SignGenViolation`  one KALS violation span (layer source/rig, rule, joint, bone, frames)
 `SignGenSettings`   everything the panel edits (input, languages, target rig, options) plus the
                     results of the last take shown back to the user; lives at `scene.signgen`.
 """
@@ -94,6 +94,8 @@ def _violation_clicked(self: "SignGenSettings", context: bpy.types.Context) -> N
 class SignGenViolation(bpy.types.PropertyGroup):
     """One KALS violation span, in scene frames, on one bone of the target rig."""
 
+    layer: StringProperty(name="Layer", description="Where KALS found it: 'source' (the "
+                          "keypoints as given) or 'rig' (the baked rig, evaluated)")
     rule: StringProperty(name="Rule", description="bone_length, joint_angle, symmetry or torso")
     joint: StringProperty(name="Joint", description="Joint of the 50-joint skeleton")
     detail: StringProperty(name="Detail", description="Bone or angle that broke the rule")
@@ -157,6 +159,12 @@ class SignGenSettings(bpy.types.PropertyGroup):
                ('ON', "On", "Always check left/right symmetry"),
                ('OFF', "Off", "Never check symmetry")),
         description="When KALS checks the two hands for symmetry")
+    kals_limits: EnumProperty(
+        name="Angle Limits", default='CALIBRATED',
+        items=(('CALIBRATED', "Calibrated",
+                "Anatomical ranges widened to the 1-99 % percentiles of the training data"),
+               ('ANATOMICAL', "Anatomical", "The strict textbook ranges of motion (AAOS)")),
+        description="KALS: the joint-angle limits a take is checked against")
     output_mode: EnumProperty(
         name="Take", default='ACTION',
         items=(('ACTION', "New Action", "Each take becomes the rig's active action; earlier "

@@ -42,6 +42,7 @@ class SIGNGEN_UL_violations(bpy.types.UIList):
                   else f"{item.frame_start}-{item.frame_end}")
         if self.layout_type in {'DEFAULT', 'COMPACT'}:
             row = layout.row(align=True)
+            row.label(text=item.layer or "-")
             row.label(text=item.rule.replace("_", " "), icon=icon)
             row.label(text=item.joint.replace("_", " "))
             row.label(text=frames)
@@ -55,7 +56,7 @@ class SIGNGEN_UL_violations(bpy.types.UIList):
         if self.filter_name:
             needle = self.filter_name.lower()
             flags = [self.bitflag_filter_item
-                     if needle in f"{it.rule} {it.joint} {it.bone}".lower() else 0 for it in items]
+                     if needle in f"{it.layer} {it.rule} {it.joint} {it.bone}".lower() else 0 for it in items]
         return flags, []
 
 
