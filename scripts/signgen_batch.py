@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default="", help="generator checkpoint (default: bundled)")
     p.add_argument("--backend", default="auto", choices=("auto", "onnx", "torch"))
     p.add_argument("--symmetry", default="AUTO", choices=("AUTO", "ON", "OFF"))
+    p.add_argument("--kals-limits", default="calibrated", choices=("calibrated", "anatomical"),
+                   help="KALS angle limits: calibrated (training percentiles, default) or "
+                   "anatomical (textbook ranges)")
     p.add_argument("--export", default="", help="comma list of bvh,glb,pose,npz")
     p.add_argument("--render", default="", choices=("", "frames", "movie"),
                    help="render PNG frames or an MP4 movie of each take")
@@ -223,7 +226,8 @@ def _take_options(args: argparse.Namespace) -> Any:
     from signgen.operators.pipeline import TakeOptions
     return TakeOptions(start_frame=args.start_frame, fps_mode='KEEP',
                        output_mode='NLA' if args.nla else 'ACTION', preset=args.preset,
-                       symmetry_check=args.symmetry, highlight=True,
+                       symmetry_check=args.symmetry, kals_limits=args.kals_limits.upper(),
+                       highlight=True,
                        highlight_spheres=args.mark_violations)
 
 
@@ -260,7 +264,12 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                   action=take.action.name, frame_start=take.frame_start,
                   frame_end=take.frame_end, frames=take.frame_end - take.frame_start + 1,
                   source_frames=seq.num_frames, scene_fps=take.scene_fps,
-                  kals_spans=len(take.spans), kvr=round(float(take.kals.kvr), 4))
+                  kals_spans=len(take.spans), kvr=round(float(take.kals.kvr), 4),
+                  kals_limits=args.kals_limits)
+    for layer in ("source", "rig"):  # both KALS layers: the keypoints and the baked rig
+        result = take.kals.layer(layer)
+        record[f"kals_spans_{layer}"] = len(take.kals.layer_spans(layer))
+        record[f"kvr_{layer}"] = round(float(result.kvr), 4) if result is not None else None
     if words:
         record["words"] = [{"word": w, "kind": k} for w, k in words]
 
@@ -271,7 +280,9 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
         span["scene_frame_start"] = take.frame_start + int(round(span["start"] * scale))
         span["scene_frame_end"] = take.frame_start + int(round(span["end"] * scale))
     write_json_atomic({"id": item.id, "rig": rig.name, "preset": take.match.preset_name,
-                       "kvr": record["kvr"], "spans": spans}, violations)
+                       "kals_limits": args.kals_limits, "kvr": record["kvr"],
+                       "kvr_source": record["kvr_source"], "kvr_rig": record["kvr_rig"],
+                       "spans": spans}, violations)
     record["files"].append(violations.name)
 
     for fmt in filter(None, (e.strip().lower() for e in args.export.split(","))):

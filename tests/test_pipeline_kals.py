@@ -1,0 +1,245 @@
+"""KALS on both layers of a take, on real data and a real rig, with violations injected on
+known frames: a PHOENIX14T dev clip with the right forearm stretched 10 % on some frames and the
+right elbow folded to 165 deg on others, written to .npz, imported and baked onto the MPFB
+game-engine rig by `signgen.import_keypoints`. The source layer must find both (precision and
+recall >= 0.95 against the injected frames); the baked rig copies the fold but cannot stretch."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from signgen.core import kals  # noqa: E402
+from signgen.core import kinematics as kin  # noqa: E402
+from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
+from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
+                                   R_WRIST, RIGHT_HAND)
+from signgen.operators import kals_layers, pipeline  # noqa: E402
+
+pytestmark = pytest.mark.bpy
+
+CLIP = 1          # dev.skels clip 2: 111 frames
+START = 11        # scene frame of keypoint frame 0
+STRETCH = 0.10
+FOLD_DEG = 165.0
+FOREARM = "right_elbow->right_wrist"
+
+
+@pytest.fixture(scope="module")
+def addon():
+    package = sys.modules["signgen"]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
+        package.unregister()
+    package.register()
+    yield package
+    package.unregister()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+
+
+@pytest.fixture(scope="module")
+def rig_blend(addon, shared_rigs, tmp_path_factory) -> Path:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / "mpfb_game_engine.glb"))
+    path = tmp_path_factory.mktemp("rig") / "mpfb.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    return path
+
+
+def _open(rig_blend: Path) -> bpy.types.Object:
+    bpy.ops.wm.open_mainfile(filepath=str(rig_blend), load_ui=False)
+    rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    bpy.context.view_layer.objects.active = rig
+    return rig
+
+
+def _rotate(points: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: (N, 3) vectors turned by `angle` (radians) about unit `axis`."""
+    k = axis / np.linalg.norm(axis)
+    return (points * np.cos(angle) + np.cross(k, points) * np.sin(angle)
+            + np.outer(points @ k, k) * (1 - np.cos(angle)))
+
+
+def inject(seq) -> tuple:
+    """The clip with a 10 % longer right forearm (wrist and hand moved rigidly along it) on one
+    set of frames and the right elbow folded to 165 deg (forearm and hand turned rigidly about
+    the elbow, in the arm's plane) on another. Frames are picked where the original is clean
+    for that rule (forearm within 2 % of its median; elbow 10-140 deg, inside 0-150)."""
+    base = kals.check(seq.joints, seq.mask, thresholds=kals.KalsThresholds.anatomical())
+    seen = seq.mask[:, [R_SHOULDER, R_ELBOW, R_WRIST]].all(axis=1)
+    error = base.bone_error[:, BONE_NAMES.index(FOREARM)]
+    elbow = kin.joint_angles(seq.joints)[:, kin.ANGLE_NAMES.index("right_elbow_flexion")]
+    frames = np.arange(seq.num_frames)
+    stretch = frames[seen & (np.abs(np.nan_to_num(error, nan=1.0)) < 0.02) & (frames < 55)][:12]
+    fold = frames[seen & (elbow > 10) & (elbow < 140) & (frames >= 55)][:12]
+    assert len(stretch) >= 8 and len(fold) >= 8, "the clip lacks clean frames to inject into"
+    joints = seq.joints.astype(np.float64).copy()
+    moved = np.r_[R_WRIST, np.arange(RIGHT_HAND.start, RIGHT_HAND.stop)]
+    for t in stretch:
+        joints[t, moved] += STRETCH * (joints[t, R_WRIST] - joints[t, R_ELBOW])
+    for t in fold:
+        upper = joints[t, R_ELBOW] - joints[t, R_SHOULDER]
+        fore = joints[t, R_WRIST] - joints[t, R_ELBOW]
+        turn = np.radians(FOLD_DEG - elbow[t])
+        joints[t, moved] = joints[t, R_ELBOW] + _rotate(joints[t, moved] - joints[t, R_ELBOW],
+                                                        np.cross(upper, fore), turn)
+    return seq.copy(joints=joints.astype(np.float32)), set(stretch.tolist()), set(fold.tolist())
+
+
+@pytest.fixture(scope="module")
+def clips(shared_data, tmp_path_factory) -> dict:
+    seq = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[CLIP]
+    modified, stretch, fold = inject(seq)
+    folder = tmp_path_factory.mktemp("clips")
+    save_keypoints(seq, folder / "original.npz")
+    save_keypoints(modified, folder / "injected.npz")
+    return {"original": folder / "original.npz", "injected": folder / "injected.npz",
+            "stretch": stretch, "fold": fold, "frames": seq.num_frames}
+
+
+def test_injection_is_what_it_says(clips):
+    """The written clip really has a 10 % longer forearm and a 165 deg elbow on those frames."""
+    original = load_keypoints(clips["original"])[0].joints.astype(np.float64)
+    injected = load_keypoints(clips["injected"])[0].joints.astype(np.float64)
+    length = kin.bone_lengths(injected)[:, BONE_NAMES.index(FOREARM)] / \
+        kin.bone_lengths(original)[:, BONE_NAMES.index(FOREARM)]
+    stretch = sorted(clips["stretch"])
+    np.testing.assert_allclose(length[stretch], 1 + STRETCH, atol=1e-4)
+    elbow = kin.joint_angles(injected)[:, kin.ANGLE_NAMES.index("right_elbow_flexion")]
+    np.testing.assert_allclose(elbow[sorted(clips["fold"])], FOLD_DEG, atol=0.05)
+    untouched = np.setdiff1d(np.arange(clips["frames"]), stretch + sorted(clips["fold"]))
+    np.testing.assert_allclose(injected[untouched], original[untouched], atol=1e-6)
+
+
+def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> bpy.types.Object:
+    rig = _open(rig_blend)
+    settings = bpy.context.scene.signgen
+    settings.target_rig, settings.kals_limits = rig, limits
+    settings.fps_mode, settings.start_frame = 'SET', START
+    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=True,
+                                            preview=False) == {'FINISHED'}
+    return rig
+
+
+def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
+    """Keypoint frames of the spans (scene frames less the start frame) of one layer/rule/joint."""
+    out: set[int] = set()
+    for row in rows:
+        if (row["layer"], row["rule"], row["joint"]) == (layer, rule, joint):
+            out.update(range(row["frame_start"] - START, row["frame_end"] - START + 1))
+    return out
+
+
+def _scene_rows() -> list[dict]:
+    return [{"layer": v.layer, "rule": v.rule, "joint": v.joint, "bone": v.bone,
+             "frame_start": v.frame_start, "frame_end": v.frame_end}
+            for v in bpy.context.scene.signgen.violations]
+
+
+def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tuple[float, float]:
+    """Frames the unmodified clip already flagged (for that rule and joint) are neither hits
+    nor false alarms."""
+    found, truth = found - ignore, truth - ignore
+    hits = len(found & truth)
+    return (hits / len(found) if found else 1.0), (hits / len(truth) if truth else 1.0)
+
+
+@pytest.fixture(scope="module")
+def baked(rig_blend, clips) -> dict:
+    """Violation rows of the unmodified and the injected clip (one bake each)."""
+    _bake(rig_blend, clips["original"])
+    original = _scene_rows()
+    rig = _bake(rig_blend, clips["injected"])
+    injected = _scene_rows()
+    markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
+    from signgen.signgen_addon.highlight import highlighted_bones
+    return {"original": original, "injected": injected, "markers": markers,
+            "bones": set(highlighted_bones(rig)), "rig": rig.name}
+
+
+def test_source_layer_finds_the_stretch_and_the_fold(baked, clips):
+    for rule, joint, truth in (("bone_length", "right_wrist", clips["stretch"]),
+                               ("joint_angle", "right_elbow", clips["fold"])):
+        found = _flags(baked["injected"], "source", rule, joint)
+        ignore = _flags(baked["original"], "source", rule, joint)
+        precision, recall = precision_recall(found, truth, ignore)
+        assert precision >= 0.95 and recall >= 0.95, (rule, joint, precision, recall,
+                                                       sorted(found), sorted(truth))
+
+
+def test_rig_layer_copies_the_fold_but_not_the_stretch(baked, clips):
+    found = _flags(baked["injected"], "rig", "joint_angle", "right_elbow")
+    ignore = _flags(baked["original"], "rig", "joint_angle", "right_elbow")
+    precision, recall = precision_recall(found, clips["fold"], ignore)
+    assert precision >= 0.95 and recall >= 0.95, (precision, recall, sorted(found))
+    # Rig bones keep their length: no bone-length span on the rig, stretched or not.
+    for rows in (baked["original"], baked["injected"]):
+        assert not [r for r in rows if r["layer"] == "rig" and r["rule"] == "bone_length"]
+        assert {r["layer"] for r in rows} == {"source", "rig"}
+
+
+def test_highlights_show_the_union_with_layer_markers(baked, clips):
+    names = {name for name, _ in baked["markers"]}
+    first_stretch, first_fold = min(clips["stretch"]), min(clips["fold"])
+    assert ("KALS source bone_length right_wrist", START + first_stretch) in baked["markers"]
+    assert ("KALS source joint_angle right_elbow", START + first_fold) in baked["markers"]
+    assert ("KALS rig joint_angle right_elbow", START + first_fold) in baked["markers"]
+    assert all(n.startswith(("KALS source ", "KALS rig ")) for n in names if n.startswith("KALS"))
+    rows = baked["injected"]
+    assert len([n for n, _ in baked["markers"] if n.startswith("KALS")]) == len(rows)
+    # Bone colours: every bone some row of either layer names.
+    assert baked["bones"] == {r["bone"] for r in rows if r["bone"]}
+
+
+def test_limits_choice_reaches_the_check(addon, rig_blend, clips):
+    """Calibrated (the default) widens the elbow range; Anatomical is the textbook 0-150."""
+    np.testing.assert_allclose(kals_layers.thresholds("anatomical").angle_limits(),
+                               kin.limits_array())
+    np.testing.assert_allclose(kals_layers.thresholds().angle_limits(), kals.calibrated_limits())
+    with pytest.raises(ValueError, match="CALIBRATED, ANATOMICAL"):
+        kals_layers.thresholds("strict")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    assert settings.kals_limits == 'CALIBRATED'
+    settings.kals_limits = 'ANATOMICAL'
+    assert pipeline.TakeOptions.from_settings(settings).kals_limits == 'ANATOMICAL'
+    with pytest.raises(pipeline.SignGenError, match="KALS limits"):
+        pipeline.kals_thresholds(pipeline.TakeOptions(kals_limits="bogus"))
+
+
+def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
+    """The depsgraph-evaluated joints are where the solver put its fitted joints (so the rig
+    layer checks the rig as it plays), and the rest-pose reference makes rig bones exact."""
+    from signgen.rigs.solver import retarget
+    rig = _open(rig_blend)
+    seq = load_keypoints(clips["injected"])[0]
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 25, 1.0
+    take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
+        start_frame=START, kals_limits='ANATOMICAL'))
+    match = take.match
+    fitted = retarget(seq, match.rig, match.bone_map,
+                      bone_properties=match.bone_properties).fitted_joints
+    points = kals_layers.joint_points(match.bone_map)
+    scene.frame_set(3)
+    world, mask = kals_layers.evaluate_joints(scene, rig, points,
+                                              START + np.arange(seq.num_frames, dtype=float))
+    width = float(np.linalg.norm(world[0, L_SHOULDER] - world[0, R_SHOULDER]))
+    close = np.linalg.norm(world[:, mask] - fitted[:, mask], axis=-1)
+    assert np.percentile(close, 99) < 1e-3 * width, np.percentile(close, [50, 99, 100])
+    assert scene.frame_current == 3  # the evaluation put the frame back
+    rig_layer = take.kals.rig
+    assert np.nanmax(np.abs(rig_layer.bone_error)) < 1e-3
+    # Canonical frame: the rig's shoulders one unit apart along +X, neck midpoint at the origin.
+    canonical = kals_layers.to_canonical(kals_layers.rest_joints(rig, points)[0][None],
+                                         kals_layers.canonical_transform(
+                                             match.rig, match.bone_map, fitted, seq.joints))[0]
+    np.testing.assert_allclose(canonical[L_SHOULDER] - canonical[R_SHOULDER], [1.0, 0.0, 0.0],
+                               atol=1e-6)
+    np.testing.assert_allclose((canonical[L_SHOULDER] + canonical[R_SHOULDER]) / 2, 0.0,
+                               atol=1e-6)
+    assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
