@@ -42,8 +42,8 @@ class SIGNGEN_UL_violations(bpy.types.UIList):
                   else f"{item.frame_start}-{item.frame_end}")
         if self.layout_type in {'DEFAULT', 'COMPACT'}:
             row = layout.row(align=True)
-            row.label(text=item.layer or "-")
-            row.label(text=item.rule.replace("_", " "), icon=icon)
+            rule = item.rule.replace("_", " ")
+            row.label(text=f"{item.layer}: {rule}" if item.layer else rule, icon=icon)
             row.label(text=item.joint.replace("_", " "))
             row.label(text=frames)
         else:
