@@ -243,3 +243,41 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     np.testing.assert_allclose((canonical[L_SHOULDER] + canonical[R_SHOULDER]) / 2, 0.0,
                                atol=1e-6)
     assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
+
+
+@pytest.mark.slow
+def test_batch_reports_both_layers(shared_rigs, clips, tmp_path):
+    """scripts/signgen_batch.py with --kals-limits anatomical: the violations JSON carries the
+    layer of every span and finds the injected frames; the summary counts each layer."""
+    import json
+    import subprocess
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, str(root / "scripts" / "signgen_batch.py"), "--keypoints",
+         str(clips["original"]), str(clips["injected"]), "--rig",
+         str(shared_rigs / "mpfb_game_engine.glb"), "--kals-limits", "anatomical", "--fps", "25",
+         "--start-frame", str(START), "--no-blend", "--out", str(out)],
+        cwd=root, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    summary = {i["id"]: i for i in json.loads((out / "summary.json").read_text())["items"]}
+    rows = {}
+    for key in ("original", "injected"):
+        item, report = summary[key], json.loads((out / f"{key}_violations.json").read_text())
+        assert item["kals_limits"] == report["kals_limits"] == "anatomical"
+        spans = report["spans"]
+        assert {s["layer"] for s in spans} == {"source", "rig"}
+        assert item["kals_spans"] == len(spans) == item["kals_spans_source"] + item["kals_spans_rig"]
+        assert item["kals_spans_rig"] == len([s for s in spans if s["layer"] == "rig"])
+        assert 0 <= item["kvr"] <= min(item["kvr_source"], item["kvr_rig"]) <= 1
+        assert report["kvr_source"] == item["kvr_source"]
+        rows[key] = [{"layer": s["layer"], "rule": s["rule"], "joint": s["joint"],
+                      "frame_start": s["scene_frame_start"], "frame_end": s["scene_frame_end"]}
+                     for s in spans]
+        assert not [r for r in rows[key] if r["layer"] == "rig" and r["rule"] == "bone_length"]
+    for layer, rule, joint, truth in (("source", "bone_length", "right_wrist", clips["stretch"]),
+                                      ("source", "joint_angle", "right_elbow", clips["fold"]),
+                                      ("rig", "joint_angle", "right_elbow", clips["fold"])):
+        precision, recall = precision_recall(_flags(rows["injected"], layer, rule, joint), truth,
+                                             _flags(rows["original"], layer, rule, joint))
+        assert precision >= 0.95 and recall >= 0.95, (layer, rule, joint, precision, recall)
