@@ -443,6 +443,8 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     settings.detection_message = match.message[:200]
     settings.last_action = action.name
     settings.last_kvr = float(kals_result.kvr)
+    settings.last_kvr_source = float(kals_result.source.kvr)
+    settings.last_kvr_rig = float(kals_result.rig.kvr) if kals_result.rig is not None else -1.0
     step(1.0)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
                       frame_start=options.start_frame, frame_end=last, scene_fps=fps,

@@ -44,6 +44,9 @@ class SIGNGEN_PT_main(_SignGenPanel, bpy.types.Panel):
         if settings.last_action:
             kvr = f", KVR {settings.last_kvr:.0%}" if settings.last_kvr >= 0 else ""
             layout.label(text=f"Last take: {settings.last_action}{kvr}", icon='ACTION')
+            if settings.last_kvr_source >= 0 and settings.last_kvr_rig >= 0:
+                layout.label(text=f"KVR source {settings.last_kvr_source:.0%}, "
+                                  f"rig {settings.last_kvr_rig:.0%}", icon='BONE_DATA')
 
 
 class SIGNGEN_PT_input(_SignGenPanel, bpy.types.Panel):

@@ -178,7 +178,12 @@ class SignGenSettings(bpy.types.PropertyGroup):
     detected_preset: StringProperty(name="Detected Preset", default="")
     detection_message: StringProperty(name="Detection", default="")
     last_action: StringProperty(name="Last Take", default="")
-    last_kvr: FloatProperty(name="KVR", default=-1.0)
+    last_kvr: FloatProperty(name="KVR", default=-1.0,
+                            description="Share of frames valid on both KALS layers")
+    last_kvr_source: FloatProperty(name="KVR Source", default=-1.0,
+                                   description="KVR of the keypoints as given")
+    last_kvr_rig: FloatProperty(name="KVR Rig", default=-1.0,
+                                description="KVR of the baked rig, as Blender evaluates it")
     keypoints_label: StringProperty(name="Keypoints", default="",
                                     description="What the stored keypoint sequence came from")
     plan_words: StringProperty(name="Words", default="",

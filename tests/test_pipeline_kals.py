@@ -243,6 +243,10 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     np.testing.assert_allclose((canonical[L_SHOULDER] + canonical[R_SHOULDER]) / 2, 0.0,
                                atol=1e-6)
     assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
+    settings = scene.signgen
+    assert (settings.last_kvr, settings.last_kvr_source, settings.last_kvr_rig) == pytest.approx(
+        (take.kals.kvr, take.kals.source.kvr, rig_layer.kvr))
+    assert 0 < rig_layer.kvr <= 1 and rig_layer.frame_valid.shape == (seq.num_frames,)
 
 
 @pytest.mark.slow
