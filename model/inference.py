@@ -19,10 +19,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..core.cleaning import smooth
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import L_SHOULDER, NECK, NUM_JOINTS, R_SHOULDER
 from .errors import GeneratorError
-from .postprocess import kinematic_cleanup
+from .postprocess import keep_hands_out_of_torso, kinematic_cleanup
 from .text import Tokenizer, normalize_text, split_phrases
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -30,6 +31,7 @@ BUNDLED = ASSETS / "bundled.pt"
 META_KEY = "signgen_meta"
 MIN_FRAMES, MAX_FRAMES = 8, 25 * 20   # per phrase
 CROSSFADE = 6                          # frames blended between consecutive phrases
+SMOOTHING_WINDOW = 5                   # Savitzky-Golay window of the clean-up (spec: 5)
 
 
 class _Backend(Protocol):
@@ -198,8 +200,10 @@ class Generator:
 
     def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0,
                  cleanup: bool = True) -> KeypointSequence:
-        """cleanup: project the output onto constant bone lengths and the elbow/finger angle
-        limits (model.postprocess); False returns the network's raw joints."""
+        """cleanup: Savitzky-Golay smoothing (window 5, as the training data was smoothed),
+        then project onto constant bone lengths and the elbow/finger angle limits, and swing
+        arms whose hands enter the torso forward (model.postprocess); False returns the
+        network's raw joints."""
         if not isinstance(text, str):
             raise GeneratorError(f"text must be a string, got {type(text).__name__}")
         if not text.strip():
@@ -218,7 +222,8 @@ class Generator:
             oov += [c for c in self.tokenizer.oov(phrase, language=language) if c not in oov]
         joints, bounds = join_phrases(parts, CROSSFADE)
         if cleanup:
-            joints = canonical_scale(kinematic_cleanup(joints))
+            smoothed = smooth(KeypointSequence(joints), window=SMOOTHING_WINDOW).joints
+            joints = keep_hands_out_of_torso(canonical_scale(kinematic_cleanup(smoothed)))
         meta = {"source": "signgen-generator", "format": "generated", "generator": self.info,
                 "phrases": phrases, "phrase_bounds": bounds, "oov": oov,
                 "unknown_characters": len(oov), "seed": int(seed), "speed": float(speed),

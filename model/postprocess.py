@@ -82,3 +82,65 @@ def kinematic_cleanup(joints: np.ndarray, reference: np.ndarray | None = None,
             direction = _clamp_direction(out[:, p] - out[:, g], direction, *limits[column])
         out[:, c] = out[:, p] + _unit(direction) * length[c]
     return out.astype(np.float32)
+
+
+# Candidate forward swings of the arm about the shoulder axis, degrees (3 degree steps).
+_SWINGS = np.radians(np.arange(0.0, 91.0, 3.0))
+
+
+def _arm_joints(side: str) -> np.ndarray:
+    _, elbow, wrist = ARM_JOINTS[side]
+    root = HAND_START[side]
+    return np.array([elbow, wrist] + list(range(root, root + 21)))
+
+
+def _swing(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotate (T, N, 3) points about the (T, 3) axis through the (T, 3) pivot by (T,) angles."""
+    d = points - pivot[:, None]
+    cos, sin = np.cos(angle)[:, None, None], np.sin(angle)[:, None, None]
+    k = axis[:, None]
+    return pivot[:, None] + d * cos + np.cross(k, d) * sin + k * np.sum(k * d, -1, keepdims=True) * (1 - cos)
+
+
+def keep_hands_out_of_torso(joints: np.ndarray, margin: float | None = None) -> np.ndarray:
+    """Swing each arm forward about its shoulder, rigidly, just enough that no hand joint is
+    inside the KALS torso box (core.kals.torso_depth) deeper than `margin`.
+
+    A rigid swing keeps every bone length and every measured angle; the per-frame swing is
+    widened and smoothed over time so the arm eases out instead of popping. Joints are (T,50,3)
+    canonical at shoulder-width scale (after `canonical_scale`).
+    """
+    from ..core import kals  # a sibling of kinematics; imported here to keep start-up light
+
+    margin = kals.KalsThresholds().torso_margin if margin is None else margin
+    out = np.asarray(joints, dtype=np.float64).copy()
+    frames = out.shape[0]
+    for side in SIDES:
+        shoulder = ARM_JOINTS[side][0]
+        moved = _arm_joints(side)
+        hand = moved[2:]
+        # about -x (signer's right): by the right-hand rule a hanging arm swings towards +z
+        axis = _unit(out[:, ARM_JOINTS["right"][0]] - out[:, ARM_JOINTS["left"][0]])
+        needed = np.zeros(frames)
+        pending = np.ones(frames, bool)
+        for angle in _SWINGS:  # smallest swing that clears the torso, per frame
+            trial = out.copy()
+            trial[:, moved] = _swing(out[:, moved], out[:, shoulder], axis, np.full(frames, angle))
+            clear = (kals.torso_depth(trial)[:, hand] <= margin).all(axis=1)
+            newly = pending & clear
+            needed[newly] = angle
+            pending &= ~clear
+            if not pending.any():
+                break
+        needed[pending] = _SWINGS[-1]
+        if not needed.any():
+            continue
+        # ease in and out: widen by 5 frames each way, then a Gaussian-like smoothing (never
+        # below what a frame needs) so the swing starts and ends gently
+        widened = np.array([needed[max(0, t - 5):t + 6].max() for t in range(frames)])
+        kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.5) ** 2)
+        kernel /= kernel.sum()
+        smooth = np.convolve(np.pad(widened, 6, mode="edge"), kernel, mode="valid")
+        swing = np.maximum(smooth, needed)
+        out[:, moved] = _swing(out[:, moved], out[:, shoulder], axis, swing)
+    return out.astype(np.float32)

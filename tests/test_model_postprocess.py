@@ -39,3 +39,44 @@ def test_cleanup_is_identity_on_valid_ground_truth(shared_data) -> None:
     # a frame inside every limit, with its own bone lengths as reference: unchanged
     clean = kinematic_cleanup(frame, reference=kin.bone_lengths(frame)[0])
     assert np.abs(clean - frame).max() < 1e-4
+
+
+def test_hands_pushed_out_of_the_torso_keep_bones_and_angles(shared_data) -> None:
+    from signgen.core import skeleton as sk
+    from signgen.model.postprocess import keep_hands_out_of_torso
+    seq = read_skels(shared_data / "phoenix14t_pt50" / "dev.skels")[0]
+    joints = seq.joints.astype(np.float64).copy()
+    frames = slice(10, 30)
+    # push the right arm back about the shoulder so the hand sits inside the chest
+    chest = 0.5 * (joints[:, sk.L_SHOULDER] + joints[:, sk.R_SHOULDER]) + [0.0, -0.6, -0.05]
+    joints[frames, sk.RIGHT_HAND] += (chest[frames] - joints[frames, sk.RIGHT_HAND_START])[:, None]
+    joints[frames, sk.R_WRIST] = joints[frames, sk.RIGHT_HAND_START]
+    before = kals.check(joints)
+    assert any(s.rule == "torso" and s.joint.startswith("right_hand") for s in before.spans)
+    fixed = keep_hands_out_of_torso(joints)
+    after = kals.check(fixed, reference_lengths=kin.reference_bone_lengths(joints))
+    assert not [s for s in after.spans if s.rule == "torso"]
+    np.testing.assert_allclose(kin.bone_lengths(fixed), kin.bone_lengths(joints), atol=1e-5)
+    np.testing.assert_allclose(kin.joint_angles(fixed), kin.joint_angles(joints), atol=1e-3)
+    # only arms move: head, neck and shoulders stay where they were
+    np.testing.assert_allclose(fixed[:, [sk.NOSE, sk.NECK, sk.L_SHOULDER, sk.R_SHOULDER]],
+                               joints[:, [sk.NOSE, sk.NECK, sk.L_SHOULDER, sk.R_SHOULDER]], atol=1e-6)
+    clean_frames = ~before.joint_flags.any(axis=1)
+    clean_frames[5:35] = False  # the injected frames and their ease in/out
+    clean_frames &= ~np.convolve(before.rule_flags("torso").any(axis=1), np.ones(13), "same").astype(bool)
+    np.testing.assert_allclose(fixed[clean_frames], joints[clean_frames], atol=1e-6)
+    step = np.linalg.norm(np.diff(fixed[:, sk.R_WRIST], axis=0), axis=-1)
+    injected_step = np.linalg.norm(np.diff(joints[:, sk.R_WRIST], axis=0), axis=-1)
+    assert step.max() <= injected_step.max() + 0.05  # eased: no jump beyond the input's own
+
+
+def test_generated_sentences_keep_hands_out_of_the_torso() -> None:
+    from signgen.model.inference import Generator
+    gen = Generator.load()
+    for text in ("und nun die wettervorhersage für morgen.", "kleine kinder essen pizza"):
+        raw = gen.generate(text, cleanup=False)
+        clean = gen.generate(text)
+        raw_torso = sum(s.num_frames for s in kals.check(raw.joints).spans if s.rule == "torso")
+        clean_torso = sum(s.num_frames for s in kals.check(clean.joints).spans if s.rule == "torso")
+        assert clean_torso <= 0.1 * max(raw_torso, 1)
+        assert kin.jerk(clean.joints) < 2.0 * kin.jerk(raw.joints)
