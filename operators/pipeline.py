@@ -429,9 +429,11 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
                         options.start_frame, fps / src_fps)
         if options.highlight:
             highlighted = True
+            # Into the take itself: on an NLA strip it is not the active action (which is
+            # the user's own, and must not get our curves).
             _highlight(obj, kals_result, joint_bones(match.bone_map), start_frame=
                        options.start_frame, scene_fps=fps, source_fps=src_fps,
-                       spheres=options.highlight_spheres)
+                       spheres=options.highlight_spheres, action=action)
     except BakeError as exc:
         before.restore(obj, scene, highlighted)
         raise SignGenError(str(exc)) from exc

@@ -19,6 +19,7 @@ from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
                                    R_WRIST, RIGHT_HAND)
 from signgen.operators import kals_layers, pipeline  # noqa: E402
+from signgen.rigs import actions as act  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -285,3 +286,35 @@ def test_batch_reports_both_layers(shared_rigs, clips, tmp_path):
         precision, recall = precision_recall(_flags(rows["injected"], layer, rule, joint), truth,
                                              _flags(rows["original"], layer, rule, joint))
         assert precision >= 0.95 and recall >= 0.95, (layer, rule, joint, precision, recall)
+
+
+@pytest.mark.parametrize("fps, output_mode", [(30, 'ACTION'), (25, 'NLA')])
+def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, output_mode):
+    """A take retimed to 30 fps is evaluated between its keys (subframes) and a take on an NLA
+    strip through the NLA: either way the evaluated joints are the solver's fitted ones."""
+    from signgen.rigs.solver import retarget
+    rig = _open(rig_blend)
+    seq = load_keypoints(clips["original"])[0]
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = fps, 1.0
+    take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
+        start_frame=START, output_mode=output_mode))
+    if output_mode == "NLA":  # the take plays from its strip, highlight curves included
+        assert rig.animation_data.action is None
+        assert any("signgen_kals" in c.data_path for c in act.action_fcurves(take.action))
+    match = take.match
+    fitted = retarget(seq, match.rig, match.bone_map,
+                      bone_properties=match.bone_properties).fitted_joints
+    points = kals_layers.joint_points(match.bone_map)
+    frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
+    assert frames[1] - frames[0] == pytest.approx(fps / 25)
+    world, mask = kals_layers.evaluate_joints(scene, rig, points, frames)
+    width = float(np.linalg.norm(world[0, L_SHOULDER] - world[0, R_SHOULDER]))
+    close = np.linalg.norm(world[:, mask] - fitted[:, mask], axis=-1) / width
+    # Keypoint frames that fall on a key (every 5th at 30 fps: 5 * 1.2 = 6) are exact; between
+    # keys the rig plays the resampled rotations, which blend neighbouring keypoint frames.
+    on_key = np.abs(frames - np.round(frames)) < 1e-6
+    assert on_key.sum() >= seq.num_frames // 5
+    assert close[on_key].max() < 1e-3, close[on_key].max()
+    assert not (~on_key).any() or np.median(close[~on_key]) < 0.05
+    assert not [s for s in take.kals.rig.spans if s.rule == "bone_length"]
