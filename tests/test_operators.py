@@ -412,3 +412,21 @@ def test_picking_a_target_rig_shows_its_preset(addon, shared_rigs):
     settings.target_rig = bpy.context.active_object  # one bone: not a humanoid
     assert settings.detected_preset == ""
     assert "does not look like a humanoid" in settings.detection_message
+
+
+def test_default_character_take_is_checked_on_both_kals_layers(addon, character, skels):
+    """Retarget & Bake checks the clip as given and the baked Rigify rig: every row names its
+    layer, the rig layer (bones of fixed length) has no bone-length row, and every marker
+    carries its layer."""
+    scene = bpy.context.scene
+    bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
+    bpy.ops.signgen.retarget_bake()
+    rows = list(scene.signgen.violations)
+    assert {r.layer for r in rows} == {"source", "rig"}
+    assert [r for r in rows if r.layer == "source" and r.rule == "bone_length"]
+    assert not [r for r in rows if r.layer == "rig" and r.rule == "bone_length"]
+    markers = [m.name for m in scene.timeline_markers if m.name.startswith("KALS ")]
+    assert len(markers) == len(rows)
+    assert all(m.split()[1] in ("source", "rig") for m in markers)
+    assert 0 <= scene.signgen.last_kvr <= min(scene.signgen.last_kvr_source,
+                                              scene.signgen.last_kvr_rig) <= 1
