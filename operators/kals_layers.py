@@ -115,9 +115,10 @@ def combine(source: kals.KalsResult, rig: kals.KalsResult | None) -> LayeredKals
 
 def joint_points(bone_map: Mapping[str, str]) -> dict[int, tuple[str, str]]:
     """Joint index -> (bone, 'head' | 'tail') giving that joint on the rig (joints the rig has
-    no bone for, such as the nose and the neck, are left out: unmeasured on the rig layer). A joint is the
-    head of the bone that starts there (the elbow: the forearm's head); a finger tip is the
-    head of the tip bone, else the tail of the last finger bone (as the solver places it)."""
+    no bone for, such as the nose and the neck, are left out: unmeasured on the rig layer).
+    A joint is the head of the bone that starts there (the elbow: the forearm's head); a
+    finger tip is the head of the tip bone, else the tail of the last finger bone (as the
+    solver places it)."""
     # No neck: no rig point is rigidly tied to both shoulders the way the canonical neck is
     # (the clavicles turn about their own heads), so neck->shoulder would "stretch" on every
     # shrug; left unmeasured, the arm, hand, torso and symmetry rules are unaffected.

@@ -272,7 +272,8 @@ def test_batch_reports_both_layers(shared_rigs, clips, tmp_path):
         assert item["kals_limits"] == report["kals_limits"] == "anatomical"
         spans = report["spans"]
         assert {s["layer"] for s in spans} == {"source", "rig"}
-        assert item["kals_spans"] == len(spans) == item["kals_spans_source"] + item["kals_spans_rig"]
+        assert item["kals_spans"] == len(spans) \
+            == item["kals_spans_source"] + item["kals_spans_rig"]
         assert item["kals_spans_rig"] == len([s for s in spans if s["layer"] == "rig"])
         assert 0 <= item["kvr"] <= min(item["kvr_source"], item["kvr_rig"]) <= 1
         assert report["kvr_source"] == item["kvr_source"]
