@@ -1,8 +1,9 @@
 """KALS on both layers of a take, on real data and a real rig, with violations injected on
 known frames: a PHOENIX14T dev clip with the right forearm stretched 10 % on some frames and the
 right elbow folded to 165 deg on others, written to .npz, imported and baked onto the MPFB
-game-engine rig by `signgen.import_keypoints`. The source layer must find both (precision and
-recall >= 0.95 against the injected frames); the baked rig copies the fold but cannot stretch."""
+game-engine rig and onto the default Rigify character by `signgen.import_keypoints`. The source
+layer must find both (precision and recall >= 0.95 against the injected frames); the baked rig
+copies the fold but cannot stretch."""
 from __future__ import annotations
 
 import sys
@@ -42,18 +43,23 @@ def addon():
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
-@pytest.fixture(scope="module")
-def rig_blend(addon, shared_rigs, tmp_path_factory) -> Path:
+@pytest.fixture(scope="module", params=["mpfb_game_engine.glb", "default character"])
+def rig_blend(request, addon, shared_rigs, tmp_path_factory) -> Path:
+    """The MPFB game-engine rig (glTF) and SignGen's default Rigify character, saved once."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / "mpfb_game_engine.glb"))
-    path = tmp_path_factory.mktemp("rig") / "mpfb.blend"
+    if request.param == "default character":
+        bpy.ops.signgen.add_default_character()
+    else:
+        bpy.ops.import_scene.gltf(filepath=str(shared_rigs / request.param))
+    path = tmp_path_factory.mktemp("rig") / "rig.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
     return path
 
 
 def _open(rig_blend: Path) -> bpy.types.Object:
     bpy.ops.wm.open_mainfile(filepath=str(rig_blend), load_ui=False)
-    rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    rig = bpy.data.objects.get("SignGen Character") or next(
+        o for o in bpy.data.objects if o.type == 'ARMATURE')
     bpy.context.view_layer.objects.active = rig
     return rig
 
@@ -196,7 +202,7 @@ def test_highlights_show_the_union_with_layer_markers(baked, clips):
     assert baked["bones"] == {r["bone"] for r in rows if r["bone"]}
 
 
-def test_limits_choice_reaches_the_check(addon, rig_blend, clips):
+def test_limits_choice_reaches_the_check(addon):
     """Calibrated (the default) widens the elbow range; Anatomical is the textbook 0-150."""
     np.testing.assert_allclose(kals_layers.thresholds("anatomical").angle_limits(),
                                kin.limits_array())
