@@ -122,11 +122,30 @@ def export_take(context: bpy.types.Context, fmt: str, path: str,
         save_keypoints(seq, path)
         return path
     obj = obj or target_of(context)
-    if obj.animation_data is None or obj.animation_data.action is None:
+    anim = obj.animation_data
+    strip = _nla_take(obj) if anim is not None and anim.action is None else None
+    if anim is None or (anim.action is None and strip is None):
         raise SignGenError(f"'{obj.name}' has no active take to export: Sign or Retarget & Bake "
                            "first")
-    (export_rig_bvh if fmt == 'BVH' else export_rig_gltf)(context, obj, path)
+    if fmt == 'BVH' or strip is None:  # BVH samples the evaluated pose, NLA included
+        (export_rig_bvh if fmt == 'BVH' else export_rig_gltf)(context, obj, path)
+        return path
+    # glTF writes the active action: lend it the take that plays from the NLA strip.
+    from ..rigs import actions as act
+    act.assign_action(obj, strip.action, getattr(strip, "action_slot", None))
+    try:
+        export_rig_gltf(context, obj, path)
+    finally:
+        anim.action = None
     return path
+
+
+def _nla_take(obj: bpy.types.Object) -> bpy.types.NlaStrip | None:
+    """The strip of the newest unmuted 'SignGen take' NLA track (an NLA-mode take)."""
+    for track in reversed(obj.animation_data.nla_tracks):
+        if track.name.startswith("SignGen take") and not track.mute and len(track.strips):
+            return track.strips[len(track.strips) - 1]
+    return None
 
 
 class SIGNGEN_OT_export(SignGenOperatorMixin, bpy.types.Operator):

@@ -430,3 +430,23 @@ def test_default_character_take_is_checked_on_both_kals_layers(addon, character,
     assert all(m.split()[1] in ("source", "rig") for m in markers)
     assert 0 <= scene.signgen.last_kvr <= min(scene.signgen.last_kvr_source,
                                               scene.signgen.last_kvr_rig) <= 1
+
+
+def test_export_glb_of_an_nla_take(addon, character, skels, tmp_path):
+    """A take baked as an NLA strip (no active action) still exports: the glTF holds the take's
+    animation, and the rig is left without an active action as before."""
+    import json
+    import struct
+    settings = bpy.context.scene.signgen
+    settings.output_mode = 'NLA'
+    bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
+    bpy.ops.signgen.retarget_bake()
+    assert character.animation_data.action is None
+    bpy.ops.signgen.export(filepath=str(tmp_path / "take"), export_format='GLB')
+    data = (tmp_path / "take.glb").read_bytes()
+    length, kind = struct.unpack_from("<II", data, 12)
+    assert data[:4] == b"glTF" and kind == 0x4E4F534A  # first chunk: JSON
+    gltf = json.loads(data[20:20 + length])
+    channels = max((len(a["channels"]) for a in gltf.get("animations", [])), default=0)
+    assert channels > 40, channels  # arms, hands and fingers of the take
+    assert character.animation_data.action is None
