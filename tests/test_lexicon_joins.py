@@ -13,7 +13,7 @@ from signgen.core.io.skels import read_skels
 from signgen.core.sequence import KeypointSequence
 from signgen.core.skeleton import BONES, HAND_SIZE, MIRROR_INDEX, mirror_sagittal
 from signgen.model import joins
-from signgen.model.lexicon import Lexicon
+from signgen.model.lexicon import Lexicon, match_key
 from signgen.model.planner import LETTER_HOLD_S, plan_and_generate
 
 MAX_SPEED = 0.12  # planner's in-between speed cap at speed 1 (shoulder widths per frame)
@@ -106,37 +106,69 @@ def test_fit_keeps_reference_lengths_and_the_image_plane(lexicon: Lexicon):
 
 
 def _align(hand: np.ndarray) -> np.ndarray:
-    """Wrist at the origin, unit RMS size."""
+    """Wrist at the origin, unit RMS size (orientation kept: it is part of a letter)."""
     hand = hand - hand[:1]
     return hand / np.sqrt((hand ** 2).sum(axis=-1).mean())
 
 
-@pytest.mark.parametrize("lang", ["gsg", "ase", "sgg", "ise"])
+def _procrustes_error(a: np.ndarray, b: np.ndarray) -> float:
+    """Mean per-joint distance of two aligned hands after the best rotation (shape only)."""
+    a, b = _align(a), _align(b)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    d = np.sign(np.linalg.det(u @ vt))
+    rotation = u @ np.diag([1.0, 1.0, d]) @ vt
+    return float(np.linalg.norm(b @ rotation - a, axis=-1).mean())
+
+
+LANGUAGES = ["ase", "asq", "bzs", "cse", "csq", "eso", "fsl", "gsg", "gss", "ise", "jos", "lls",
+             "mfs", "psr", "sgg", "ssp", "svk", "swl", "tsm", "ukl"]
+
+
+def test_the_hand_shape_test_covers_every_alphabet(lexicon: Lexicon):
+    assert sorted(lexicon.letters) == LANGUAGES
+
+
+@pytest.mark.parametrize("lang", LANGUAGES)
 def test_letters_show_the_recorded_hand_shape(lexicon: Lexicon, lang: str):
+    """Every letter of every alphabet (about 0.3 s a language): the hand shown at the middle of
+    the letter has its recording's bone directions, per-joint positions close to the
+    recording's, and is closer to its own recording than to the other letters'."""
     alphabet = lexicon.alphabet(lang)
+    assert len(alphabet) >= 20
     text = " ".join("#" + letter for letter in alphabet)  # one word each: "Ö Ö" is not "ÖÖ"
     seq = plan_and_generate(text, sign_language=lang, lexicon=lexicon).sequence
     letters = [letter for item in seq.meta["plan"] for letter in item["letters"]]
     assert [l["letter"] for l in letters] == alphabet
-    recorded, shown = {}, {}
+    recorded, shown, shape_errors = {}, {}, []
     for letter in letters:
-        entry = lexicon.letters[lang][letter["letter"].lower()][0]
+        # the letter's own row (tsm: "I" is dotless, "İ" the dotted i), and the file it names
+        entry = lexicon.letters[lang][match_key(letter["letter"], lang)][0]
+        assert letter["source"] == str(entry.path), letter
         clip = lexicon.clip(entry)
         start, stop = letter["recording_frames"]
         k = (letter["stop"] - letter["start"]) // 2
-        frame = clip.joints[start + min(k, stop - start - 1)]
-        frame = mirror_sagittal(frame) if letter["mirrored"] else frame
-        root = joins.HAND_START[letter["hand"]]
-        recorded[letter["letter"]] = frame[root:root + HAND_SIZE].astype(np.float64)
-        shown[letter["letter"]] = seq.joints[letter["start"] + k, root:root + HAND_SIZE]
+        at = start + min(k, stop - start - 1)
+        frame = clip.joints[at]
+        seen = clip.mask[at]
+        if letter["mirrored"]:
+            frame, seen = mirror_sagittal(frame), seen[MIRROR_INDEX]
+        out = seq.joints[letter["start"] + k]
         if not letter["moving"]:  # a static letter's shape is held for its duration
             assert letter["stop"] - letter["start"] >= round(LETTER_HOLD_S * 25)
-        # the same bone directions as the recording: its hand shape and orientation
-        bones = joins.GROUPS[f"{letter['hand']}_hand"]
-        d_rec = joins.bone_directions(frame)[bones]
-        d_out = joins.bone_directions(seq.joints[letter["start"] + k])[bones]
-        angles = np.degrees(np.arccos(np.clip((d_rec * d_out).sum(-1), -1.0, 1.0)))
-        assert np.median(angles) < 0.5, (letter["letter"], angles.round(1))
+        root = joins.HAND_START[letter["hand"]]
+        recorded[letter["letter"]] = frame[root:root + HAND_SIZE].astype(np.float64)
+        shown[letter["letter"]] = out[root:root + HAND_SIZE].astype(np.float64)
+        shape_errors.append(_procrustes_error(shown[letter["letter"]], recorded[letter["letter"]]))
+        # the same bone directions as the recording: its hand shape and orientation, on the
+        # signing hand and on a second hand seen in the recording (two-handed letters)
+        for side in ("left", "right"):
+            if side != letter["hand"] and not seen[joins.HAND_START[side]:][:HAND_SIZE].all():
+                continue
+            bones = joins.GROUPS[f"{side}_hand"]
+            d_rec = joins.bone_directions(frame)[bones]
+            d_out = joins.bone_directions(out)[bones]
+            angles = np.degrees(np.arccos(np.clip((d_rec * d_out).sum(-1), -1.0, 1.0)))
+            assert np.median(angles) < 0.5, (letter["letter"], side, angles.round(1))
     own, best_other = [], []
     for name, hand in shown.items():
         error = {other: float(np.linalg.norm(_align(hand) - _align(rec), axis=-1).mean())
@@ -146,8 +178,9 @@ def test_letters_show_the_recorded_hand_shape(lexicon: Lexicon, lang: str):
     own, best_other = np.array(own), np.array(best_other)
     # positions (the reference signer's hand proportions) stay close to the recording's, and
     # closer to it than to any other letter of the alphabet
-    assert np.median(own) < 0.12
-    assert (own < best_other).mean() >= 0.95
+    assert np.median(own) < 0.12, own.round(3)
+    assert np.median(shape_errors) < 0.12, np.round(shape_errors, 3)
+    assert (own < best_other).mean() >= 0.95, dict(zip(shown, (own < best_other)))
 
 
 def _steps(seq: KeypointSequence) -> np.ndarray:
