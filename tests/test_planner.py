@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import importlib.util
 import shutil
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -182,12 +183,29 @@ def test_lexicon_dirs_add_a_users_signs(tmp_path: Path, shared_data: Path):
     assert result.sequence.meta["plan"][0]["source"] == str((folder / "essen.pose").resolve())
 
 
-def test_without_a_generator_the_plan_says_what_to_do(lexicon: Lexicon, monkeypatch):
-    bundled = Path(planner.__file__).resolve().parent / "assets" / "bundled.pt"
-    if bundled.is_file():
-        pytest.skip("the bundled generator is installed: covered by the real-generator test")
-    monkeypatch.setattr(planner, "_BUNDLED", {})
-    with pytest.raises(PlanError, match="neural generator .*(not available|cannot be loaded).*#word"):
+def test_without_a_generator_the_plan_says_what_to_do(lexicon: Lexicon, monkeypatch,
+                                                      tmp_path: Path):
+    """No usable bundled checkpoint (an install without model/assets): a word that needs the
+    generator gives a PlanError that says how to fingerspell it; spelling still works."""
+    from signgen.model import inference
+    missing = tmp_path / "assets" / "bundled.pt"
+    monkeypatch.setattr(inference, "BUNDLED", missing)  # what Generator.load() falls back to
+    monkeypatch.setattr(planner, "_BUNDLED", {})  # forget a generator loaded by other tests
+    with pytest.raises(PlanError, match=r"neural generator cannot be loaded \(.*bundled\.pt.*\)"
+                                        r".*mark words #word to fingerspell them"):
+        plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
+    assert planner._BUNDLED == {}  # nothing half-loaded is kept
+    # words that need no generator never load it
+    result = plan_and_generate("#guten #morgen", sign_language="gsg", lexicon=lexicon)
+    assert [kind for _, kind in result.words] == ["fingerspelled", "fingerspelled"]
+    # a damaged checkpoint is reported the same way, naming the file
+    missing.parent.mkdir()
+    missing.write_bytes(b"not a checkpoint")
+    with pytest.raises(PlanError, match=r"cannot be loaded \(.*bundled\.pt"):
+        plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
+    # and without model/inference.py at all
+    monkeypatch.setitem(sys.modules, "signgen.model.inference", None)
+    with pytest.raises(PlanError, match=r"model/inference\.py\) is not available.*#word"):
         plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
 
 
