@@ -12,13 +12,17 @@ progressive_transformers, ours, ablation_*) and one key per metric:
     jerk_x1e2  mean third difference x 100 (per-frame units)
     kvr        kinematic validity rate %, core.kals with the calibrated limits
     ras        Pearson(phase speed or own speed, true speed)
-    bleu1..4, rouge_l   retrieval back-translation (see model/eval/backtranslate.py), 0..100
+    bleu1..4, rouge_l   back-translation by a small pose -> text model trained on the training
+                        split (model/eval/pose_to_text.py), 0..100
+    bleu1..4_retrieval, rouge_l_retrieval   back-translation by DTW retrieval of the nearest
+                        training sentence (model/eval/backtranslate.py), 0..100
     fps, latency_ms     generation throughput and text -> first frame time (this machine)
     hsic, channel_swap  from the checkpoint's HLC (ours and ablations)
 Per-sequence values (`per_sequence`) feed paired t-tests of every method against ours (or
 ablation_full when ours is missing). The FGD autoencoder and the PT baseline are trained on
 the training split on first use and
-cached under --cache-dir (out/eval_cache).
+cached under --cache-dir (out/eval_cache), as is the pose -> text model (keyed by a fingerprint
+of the training data).
 """
 from __future__ import annotations
 
@@ -46,10 +50,28 @@ from signgen.model.eval import metrics as M  # noqa: E402
 from signgen.model.eval import model_checks  # noqa: E402
 from signgen.model.eval.backtranslate import RetrievalBackTranslator  # noqa: E402
 from signgen.model.eval.fgd import FGD, fingerprint  # noqa: E402
+from signgen.model.eval.pose_to_text import PoseToText  # noqa: E402
 
 ABLATIONS = ("no_mi", "no_hierarchy", "no_rtp", "no_kals")
 METRICS = ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "ras", "bleu1", "bleu2", "bleu3", "bleu4",
-           "rouge_l", "fps", "latency_ms", "hsic")
+           "rouge_l", "bleu1_retrieval", "rouge_l_retrieval", "fps", "latency_ms", "hsic")
+RETRIEVAL_SUFFIX = "_retrieval"
+
+
+class BackTranslation:
+    """Both back-translators: the trained model's scores under bleu1..4/rouge_l, the
+    retrieval's under the same names + RETRIEVAL_SUFFIX."""
+
+    def __init__(self, model: PoseToText, retrieval: RetrievalBackTranslator) -> None:
+        self.model = model
+        self.retrieval = retrieval
+
+    def score(self, generated: list, references: list[str], languages: list[str]
+              ) -> dict[str, float]:
+        out = self.model.score(generated, references, languages)
+        for key, value in self.retrieval.score(generated, references, languages).items():
+            out[key + RETRIEVAL_SUFFIX] = value
+        return out
 
 
 def _pairs(values: list[str], what: str) -> dict[str, str]:
@@ -74,7 +96,8 @@ def _speed_signal(seq: Any) -> np.ndarray:
 PER_SEQUENCE = ("dtw_mje", "jerk_x1e2", "kvr", "ras")
 
 
-def score_outputs(outputs: list, test: list, fgd: FGD, bt: RetrievalBackTranslator) -> dict:
+def score_outputs(outputs: list, test: list, fgd: FGD,
+                  bt: BackTranslation | RetrievalBackTranslator) -> dict:
     langs = [s.meta.get("language", "auto") for s in test]
     per_seq = {
         "dtw_mje": [M.dtw_mje(o.joints, t.joints, o.mask, t.mask) for o, t in zip(outputs, test)],
@@ -116,7 +139,7 @@ def paired_tests(methods: dict[str, dict], reference: str) -> dict[str, dict[str
 
 
 def evaluate_generator(name: str, generator: Any, test: list, fgd: FGD,
-                       bt: RetrievalBackTranslator) -> dict:
+                       bt: BackTranslation | RetrievalBackTranslator) -> dict:
     texts = [s.text for s in test]
     langs = [s.meta.get("language", "auto") for s in test]
     outputs, timing = model_checks.time_generation(generator, texts, langs)
@@ -143,7 +166,7 @@ def load_ours(path: Path, backend: str) -> Any:
 
 
 def evaluate_checkpoint(name: str, path: Path, backend: str, test: list, fgd: FGD,
-                        bt: RetrievalBackTranslator) -> dict:
+                        bt: BackTranslation | RetrievalBackTranslator) -> dict:
     if not path.is_file():
         return {"status": f"missing checkpoint {path}"}
     row: dict[str, Any] = {"checkpoint": str(path)}
@@ -200,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baselines", default="nearest_neighbour,progressive_transformers")
     ap.add_argument("--pt-steps", type=int, default=400)
     ap.add_argument("--fgd-steps", type=int, default=600)
+    ap.add_argument("--p2t-steps", type=int, default=300,
+                    help="training steps of the pose -> text back-translation model")
     ap.add_argument("--reference", default=None,
                     help="method the paired t-tests compare against (default ours, else "
                          "ablation_full)")
@@ -221,7 +246,13 @@ def main(argv: list[str] | None = None) -> int:
     cache = Path(args.cache_dir)
     print(f"corpus: {len(train)} train, {len(test)} {args.split} sequences", file=sys.stderr)
     fgd = FGD.cached(train, cache / "fgd_ae.pt", steps=args.fgd_steps)
-    bt = RetrievalBackTranslator(train)
+    t0 = time.perf_counter()
+    p2t = PoseToText.cached(train, cache, steps=args.p2t_steps)
+    p2t_path = PoseToText.cache_path(train, cache, args.p2t_steps)
+    print(f"  pose -> text model ready in {time.perf_counter() - t0:.0f} s ({p2t_path})",
+          file=sys.stderr)
+    bt = BackTranslation(p2t, RetrievalBackTranslator(train))
+    sentences = len({s.text for s in train if s.text})
 
     methods: dict[str, dict] = {}
     gt = score_outputs(test, test, fgd, bt)
@@ -269,8 +300,14 @@ def main(argv: list[str] | None = None) -> int:
             "corpus": stats, "include_2d": args.include_2d,
             "fgd": {"window": 32, "stride": 8, "feature_dim": 16,
                     "cache": str(cache / "fgd_ae.pt")},
-            "back_translation": "retrieval (nearest training sentence by DTW) fitted on "
-                                f"{len(train)} training sequences: a weak signal",
+            "back_translation": {
+                "model": "GRU pose encoder + attention word decoder, greedy "
+                         f"(model/eval/pose_to_text.py), {args.p2t_steps} steps",
+                "retrieval": "nearest training sentence by DTW (keys *_retrieval)",
+                "train_sequences": len(train), "train_sentences": sentences,
+                "vocabulary_words": len(p2t.vocab) - 4, "cache": str(p2t_path),
+                "note": f"both rest on {sentences} training sentences: they can only say "
+                        "training words, so on unseen test sentences this is a weak signal"},
             "torch_threads": args.threads, "wall_s": round(time.perf_counter() - started, 1),
         },
     }

@@ -39,7 +39,8 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
     module = _evaluate_module()
     out = tmp_path / "eval.json"
     code = module.main(["--shared", str(shared_data), "--max-sequences", "3", "--pt-steps", "5",
-                        "--fgd-steps", "20", "--cache-dir", str(tmp_path / "cache"),
+                        "--fgd-steps", "20", "--p2t-steps", "30",
+                        "--cache-dir", str(tmp_path / "cache"),
                         "--checkpoint", str(tmp_path / "none.pt"), "--ablation-checkpoints",
                         f"no_mi={tmp_path / 'absent.pt'}", "--out", str(out)])
     assert code == 0
@@ -53,7 +54,8 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
     for name in ("nearest_neighbour", "progressive_transformers"):
         row = methods[name]
         for key in ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "ras", "bleu1", "bleu4", "rouge_l",
-                    "fps", "latency_ms"):
+                    "bleu1_retrieval", "bleu4_retrieval", "rouge_l_retrieval", "fps",
+                    "latency_ms"):
             assert isinstance(row[key], float), (name, key)
         assert row["dtw_mje"] > 0.0 and 0.0 <= row["kvr"] <= 100.0
         assert set(row["by_dataset"]) == {"phoenix14t"}  # the first three test sequences
@@ -63,6 +65,11 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
     assert "missing checkpoint" in methods["ablation_no_mi"]["status"]
     assert "--no-mi" in methods["ablation_no_mi"]["status"]
     assert (tmp_path / "cache" / "fgd_ae.pt").exists()
+    bt = result["meta"]["back_translation"]
+    assert Path(bt["cache"]).exists() and Path(bt["cache"]).name.startswith("pose_to_text_")
+    assert 0 < bt["train_sentences"] <= bt["train_sequences"]
+    for key in ("bleu1", "rouge_l", "bleu1_retrieval", "rouge_l_retrieval"):
+        assert 0.0 <= gt[key] <= 100.0, key
     table = capsys.readouterr().out
     assert "ground_truth" in table and "progressive_transformers" in table
 
@@ -95,7 +102,8 @@ def test_data_root_and_broken_checkpoint(shared_data: Path, tmp_path: Path) -> N
     out = tmp_path / "eval.json"
     code = module.main(["--shared", str(tmp_path / "no-shared-here"), "--sources", "",
                         "--data-root", f"phoenix14t={shared_data / 'phoenix14t_pt50'}",
-                        "--max-sequences", "2", "--baselines", "nearest_neighbour", "--fgd-steps", "5",
+                        "--max-sequences", "2", "--baselines", "nearest_neighbour",
+                        "--fgd-steps", "5", "--p2t-steps", "5",
                         "--cache-dir", str(tmp_path / "cache"), "--checkpoint", str(broken),
                         "--out", str(out)])
     assert code == 0

@@ -200,11 +200,15 @@ class PoseToText:
                    max_len=int(data["max_len"]), data_fingerprint=str(data["fingerprint"]),
                    hidden=int(data["hidden"]))
 
+    @staticmethod
+    def cache_path(seqs: Sequence[KeypointSequence], cache_dir: str | Path, steps: int) -> Path:
+        return Path(cache_dir) / f"pose_to_text_{fingerprint(seqs)}_{steps}.pt"
+
     @classmethod
     def cached(cls, seqs: Sequence[KeypointSequence], cache_dir: str | Path, *, steps: int = 300,
                **train_kwargs: object) -> "PoseToText":
         """Load the model trained on these sequences from cache_dir, else train and save it."""
-        path = Path(cache_dir) / f"pose_to_text_{fingerprint(seqs)}_{steps}.pt"
+        path = cls.cache_path(seqs, cache_dir, steps)
         if path.exists():
             try:
                 model = cls.load(path)
