@@ -57,32 +57,175 @@ def rig_frame(obj: Any, bone_map: dict[str, str]) -> tuple[np.ndarray, np.ndarra
     return (left + right) / 2, turn, float(np.linalg.norm(across))
 
 
+AIM_REACH = 5.0  # aim targets this many rig shoulder widths out (about 1.7 m on a human)
+
+
+def _head(obj: Any, bone: str) -> np.ndarray:
+    return np.array(obj.matrix_world @ obj.data.bones[bone].head_local)
+
+
+def _median_length(vectors: np.ndarray) -> float:
+    """Median length of (T, 3) vectors over the frames where they are finite and non-zero."""
+    lengths = np.linalg.norm(vectors, axis=-1)
+    lengths = lengths[np.isfinite(lengths) & (lengths > 1e-9)]
+    return float(np.median(lengths)) if lengths.size else 0.0
+
+
+def _joint_head(obj: Any, bone_map: dict[str, str], roles: tuple[str, ...]) -> np.ndarray | None:
+    """World rest head of the first mapped bone among `roles` (bones that start at a joint)."""
+    for role in roles:
+        bone = bone_map.get(role)
+        if bone and bone in obj.data.bones:
+            return _head(obj, bone)
+    return None
+
+
+def _clavicle_carry(obj: Any, bone_map: dict[str, str], side: str, targets: np.ndarray,
+                    rest_head: np.ndarray) -> np.ndarray:
+    """(T, 3) where the upper-arm head lands once the clavicle's Damped Track aims at
+    `targets`: the rest head turned about the clavicle head by the minimal rotation (what
+    Damped Track does; the clavicle's parent, the spine, is not animated)."""
+    clavicle = bone_map.get(f"{side}_shoulder")
+    if not clavicle or clavicle not in obj.data.bones:
+        return np.broadcast_to(rest_head, targets.shape).copy()
+    world = obj.matrix_world @ obj.data.bones[clavicle].matrix_local
+    pivot, axis = np.array(world.translation), mathutils.Vector(world.to_3x3().col[1])
+    offset = mathutils.Vector(rest_head - pivot)
+    out = np.empty_like(targets)
+    for t, target in enumerate(targets):
+        aim = mathutils.Vector(target - pivot)
+        if not np.all(np.isfinite(target)) or aim.length < 1e-9:
+            out[t] = rest_head
+            continue
+        out[t] = pivot + np.array(axis.rotation_difference(aim) @ offset)
+    return out
+
+
+def _extend(start: np.ndarray, src_from: np.ndarray, src_to: np.ndarray, length: float | None,
+            scale: float) -> np.ndarray:
+    """(T, 3) `start` + the signer's segment from -> to, at the rig's `length` (its direction
+    kept); where the rig has no such length, or the signer's segment vanishes, the segment
+    uniformly scaled by `scale` instead."""
+    seg = src_to - src_from
+    norm = np.linalg.norm(seg, axis=-1, keepdims=True)
+    if length is None:
+        return start + scale * seg
+    fitted = seg * (length / np.where(norm > 1e-9, norm, 1.0))
+    return start + np.where(norm > 1e-9, fitted, scale * seg)
+
+
+def _bone_span(obj: Any, bone_map: dict[str, str], role: str, next_role: str | None
+               ) -> float | None:
+    """Rest length of `role`'s bone as the measurement sees it: head -> the next mapped
+    bone's head, else head -> tail; None where the role is not mapped."""
+    bone = bone_map.get(role)
+    if not bone or bone not in obj.data.bones:
+        return None
+    head = _head(obj, bone)
+    end = _joint_head(obj, bone_map, (next_role,)) if next_role else None
+    if end is None:
+        end = np.array(obj.matrix_world @ obj.data.bones[bone].tail_local)
+    return float(np.linalg.norm(end - head))
+
+
 def keypoints_world(seq: KeypointSequence, obj: Any, bone_map: dict[str, str]) -> np.ndarray:
-    """(T, 50, 3) world positions of the keypoints on the rig (mid-shoulders on the rig's)."""
+    """(T, 50, 3) world positions of the keypoints fitted to the rig, as a TD would place them.
+
+    Body (neck, face, shoulders): centred per frame on the mid-shoulders, scaled to the rig's
+    shoulder width and put on the rig's mid-shoulders, so the shoulders sit on the rig's.
+    Arms and fingers: rebuilt segment by segment with the rig's bone lengths and the signer's
+    directions, the arm hung from where the rig's upper-arm head is once the clavicle tracks
+    the shoulder, each hand from its arm's wrist target. So every target is reachable, IK
+    with the elbow as pole can land the elbow on the elbow empty, and no keypoint direction
+    changes. A segment the rig lacks a bone for is scaled uniformly (the rig's upper-arm +
+    forearm length over the signer's, or wrist -> middle-finger root for the hand)."""
     anchor, turn, scale = rig_frame(obj, bone_map)
-    joints = seq.joints.astype(np.float64)
+    joints = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
     mid = (joints[:, L_SHOULDER] + joints[:, R_SHOULDER]) / 2
-    width = np.nanmedian(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER], axis=1))
-    local = canonical_to_blender(joints - mid[:, None]) @ turn.T
-    return anchor + local * (scale / max(float(width), 1e-9))
+    width = _median_length(joints[:, L_SHOULDER] - joints[:, R_SHOULDER])
+    points = anchor + (joints - mid[:, None]) * (scale / max(width, 1e-9))
+    for side in ("left", "right"):
+        shoulder, elbow, wrist = ARM_JOINTS[side]
+        upper, fore = bone_map.get(f"{side}_upper_arm"), bone_map.get(f"{side}_forearm")
+        if not (upper and fore):
+            continue
+        hand_role = f"{side}_hand" if f"{side}_hand" in bone_map else None
+        len_upper = _bone_span(obj, bone_map, f"{side}_upper_arm", f"{side}_forearm")
+        len_fore = _bone_span(obj, bone_map, f"{side}_forearm", hand_role)
+        src_arm = (_median_length(joints[:, elbow] - joints[:, shoulder])
+                   + _median_length(joints[:, wrist] - joints[:, elbow]))
+        k_arm = (len_upper + len_fore) / max(src_arm, 1e-9)
+        root = _clavicle_carry(obj, bone_map, side, points[:, shoulder], _head(obj, upper))
+        points[:, elbow] = _extend(root, joints[:, shoulder], joints[:, elbow], len_upper, k_arm)
+        points[:, wrist] = _extend(points[:, elbow], joints[:, elbow], joints[:, wrist],
+                                   len_fore, k_arm)
+        # the hand: its own wrist point on the arm's wrist target, then each finger chain
+        h0 = hand_joint(side, 0)
+        w_rig = _head(obj, bone_map[hand_role]) if hand_role else None
+        knuckle = _joint_head(obj, bone_map, (f"{side}_middle_1",))  # starts at point 9
+        k_hand = k_arm
+        if w_rig is not None and knuckle is not None and np.linalg.norm(knuckle - w_rig) > 1e-6:
+            k_hand = float(np.linalg.norm(knuckle - w_rig)) / max(
+                _median_length(joints[:, hand_joint(side, 9)] - joints[:, h0]), 1e-9)
+        points[:, h0] = points[:, wrist]
+        for finger, chain in FINGER_CHAINS.items():
+            local = (0,) + chain
+            roles = [f"{side}_{finger}_{k}" for k in range(4)]
+            for k in range(4):
+                a, b = hand_joint(side, local[k]), hand_joint(side, local[k + 1])
+                if k == 0:  # wrist -> finger root: the rig's hand head -> finger_1 head
+                    root_head = _joint_head(obj, bone_map, (roles[1],))
+                    length = (float(np.linalg.norm(root_head - w_rig))
+                              if root_head is not None and w_rig is not None else None)
+                else:
+                    length = _bone_span(obj, bone_map, roles[k],
+                                        roles[k + 1] if k < 3 else None)
+                points[:, b] = _extend(points[:, a], joints[:, a], joints[:, b], length, k_hand)
+    return points
 
 
-def _make_empties(points: np.ndarray, start_frame: int) -> list[Any]:
-    collection = bpy.data.collections.new("Blender route keypoints")
+def _make_empties(points: np.ndarray, start_frame: int, names: list[str] | None = None,
+                  collection_name: str = "Blender route keypoints") -> list[Any]:
+    """One empty per column of (T, N, 3) `points`, its location keyed on every frame."""
+    collection = bpy.data.collections.new(collection_name)
     bpy.context.scene.collection.children.link(collection)
     frames = start_frame + np.arange(points.shape[0], dtype=np.float64)
     empties = []
     for j in range(points.shape[1]):
-        empty = bpy.data.objects.new(f"kp_{j:02d}", None)
+        name = names[j] if names else f"kp_{j:02d}"
+        empty = bpy.data.objects.new(name, None)
         empty.empty_display_size = 0.01
         collection.objects.link(empty)
-        action = bpy.data.actions.new(f"kp_{j:02d}")
+        action = bpy.data.actions.new(name)
         writer = act.ActionWriter(action, empty)
         for k in range(3):
             act.write_keys(writer.fcurve("location", k), frames, points[:, j, k], "LINEAR")
         act.assign_action(empty, action, writer.slot)
         empties.append(empty)
     return empties
+
+
+def aim_roles(bone_map: dict[str, str]) -> list[str]:
+    """The Damped Track roles that get an aim target (hands and finger bones)."""
+    return [role for role in bone_map
+            if role_joints(role) is not None
+            and not role.endswith(("_shoulder", "_upper_arm", "_forearm"))]
+
+
+def aim_points(points: np.ndarray, bone_map: dict[str, str], reach: float
+               ) -> tuple[np.ndarray, list[str]]:
+    """(T, R, 3) aim targets and their R roles: for a hand or finger bone (joints a -> b),
+    `reach` along the keypoint direction a -> b from a. Damped Track only sets a direction,
+    and from far away the few millimetres between the rig's knuckles and the signer's no
+    longer tilt it (a 1 cm offset turns a finger by 0.3 deg at 2 m, by ~20 deg at 3 cm)."""
+    roles = aim_roles(bone_map)
+    out = np.empty((points.shape[0], len(roles), 3))
+    for r, role in enumerate(roles):
+        a, b = role_joints(role)  # type: ignore[misc]
+        seg = points[:, b] - points[:, a]
+        norm = np.linalg.norm(seg, axis=-1, keepdims=True)
+        out[:, r] = points[:, a] + reach * seg / np.where(norm > 1e-12, norm, 1.0)
+    return out, roles
 
 
 def _signed_angle(u: mathutils.Vector, v: mathutils.Vector, normal: mathutils.Vector) -> float:
@@ -112,9 +255,12 @@ def _ik_chain_count(obj: Any, upper: str, lower: str) -> int:
     return count
 
 
-def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any]) -> list[str]:
-    """IK + pole on the arms, Damped Track elsewhere; returns the constrained bones."""
+def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any],
+                    aims: dict[str, Any] | None = None) -> list[str]:
+    """IK + pole on the arms, Damped Track elsewhere (to the role's aim empty in `aims`, else
+    to the keypoint empty its bone points at); returns the constrained bones."""
     constrained = []
+    aims = aims or {}
     for side in ("left", "right"):
         shoulder, elbow, wrist = ARM_JOINTS[side]
         upper, lower = bone_map.get(f"{side}_upper_arm"), bone_map.get(f"{side}_forearm")
@@ -131,7 +277,7 @@ def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any]) -> l
         if joints is None or bone not in obj.pose.bones:
             continue
         track = obj.pose.bones[bone].constraints.new("DAMPED_TRACK")
-        track.target = empties[joints[1]]
+        track.target = aims.get(role, empties[joints[1]])
         constrained.append(bone)
     return constrained
 
@@ -164,7 +310,10 @@ def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
             pose_bone["IK_FK"] = 1.0
     points = keypoints_world(seq, obj, bone_map)
     empties = _make_empties(points, start_frame)
-    bones = add_constraints(obj, bone_map, empties)
+    targets, roles = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map)[2])
+    aims = _make_empties(targets, start_frame, [f"aim {role}" for role in roles],
+                         "Blender route aim targets")
+    bones = add_constraints(obj, bone_map, empties, dict(zip(roles, aims)))
     return bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
 
 

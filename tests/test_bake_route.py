@@ -1,5 +1,6 @@
-"""The benchmark's baseline (bench/blender_route.py) is a sound Blender route: the computed IK
-pole angle keeps the rest pose, and the route bakes a real sequence into a new action."""
+"""The benchmark's baseline (bench/blender_route.py) is a sound Blender route: the keypoints are
+fitted to the rig's proportions without changing their directions, the computed IK pole angle
+keeps the rest pose, and the route bakes a real sequence into a new action that follows it."""
 from __future__ import annotations
 
 import sys
@@ -13,6 +14,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import blender_route as route  # noqa: E402
 
 from signgen.core.io.skels import read_skels  # noqa: E402
+from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS,  # noqa: E402
+                                   canonical_to_blender, hand_joint)
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 
@@ -60,7 +63,55 @@ def test_blender_route_bakes_a_new_action(mpfb, shared_data):
     errors, roles = route.direction_errors(obj, bone_map, seq)
     assert errors.shape == (20, len(roles)) and len(roles) >= 30
     arms = [i for i, r in enumerate(roles) if r.endswith(("upper_arm", "forearm"))]
-    # IK with the elbow as pole follows the signer's arms (not exactly: the rig's arm
-    # proportions differ from the signer's, so the wrist target bends the elbow differently).
-    # Measured: 65 deg unposed -> 31 deg baked on these 20 frames.
-    assert np.nanmedian(errors[:, arms]) < 0.6 * np.nanmedian(rest_errors[:, arms])
+    fingers = [i for i in range(len(roles)) if i not in arms]
+    assert np.nanmedian(rest_errors) > 30.0  # the unposed rig is far off (measured 65 deg)
+    # Arm targets rebuilt with the rig's lengths: IK with the elbow as pole lands the elbow on
+    # the elbow empty. Measured on these 20 frames: arms 0.005 deg median, 0.02 max.
+    assert np.nanmax(errors[:, arms]) < 0.5
+    # Fingers Damped-Track far aim targets, so the rig's knuckle layout barely tilts them.
+    # Measured: 0.8 deg median, 2.3 deg p95, 5.2 deg max.
+    assert np.nanmedian(errors[:, fingers]) < 2.0
+    assert np.nanpercentile(errors[:, fingers], 95) < 5.0
+
+
+def test_keypoints_fitted_to_the_rig_keep_their_directions(mpfb, shared_data):
+    obj, bone_map = mpfb
+    seq = read_skels(shared_data / "phoenix14t_pt50" / "dev.skels")[1].slice_frames(0, 20)
+    points = route.keypoints_world(seq, obj, bone_map)
+    _, turn, _ = route.rig_frame(obj, bone_map)
+    source = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
+    world = obj.matrix_world
+    for side, s in (("left", "l"), ("right", "r")):
+        shoulder, elbow, wrist = ARM_JOINTS[side]
+        heads = {b: np.array(world @ obj.data.bones[b].head_local)
+                 for b in (f"upperarm_{s}", f"lowerarm_{s}", f"hand_{s}")}
+        rig_upper = np.linalg.norm(heads[f"lowerarm_{s}"] - heads[f"upperarm_{s}"])
+        rig_fore = np.linalg.norm(heads[f"hand_{s}"] - heads[f"lowerarm_{s}"])
+        # the arm hangs from where the clavicle's Damped Track carries the upper-arm head
+        root = route._clavicle_carry(obj, bone_map, side, points[:, shoulder],
+                                     heads[f"upperarm_{s}"])
+        assert np.median(np.linalg.norm(root - heads[f"upperarm_{s}"], axis=1)) < 0.05
+        np.testing.assert_allclose(np.linalg.norm(points[:, elbow] - root, axis=1),
+                                   rig_upper, rtol=1e-6)
+        np.testing.assert_allclose(np.linalg.norm(points[:, wrist] - points[:, elbow], axis=1),
+                                   rig_fore, rtol=1e-6)
+        start = {shoulder: root}
+        segments = [(shoulder, elbow), (elbow, wrist)] + [
+            (hand_joint(side, a), hand_joint(side, b))
+            for chain in FINGER_CHAINS.values() for a, b in zip((0,) + chain, chain)]
+        for a, b in segments:
+            have = points[:, b] - start.get(a, points[:, a])
+            want = source[:, b] - source[:, a]
+            cos = np.sum(have * want, axis=1) / (np.linalg.norm(have, axis=1)
+                                                 * np.linalg.norm(want, axis=1))
+            assert np.all(cos > 1 - 1e-9), (side, a, b)
+        # finger bones get the rig's lengths too (index: metacarpal-less MPFB, 3 phalanges)
+        idx = [hand_joint(side, k) for k in FINGER_CHAINS["index"]]
+        phal = [f"index_0{k}_{s}" for k in (1, 2, 3)]
+        for k in range(2):
+            want_len = np.linalg.norm(np.array(world @ obj.data.bones[phal[k + 1]].head_local)
+                                      - np.array(world @ obj.data.bones[phal[k]].head_local))
+            np.testing.assert_allclose(np.linalg.norm(points[:, idx[k + 1]] - points[:, idx[k]],
+                                                      axis=1), want_len, rtol=1e-6)
+        # each hand hangs from its arm's wrist target
+        np.testing.assert_allclose(points[:, hand_joint(side, 0)], points[:, wrist])
