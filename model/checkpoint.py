@@ -7,6 +7,11 @@ without unpickling code):
     weights as buffers), skeleton header (joint names, fps), trained_on summary.
 The same metadata (without weights) is written as JSON into the ONNX file by
 scripts/export_onnx.py, so the onnxruntime backend never needs torch.
+
+A model with a Hugging Face text encoder (config.hf_text_encoder) records the folder (absolute
+path) and a fingerprint under "hf_text_encoder"; its tokenizer entry is an HFTokenizer dict.
+A frozen HF encoder's weights are NOT stored (they are the folder's, reloaded from it: a
+BERT-base would add ~420 MB); a fine-tuned one's are, since the folder no longer holds them.
 """
 from __future__ import annotations
 
@@ -29,7 +34,15 @@ def build_payload(model: Any, tokenizer_dict: dict, *, train_config: dict | None
                   trained_on: dict | None = None, state_dict: dict | None = None) -> dict:
     """Everything `save_checkpoint` writes; `state_dict` defaults to the model's own."""
     sd = state_dict if state_dict is not None else model.state_dict()
-    return {
+    cfg = model.cfg
+    hf: dict | None = None
+    if cfg.hf_text_encoder:
+        from .text_encoder import HF_PREFIX, folder_fingerprint
+        hf = {"path": cfg.hf_text_encoder, "fingerprint": folder_fingerprint(cfg.hf_text_encoder),
+              "weights_in_checkpoint": bool(cfg.hf_finetune)}
+        if not cfg.hf_finetune:
+            sd = {k: v for k, v in sd.items() if not k.startswith(HF_PREFIX)}
+    payload = {
         "format": FORMAT,
         "version": VERSION,
         "config": model.cfg.to_dict(),
@@ -42,6 +55,9 @@ def build_payload(model: Any, tokenizer_dict: dict, *, train_config: dict | None
         "skeleton": skeleton_header(),
         "trained_on": dict(trained_on or {}),
     }
+    if hf is not None:
+        payload["hf_text_encoder"] = hf
+    return payload
 
 
 def save_checkpoint(path: str | Path, payload: dict) -> Path:
@@ -86,16 +102,49 @@ def validate_payload(payload: Any, path: str | Path = "<checkpoint>") -> dict:
     return payload
 
 
-def model_from_payload(payload: dict, path: str | Path = "<checkpoint>") -> Any:
-    """Rebuild the SignGenerator (eval mode) from a validated payload."""
+def model_from_payload(payload: dict, path: str | Path = "<checkpoint>",
+                       hf_text_encoder: str | Path | None = None) -> Any:
+    """Rebuild the SignGenerator (eval mode) from a validated payload.
+
+    hf_text_encoder: where the HF encoder folder is now, when it moved since training
+    (default: the folder the checkpoint recorded)."""
     from .config import ModelConfig
     from .generator import SignGenerator
+    from .text_encoder import HF_PREFIX, HFEncoderError, folder_fingerprint
     try:
         cfg = ModelConfig.from_dict(payload["config"])
-        from .text import Tokenizer
-        vocab = Tokenizer.from_dict(payload["tokenizer"]).vocab_size
+    except (ValueError, KeyError, TypeError) as exc:
+        raise GeneratorError(f"{path}: checkpoint weights do not fit its config: {exc}") from exc
+    if cfg.hf_text_encoder:
+        if hf_text_encoder is not None:
+            cfg.hf_text_encoder = str(hf_text_encoder)
+        try:
+            found = folder_fingerprint(cfg.hf_text_encoder)
+        except HFEncoderError as exc:
+            raise GeneratorError(f"{path}: its Hugging Face text encoder is unavailable: {exc}"
+                                 ) from exc
+        want = (payload.get("hf_text_encoder") or {}).get("fingerprint")
+        if want and want != found and not cfg.hf_finetune:
+            raise GeneratorError(f"{path}: the text encoder folder {cfg.hf_text_encoder} is not "
+                                 "the model it was trained with (config/weights differ)")
+    try:
+        if cfg.hf_text_encoder:
+            vocab = 0  # the HF encoder has its own embedding
+        else:
+            from .text import Tokenizer
+            vocab = Tokenizer.from_dict(payload["tokenizer"]).vocab_size
         model = SignGenerator(cfg, vocab)
-        model.load_state_dict(payload["state_dict"], strict=True)
+        state = payload["state_dict"]
+        if cfg.hf_text_encoder and not cfg.hf_finetune:
+            # frozen HF weights come from the folder, not the checkpoint
+            missing, unexpected = model.load_state_dict(state, strict=False)
+            missing = [k for k in missing if not k.startswith(HF_PREFIX)]
+            if missing or unexpected:
+                raise RuntimeError(f"missing keys {missing[:5]}, unexpected {unexpected[:5]}")
+        else:
+            model.load_state_dict(state, strict=True)
+    except (HFEncoderError, ImportError) as exc:
+        raise GeneratorError(f"{path}: cannot load its Hugging Face text encoder: {exc}") from exc
     except (ValueError, KeyError, TypeError, RuntimeError) as exc:
         raise GeneratorError(f"{path}: checkpoint weights do not fit its config: {exc}") from exc
     return model.eval()

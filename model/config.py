@@ -34,6 +34,7 @@ class ModelConfig:
     text_ffn: int = 256
     max_text_tokens: int = 128
     hf_text_encoder: str = ""  # path to a local Hugging Face BERT/RoBERTa folder ("" = own encoder)
+    hf_finetune: bool = False  # train the HF encoder's weights too (then the checkpoint holds them)
     # text -> codes predictor
     pred_layers: int = 2
     # RTP

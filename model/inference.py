@@ -8,6 +8,11 @@ metadata_props) and needs no torch. Text is normalised (model.text), split into 
 punctuation, each phrase generated on its own (length predicted, then codes, then frames) and
 the phrases joined with a short cross-fade so the motion stays continuous. Output joints are
 in the canonical frame: neck at the origin, shoulder width 1, 25 fps.
+
+A checkpoint trained with a Hugging Face text encoder (scripts/train.py --hf-text-encoder)
+runs on the torch backend only (it needs `transformers` and the encoder folder, which
+`Generator.load(..., text_encoder_dir=...)` can point elsewhere when it moved); 'auto' picks
+torch for it and 'onnx' refuses it with a GeneratorError.
 """
 from __future__ import annotations
 
@@ -85,15 +90,18 @@ class OnnxBackend:
 class TorchBackend:
     name = "torch"
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, text_encoder_dir: str | Path | None = None) -> None:
         try:
             import torch
         except ImportError as exc:
             raise GeneratorError("the torch backend needs PyTorch") from exc
         from .checkpoint import load_checkpoint, model_from_payload
         payload = load_checkpoint(path)
-        self.model = model_from_payload(payload, path)
+        self.model = model_from_payload(payload, path, hf_text_encoder=text_encoder_dir)
         self.meta = {k: v for k, v in payload.items() if k != "state_dict"}
+        if self.model.cfg.hf_text_encoder:  # the folder actually used (text_encoder_dir)
+            self.meta["tokenizer"] = dict(self.meta["tokenizer"],
+                                          path=self.model.cfg.hf_text_encoder)
         self.path = path
         self._torch = torch
 
@@ -112,8 +120,11 @@ class Generator:
         self.backend = backend
         self.checkpoint = checkpoint
         meta = backend.meta
+        if (meta.get("config") or {}).get("hf_text_encoder") and backend.name != "torch":
+            raise GeneratorError(f"{checkpoint}: this model uses a Hugging Face text encoder "
+                                 "and runs on the torch backend only (backend='torch')")
         try:
-            self.tokenizer = Tokenizer.from_dict(meta["tokenizer"])
+            self.tokenizer = _tokenizer_from_dict(meta["tokenizer"])
             cfg = meta["config"]
             norm = meta["normalisation"]
             self.mean = np.asarray(norm["feat_mean"], dtype=np.float32)
@@ -124,15 +135,20 @@ class Generator:
             self.temperature = float(cfg.get("sample_temperature", 0.0))
             self.max_tokens = int(cfg.get("max_text_tokens", 128))
             self.config_name = str(cfg.get("name", "?"))
+        except (ImportError, OSError) as exc:
+            raise GeneratorError(f"{checkpoint}: cannot load its text tokenizer: {exc}") from exc
         except (KeyError, TypeError, ValueError) as exc:
             raise GeneratorError(f"{checkpoint}: incomplete SignGen metadata: {exc}") from exc
         if self.mean.shape != (NUM_JOINTS * 3,) or self.std.shape != (NUM_JOINTS * 3,):
             raise GeneratorError(f"{checkpoint}: normalisation statistics have the wrong size")
 
     @classmethod
-    def load(cls, path: str | Path | None = None, backend: str = "auto") -> "Generator":
+    def load(cls, path: str | Path | None = None, backend: str = "auto",
+             text_encoder_dir: str | Path | None = None) -> "Generator":
         """path: a .pt checkpoint or its .onnx export (None = the bundled model);
-        backend: 'auto' (onnx when onnxruntime and the .onnx exist, else torch), 'onnx', 'torch'."""
+        backend: 'auto' (onnx when onnxruntime and the .onnx exist, else torch), 'onnx', 'torch';
+        text_encoder_dir: the Hugging Face encoder folder of an HF-encoder checkpoint, when it
+        is no longer where training recorded it (torch backend only)."""
         if backend not in ("auto", "onnx", "torch"):
             raise GeneratorError(f"unknown backend {backend!r}; use 'auto', 'onnx' or 'torch'")
         path = Path(path) if path is not None else BUNDLED
@@ -145,11 +161,19 @@ class Generator:
             except ImportError:
                 has_ort = False
             backend = "onnx" if (has_ort and onnx.is_file()) else "torch"
+            if backend == "onnx":
+                ort_backend = OnnxBackend(onnx)
+                if not (ort_backend.meta.get("config") or {}).get("hf_text_encoder"):
+                    return cls(ort_backend, onnx)
+                backend = "torch"  # an HF-encoder model runs on torch only
         if backend == "onnx":
+            if not onnx.is_file() and pt.is_file() and _uses_hf_encoder(pt):
+                raise GeneratorError(f"{pt}: this model uses a Hugging Face text encoder, "
+                                     "which is not exported to ONNX; use backend='torch'")
             return cls(OnnxBackend(onnx), onnx)
         if path.suffix == ".onnx" and not pt.is_file():
             raise GeneratorError(f"{pt}: the torch backend needs the .pt checkpoint")
-        return cls(TorchBackend(pt), pt)
+        return cls(TorchBackend(pt, text_encoder_dir), pt)
 
     @property
     def model(self) -> Any:
@@ -232,6 +256,26 @@ class Generator:
                 "phase_speed": np.concatenate(dphis)[: joints.shape[0]].round(4).tolist(),
                 "generation_ms": round((time.perf_counter() - t0) * 1000.0, 2)}
         return KeypointSequence(joints, fps=25.0, text=text, meta=meta)
+
+
+def _tokenizer_from_dict(data: dict) -> Any:
+    """The own Tokenizer, or (torch backend only) a Hugging Face one from its folder."""
+    if isinstance(data, dict) and data.get("format") == "signgen-hf-tokenizer":
+        from .text_encoder import HFEncoderError, tokenizer_from_dict
+        try:
+            return tokenizer_from_dict(data)
+        except HFEncoderError as exc:
+            raise OSError(str(exc)) from exc
+    return Tokenizer.from_dict(data)
+
+
+def _uses_hf_encoder(pt: Path) -> bool:
+    """Whether a .pt checkpoint was trained with a Hugging Face text encoder (reads it)."""
+    from .checkpoint import load_checkpoint
+    try:
+        return bool(load_checkpoint(pt)["config"].get("hf_text_encoder"))
+    except (GeneratorError, ImportError, AttributeError):
+        return False
 
 
 def canonical_scale(joints: np.ndarray) -> np.ndarray:

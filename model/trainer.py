@@ -38,6 +38,7 @@ from .losses import hsic, masked_mse
 from .predictor import code_loss
 from .rtp import rhythm_loss, rhythm_target
 from .text import Tokenizer
+from .text_encoder import HFTokenizer
 
 
 # ------------------------------------------------------------------------------ data
@@ -62,7 +63,8 @@ def _symmetric(text: str, gloss: str) -> bool:
     return bool(is_symmetric_text(text, gloss))
 
 
-def prepare_samples(seqs: list[KeypointSequence], tokenizer: Tokenizer) -> list[Sample]:
+def prepare_samples(seqs: list[KeypointSequence], tokenizer: Tokenizer | HFTokenizer
+                    ) -> list[Sample]:
     out = []
     for s in seqs:
         if not s.text.strip():
@@ -298,6 +300,9 @@ def _set_stage(model: SignGenerator, stage: int) -> None:
             p.requires_grad_(True)
     for vq in model.hlc.codebooks():
         vq.update_codebook = stage != 2
+    freeze = getattr(model.text_encoder, "freeze", None)
+    if freeze is not None:  # a frozen Hugging Face encoder stays frozen in every stage
+        freeze()
 
 
 class EMA:
@@ -318,7 +323,7 @@ class EMA:
 
 
 class Trainer:
-    def __init__(self, model: SignGenerator, tokenizer: Tokenizer, tcfg: TrainConfig,
+    def __init__(self, model: SignGenerator, tokenizer: Tokenizer | HFTokenizer, tcfg: TrainConfig,
                  train: list[KeypointSequence], out_path: str | Path, *,
                  dev: list[KeypointSequence] | None = None, state_dir: str | Path | None = None,
                  device: str | torch.device = "cpu", trained_on: dict | None = None,

@@ -2,6 +2,11 @@
 
     .venv/bin/python scripts/train.py --preset bundled --out model/assets/bundled.pt
         [--epochs N] [--resume] [--state-dir runs/bundled] [--splits train] [--device cpu]
+        [--hf-text-encoder DIR [--hf-finetune]]
+
+--hf-text-encoder DIR: use a local Hugging Face BERT/RoBERTa folder (config.json, weights,
+tokenizer files; never downloaded) as the text encoder and its tokenizer; frozen unless
+--hf-finetune. The checkpoint records DIR; a frozen encoder's weights stay in DIR.
 
 Multi-process (DDP): torchrun --nproc_per_node 2 scripts/train.py ... (gloo on CPU, NCCL on
 GPU). Writes the checkpoint (EMA weights), and under --state-dir a resume state, a JSONL loss
@@ -61,6 +66,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-sequences", type=int, default=None, help="for smoke runs")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--hf-text-encoder", default=None, metavar="DIR",
+                    help="local Hugging Face BERT/RoBERTa folder as text encoder (no download)")
+    ap.add_argument("--hf-finetune", action="store_true",
+                    help="also train the HF encoder's weights (stored in the checkpoint)")
     for flag in ("mi", "hierarchy", "rtp", "kals"):
         ap.add_argument(f"--no-{flag}", action="store_true", help=f"ablation: use_{flag}=False")
     args = ap.parse_args(argv)
@@ -84,6 +93,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage_ends:
         tcfg.stage1_end, tcfg.stage2_end = (float(x) for x in args.stage_ends.split(","))
     tcfg.num_threads = args.threads
+    if args.hf_finetune and not args.hf_text_encoder:
+        ap.error("--hf-finetune needs --hf-text-encoder DIR")
+    hf_tokenizer = None
+    if args.hf_text_encoder:
+        from signgen.model.text_encoder import HFEncoderError, HFTokenizer
+        try:  # fail before the corpus is read when the folder is wrong
+            hf_tokenizer = HFTokenizer(args.hf_text_encoder, mcfg.max_text_tokens)
+        except (HFEncoderError, ImportError) as exc:
+            print(f"error: --hf-text-encoder: {exc}", file=sys.stderr)
+            return 2
+        mcfg.hf_text_encoder = str(hf_tokenizer.path)
+        mcfg.hf_finetune = bool(args.hf_finetune)
 
     corpus, summary = load_training_corpus(Path(args.shared) if args.shared else None)
     splits = [s.strip() for s in args.splits.split(",") if s.strip()]
@@ -92,8 +113,12 @@ def main(argv: list[str] | None = None) -> int:
         train = train[: args.max_sequences]
     dev = corpus.get("dev", []) if "dev" not in splits else []
     summary.update(splits=splits, preset=args.preset)
-    tokenizer = Tokenizer.build([s.text for s in train], mode="char")
-    model = SignGenerator(mcfg, tokenizer.vocab_size)
+    tokenizer = hf_tokenizer or Tokenizer.build([s.text for s in train], mode="char")
+    try:
+        model = SignGenerator(mcfg, tokenizer.vocab_size)
+    except ValueError as exc:  # HFEncoderError: the folder's weights are unreadable
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     out = Path(args.out)
     state_dir = Path(args.state_dir) if args.state_dir else Path("runs") / out.stem
     trainer = Trainer(model, tokenizer, tcfg, train, out, dev=dev, state_dir=state_dir,
@@ -109,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         report = {"checkpoint": str(path), "epochs": trainer.epoch, "steps": trainer.step,
                   "wall_time_s": round(wall, 1), "train_sequences": len(trainer.samples),
                   "params": sum(p.numel() for p in model.parameters()),
+                  "trainable_params": sum(p.numel() for p in model.parameters()
+                                          if p.requires_grad),
                   "size_mb": round(path.stat().st_size / 2 ** 20, 2),
                   "dev": trainer.evaluate(), "final": trainer.history[-1]}
         print(json.dumps(report))
