@@ -1,12 +1,16 @@
 """Blender's own retarget route, the baseline `bench_retarget.py` compares against.
 
-What a Blender user does by hand to put keypoints on a rig:
-  1. one empty per keypoint, its location keyed on every frame (written in bulk, to be fair),
-  2. an IK constraint on each forearm (chain through the upper arm) aiming at the wrist empty,
+What a competent Blender TD builds to put keypoints on a rig:
+  1. the keypoints fitted to the rig (`keypoints_world`): shoulders on the rig's shoulders,
+     arm and finger segments rebuilt with the rig's bone lengths and the signer's directions,
+  2. one empty per keypoint, its location keyed on every frame (written in bulk, to be fair);
+     the joints hand and finger bones aim at are pushed far out along their keypoint ray
+     (`aim_points`), since Damped Track only sets a direction,
+  3. an IK constraint on each forearm (chain through the upper arm) aiming at the wrist empty,
      with the elbow empty as pole target and the pole angle that keeps the rest pose,
-  3. Damped Track on the clavicle (to the shoulder empty), the hand (to the middle-finger root)
+  4. Damped Track on the clavicle (to the shoulder empty), the hand (to the middle-finger root)
      and every finger bone (to the next finger joint),
-  4. `bpy.ops.nla.bake(visual_keying=True, clear_constraints=True)` into a new action.
+  5. `bpy.ops.nla.bake(visual_keying=True, clear_constraints=True)` into a new action.
 Also the measurement both routes share: per-bone direction error against the keypoints.
 """
 from __future__ import annotations
@@ -184,19 +188,17 @@ def keypoints_world(seq: KeypointSequence, obj: Any, bone_map: dict[str, str]) -
     return points
 
 
-def _make_empties(points: np.ndarray, start_frame: int, names: list[str] | None = None,
-                  collection_name: str = "Blender route keypoints") -> list[Any]:
-    """One empty per column of (T, N, 3) `points`, its location keyed on every frame."""
-    collection = bpy.data.collections.new(collection_name)
+def _make_empties(points: np.ndarray, start_frame: int) -> list[Any]:
+    """One empty per keypoint of (T, 50, 3) `points`, its location keyed on every frame."""
+    collection = bpy.data.collections.new("Blender route keypoints")
     bpy.context.scene.collection.children.link(collection)
     frames = start_frame + np.arange(points.shape[0], dtype=np.float64)
     empties = []
     for j in range(points.shape[1]):
-        name = names[j] if names else f"kp_{j:02d}"
-        empty = bpy.data.objects.new(name, None)
+        empty = bpy.data.objects.new(f"kp_{j:02d}", None)
         empty.empty_display_size = 0.01
         collection.objects.link(empty)
-        action = bpy.data.actions.new(name)
+        action = bpy.data.actions.new(f"kp_{j:02d}")
         writer = act.ActionWriter(action, empty)
         for k in range(3):
             act.write_keys(writer.fcurve("location", k), frames, points[:, j, k], "LINEAR")
@@ -205,27 +207,23 @@ def _make_empties(points: np.ndarray, start_frame: int, names: list[str] | None 
     return empties
 
 
-def aim_roles(bone_map: dict[str, str]) -> list[str]:
-    """The Damped Track roles that get an aim target (hands and finger bones)."""
-    return [role for role in bone_map
-            if role_joints(role) is not None
-            and not role.endswith(("_shoulder", "_upper_arm", "_forearm"))]
-
-
-def aim_points(points: np.ndarray, bone_map: dict[str, str], reach: float
-               ) -> tuple[np.ndarray, list[str]]:
-    """(T, R, 3) aim targets and their R roles: for a hand or finger bone (joints a -> b),
-    `reach` along the keypoint direction a -> b from a. Damped Track only sets a direction,
-    and from far away the few millimetres between the rig's knuckles and the signer's no
-    longer tilt it (a 1 cm offset turns a finger by 0.3 deg at 2 m, by ~20 deg at 3 cm)."""
-    roles = aim_roles(bone_map)
-    out = np.empty((points.shape[0], len(roles), 3))
-    for r, role in enumerate(roles):
-        a, b = role_joints(role)  # type: ignore[misc]
+def aim_points(points: np.ndarray, bone_map: dict[str, str], reach: float) -> np.ndarray:
+    """A copy of (T, 50, 3) `points` in which the joint each hand or finger bone Damped-Tracks
+    (a -> b) is moved `reach` out along the keypoint direction a -> b from a. Damped Track only
+    sets a direction, and from far away the millimetres between the rig's knuckles and the
+    signer's no longer tilt it (a 1 cm offset turns a finger by 0.3 deg at 2 m, ~20 deg at
+    3 cm). Each such joint ends exactly one tracked bone (the hand and a metacarpal aim at the
+    middle-finger root along the same ray), and none is an IK target, so nothing else moves."""
+    out = points.copy()
+    for role in bone_map:
+        joints = role_joints(role)
+        if joints is None or role.endswith(("_shoulder", "_upper_arm", "_forearm")):
+            continue
+        a, b = joints
         seg = points[:, b] - points[:, a]
         norm = np.linalg.norm(seg, axis=-1, keepdims=True)
-        out[:, r] = points[:, a] + reach * seg / np.where(norm > 1e-12, norm, 1.0)
-    return out, roles
+        out[:, b] = points[:, a] + reach * seg / np.where(norm > 1e-12, norm, 1.0)
+    return out
 
 
 def _signed_angle(u: mathutils.Vector, v: mathutils.Vector, normal: mathutils.Vector) -> float:
@@ -255,12 +253,9 @@ def _ik_chain_count(obj: Any, upper: str, lower: str) -> int:
     return count
 
 
-def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any],
-                    aims: dict[str, Any] | None = None) -> list[str]:
-    """IK + pole on the arms, Damped Track elsewhere (to the role's aim empty in `aims`, else
-    to the keypoint empty its bone points at); returns the constrained bones."""
+def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any]) -> list[str]:
+    """IK + pole on the arms, Damped Track elsewhere; returns the constrained bones."""
     constrained = []
-    aims = aims or {}
     for side in ("left", "right"):
         shoulder, elbow, wrist = ARM_JOINTS[side]
         upper, lower = bone_map.get(f"{side}_upper_arm"), bone_map.get(f"{side}_forearm")
@@ -277,7 +272,7 @@ def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any],
         if joints is None or bone not in obj.pose.bones:
             continue
         track = obj.pose.bones[bone].constraints.new("DAMPED_TRACK")
-        track.target = aims.get(role, empties[joints[1]])
+        track.target = empties[joints[1]]
         constrained.append(bone)
     return constrained
 
@@ -309,11 +304,9 @@ def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
         if "IK_FK" in pose_bone.keys():
             pose_bone["IK_FK"] = 1.0
     points = keypoints_world(seq, obj, bone_map)
+    points = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map)[2])
     empties = _make_empties(points, start_frame)
-    targets, roles = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map)[2])
-    aims = _make_empties(targets, start_frame, [f"aim {role}" for role in roles],
-                         "Blender route aim targets")
-    bones = add_constraints(obj, bone_map, empties, dict(zip(roles, aims)))
+    bones = add_constraints(obj, bone_map, empties)
     return bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
 
 

@@ -115,3 +115,19 @@ def test_keypoints_fitted_to_the_rig_keep_their_directions(mpfb, shared_data):
                                                       axis=1), want_len, rtol=1e-6)
         # each hand hangs from its arm's wrist target
         np.testing.assert_allclose(points[:, hand_joint(side, 0)], points[:, wrist])
+    # far aim targets: the same rays, `reach` long, for every mapped hand/finger bone; body
+    # and arm (IK) targets, and joints no bone aims at, untouched
+    aimed = route.aim_points(points, bone_map, reach=2.0)
+    np.testing.assert_array_equal(aimed[:, :8], points[:, :8])
+    tracked = [route.role_joints(r) for r in bone_map
+               if r.endswith("_hand") or r.split("_")[1:2] in [[f] for f in FINGER_CHAINS]]
+    tracked = [joints for joints in tracked if joints is not None]  # fingertips track nothing
+    assert len(tracked) >= 30
+    for a, b in tracked:
+        have, want = aimed[:, b] - points[:, a], points[:, b] - points[:, a]
+        np.testing.assert_allclose(np.linalg.norm(have, axis=1), 2.0, rtol=1e-9)
+        np.testing.assert_allclose(have / 2.0, want / np.linalg.norm(want, axis=1,
+                                                                     keepdims=True), atol=1e-9)
+    untouched = sorted(set(range(8, 50)) - {b for _, b in tracked})
+    assert untouched  # the hand roots, and wrist -> knuckle joints of metacarpal-less MPFB
+    np.testing.assert_array_equal(aimed[:, untouched], points[:, untouched])
