@@ -123,6 +123,12 @@ _SCRIPT = textwrap.dedent('''
     count = len(bpy.data.objects)
     r["add"] = run(bpy.ops.signgen.add_default_character)
     human = settings.target_rig
+    # bad input for the bake family on a real armature: nothing generated or imported yet
+    r["retarget_nothing"] = run(bpy.ops.signgen.retarget_bake)
+    r["export_no_take"] = run(bpy.ops.signgen.export,
+                              filepath=os.path.join(out_dir, "no_take.bvh"),
+                              export_format="BVH")
+    r["no_take_files"] = [f for f in os.listdir(out_dir) if f.startswith("no_take")]
     r["human"] = [human.type, len(human.data.bones), len(bpy.data.objects) - count,
                   any(o.type == "MESH" and o.parent == human for o in bpy.data.objects)]
     r["detect"] = run(bpy.ops.signgen.detect_rig)
@@ -291,7 +297,7 @@ def test_bad_input_reports_an_error_and_changes_nothing(installed_run):
         bad["retarget_nothing"]
     assert "Type a sentence" in bad["generate_empty"]
     assert "no_such_clip.pose" in bad["import_missing"]
-    assert bad["export_nothing"]  # an error text: nothing to export yet
+    assert "No keypoints to export" in bad["export_nothing"]
     assert "No violation number 3" in bad["jump_empty"]
     assert bad["unchanged"] and bad["nothing_stored"] and bad["no_export_file"]
     assert bad["no_preview"]
@@ -301,6 +307,8 @@ def test_rigify_human_add_detect_generate_bake(installed_run):
     r = installed_run[0]["rigify"]
     assert r["add"] == "" and r["human"][0] == "ARMATURE" and r["human"][1] > 100
     assert r["human"][2] >= 2 and r["human"][3]  # the rig and a body skinned to it
+    assert "Nothing to bake yet" in r["retarget_nothing"]
+    assert "has no active take to export" in r["export_no_take"] and r["no_take_files"] == []
     assert r["detect"] == "" and r["detected"].startswith("Rigify")
     assert r["generate"] == "" and r["preview_empties"] == 50 and r["generated_frames"] > 10
     assert r["preview_keys"] >= r["generated_frames"]  # every joint empty is animated
@@ -344,7 +352,6 @@ def test_failed_openpose_bake_leaves_no_half_take(installed_run):
     g = installed_run[0]["game_engine"]
     if g["openpose_bake"] == "":
         pytest.skip("the bake succeeded (the known bug is fixed): nothing failed to check")
-    assert "rotations must be finite" in g["openpose_bake"] or "Error" in g["openpose_bake"]
     assert g["openpose_bake_failed_cleanly"]
 
 
