@@ -194,9 +194,11 @@ def _fmt(value: Any) -> str:
 def print_table(methods: dict[str, dict]) -> None:
     cols = [m for m in METRICS if any(m in row for row in methods.values())]
     width = max(len(n) for n in methods) + 2
-    print("method".ljust(width) + "".join(c.rjust(11) for c in cols))
+    widths = [max(11, len(c) + 2) for c in cols]
+    print("method".ljust(width) + "".join(c.rjust(w) for c, w in zip(cols, widths)))
     for name, row in methods.items():
-        line = name.ljust(width) + "".join(_fmt(row.get(c)).rjust(11) for c in cols)
+        line = name.ljust(width) + "".join(_fmt(row.get(c)).rjust(w)
+                                           for c, w in zip(cols, widths))
         if "status" in row:
             line += f"   ({row['status']})"
         print(line)
@@ -256,6 +258,10 @@ def main(argv: list[str] | None = None) -> int:
 
     methods: dict[str, dict] = {}
     gt = score_outputs(test, test, fgd, bt)
+    # control: each test sentence scored against the next test sentence's real poses; if this
+    # is as high as the ground truth's, back-translation does not read the signing's content
+    langs = [t.meta.get("language", "auto") for t in test]
+    shuffled_control = p2t.score(test[1:] + test[:1], [t.text for t in test], langs)
     methods["ground_truth"] = gt
     wanted = [b.strip() for b in args.baselines.split(",") if b.strip()]
     if "nearest_neighbour" in wanted:
@@ -306,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
                 "retrieval": "nearest training sentence by DTW (keys *_retrieval)",
                 "train_sequences": len(train), "train_sentences": sentences,
                 "vocabulary_words": len(p2t.vocab) - 4, "cache": str(p2t_path),
+                "shuffled_control": shuffled_control,
                 "note": f"both rest on {sentences} training sentences: they can only say "
                         "training words, so on unseen test sentences this is a weak signal"},
             "torch_threads": args.threads, "wall_s": round(time.perf_counter() - started, 1),

@@ -68,6 +68,7 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
     bt = result["meta"]["back_translation"]
     assert Path(bt["cache"]).exists() and Path(bt["cache"]).name.startswith("pose_to_text_")
     assert 0 < bt["train_sentences"] <= bt["train_sequences"]
+    assert set(bt["shuffled_control"]) == {"bleu1", "bleu2", "bleu3", "bleu4", "rouge_l"}
     for key in ("bleu1", "rouge_l", "bleu1_retrieval", "rouge_l_retrieval"):
         assert 0.0 <= gt[key] <= 100.0, key
     table = capsys.readouterr().out
