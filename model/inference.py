@@ -261,11 +261,8 @@ class Generator:
 def _tokenizer_from_dict(data: dict) -> Any:
     """The own Tokenizer, or (torch backend only) a Hugging Face one from its folder."""
     if isinstance(data, dict) and data.get("format") == "signgen-hf-tokenizer":
-        from .text_encoder import HFEncoderError, tokenizer_from_dict
-        try:
-            return tokenizer_from_dict(data)
-        except HFEncoderError as exc:
-            raise OSError(str(exc)) from exc
+        from .text_encoder import tokenizer_from_dict  # HFEncoderError is an OSError
+        return tokenizer_from_dict(data)
     return Tokenizer.from_dict(data)
 
 

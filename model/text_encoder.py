@@ -25,8 +25,12 @@ HF_TOKENIZER_FORMAT = "signgen-hf-tokenizer"
 HF_PREFIX = "text_encoder.model."   # state_dict keys of the HF weights inside SignGenerator
 
 
-class HFEncoderError(ValueError):
+class HFEncoderError(OSError):
     """A Hugging Face text encoder folder is missing, unreadable or not a model."""
+
+
+class HFFolderNotFound(HFEncoderError, FileNotFoundError):
+    """The folder itself does not exist."""
 
 
 class TextEncoder(nn.Module):
@@ -60,7 +64,7 @@ def check_hf_folder(path: str | Path) -> Path:
     """The folder as an absolute Path, or HFEncoderError saying what is missing."""
     folder = Path(path).expanduser()
     if not folder.is_dir():
-        raise HFEncoderError(f"{folder}: Hugging Face text encoder folder not found")
+        raise HFFolderNotFound(f"{folder}: not a Hugging Face model folder (folder not found)")
     if not (folder / "config.json").is_file():
         raise HFEncoderError(f"{folder}: not a Hugging Face model folder (no config.json)")
     return folder.resolve()

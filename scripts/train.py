@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     tokenizer = hf_tokenizer or Tokenizer.build([s.text for s in train], mode="char")
     try:
         model = SignGenerator(mcfg, tokenizer.vocab_size)
-    except ValueError as exc:  # HFEncoderError: the folder's weights are unreadable
+    except OSError as exc:  # HFEncoderError: the folder's weights are unreadable
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out = Path(args.out)

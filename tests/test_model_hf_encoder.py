@@ -144,7 +144,7 @@ def test_moved_folder_is_named_and_can_be_pointed_to(trained, tmp_path) -> None:
 def test_bad_folders_give_clear_errors(tmp_path) -> None:
     mcfg, _ = preset("tiny")
     mcfg.hf_text_encoder = str(tmp_path / "missing")
-    with pytest.raises(HFEncoderError, match="missing.*not found"):
+    with pytest.raises(HFEncoderError, match="missing.*folder not found"):
         SignGenerator(mcfg, 10)
     empty = tmp_path / "not-a-model"
     empty.mkdir()
