@@ -168,7 +168,9 @@ class PoseToText:
         return out
 
     def translate(self, seq: KeypointSequence | np.ndarray, language: str | None = None) -> str:
-        """The back-translated sentence (normalised words joined by spaces)."""
+        """The back-translated sentence (normalised words joined by spaces). `language` is
+        accepted for RetrievalBackTranslator's interface; one model covers all training
+        languages."""
         return " ".join(self.translate_words(seq))
 
     def score(self, generated: Sequence[KeypointSequence | np.ndarray], references: Sequence[str],
