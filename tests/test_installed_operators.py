@@ -144,6 +144,10 @@ _SCRIPT = textwrap.dedent('''
     stored = pipeline.stored_sequence(scene())
     r["generated_frames"] = 0 if stored is None else stored.num_frames
     r["plan_words"] = settings.plan_words
+    # the zip has no wheels: the bundled model runs on the .venv's onnxruntime
+    r["generators"] = [[gen.info["backend"], gen.info["checkpoint"]]
+                       for gen in pipeline._GENERATORS.values()]
+    r["onnxruntime_file"] = getattr(sys.modules.get("onnxruntime"), "__file__", "")
     r["human_take_after_generate"] = take(human, set())[0]  # generate bakes nothing
     known = set(actions())
     r["retarget"] = run(bpy.ops.signgen.retarget_bake)
@@ -201,6 +205,7 @@ _SCRIPT = textwrap.dedent('''
     g["pose"] = run(bpy.ops.signgen.import_keypoints, filepath=pose)
     g["pose_frames"] = pipeline.stored_sequence(scene()).num_frames
     g["pose_label"] = settings.keypoints_label
+    g["pose_format_file"] = getattr(sys.modules.get("pose_format"), "__file__", "")
     clips = os.path.join(data, "how2sign_openpose", "clips", "dev", "json")
     folder = sorted(os.path.join(clips, d) for d in os.listdir(clips)
                     if os.path.isdir(os.path.join(clips, d)))[0]
@@ -313,6 +318,11 @@ def test_rigify_human_add_detect_generate_bake(installed_run):
     assert r["generate"] == "" and r["preview_empties"] == 50 and r["generated_frames"] > 10
     assert r["preview_keys"] >= r["generated_frames"]  # every joint empty is animated
     assert "pizza" in r["plan_words"] and r["human_take_after_generate"] == ""
+    installed = installed_run[2] / "extensions" / "user_default" / "signgen"
+    if (ROOT / "model" / "assets" / "bundled.onnx").is_file():  # shipped: Auto picks ONNX
+        onnx = installed / "model" / "assets" / "bundled.onnx"
+        assert r["generators"] == [["onnx", str(onnx)]]
+        assert Path(r["onnxruntime_file"]).is_relative_to(sys.prefix)  # from the .venv
     assert r["retarget"] == ""
     name, existed, keys, last = r["take"]
     assert name.startswith("SignGen") and not existed and last == name and keys > 100
@@ -335,6 +345,7 @@ def test_real_rig_sign_import_jump_clear(installed_run, shared_data):
     pose = shared_data / "dgs_corpus_sample" / "test" / "test_10_original.pose"
     assert g["pose"] == "" and g["pose_frames"] == load_keypoints(pose)[0].num_frames > 10
     assert g["pose_label"].startswith("test_10_original.pose")
+    assert Path(g["pose_format_file"]).is_relative_to(sys.prefix)  # no wheels in the zip
     openpose = load_keypoints(Path(g["openpose_folder"]))[0].num_frames
     assert g["openpose"] == "" and g["openpose_frames"] == openpose > 10
     assert "dev.skels" in g["skels_bad_clip"] and g["bad_clip_unchanged"] == [True, openpose]
