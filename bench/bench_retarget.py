@@ -5,8 +5,9 @@
 
 ours:    rigs.blender_rig.rig_from_armature + rigs.presets.detect_preset + rigs.solver.retarget
          + rigs.bake.bake_result
-blender: bench/blender_route.py (keyed empties, IK + pole on the arms, Damped Track on clavicles,
-         hands and fingers, bpy.ops.nla.bake with visual keying)
+blender: bench/blender_route.py (keypoints fitted to the rig's proportions, keyed empties, IK +
+         pole on the arms, Damped Track on clavicles, hands and fingers (to far aim targets),
+         bpy.ops.nla.bake with visual keying)
 Both are timed from keypoints in memory to a baked action on a fresh copy of the rig (rig and
 keypoint loading not timed), and both are measured the same way: per-bone direction error
 (degrees) of the evaluated baked rig against the keypoints, over every mapped arm/hand/finger
@@ -171,7 +172,8 @@ def main(argv: list[str] | None = None) -> dict:
                "ours_p95_deg": round(op, 3), "blender_median_deg": round(bm, 3),
                "blender_p95_deg": round(bp, 3), "rig": args.rig, "sequence": name,
                "frames": frames, "bones_measured": len(ours_roles), "ours_stage_ms": stage_ms,
-               "baseline": "bpy.ops.nla.bake visual keying of IK(+pole)/Damped Track on keyed empties"}
+               "baseline": "bpy.ops.nla.bake visual keying of IK(+pole)/Damped Track on "
+                           "keyed empties fitted to the rig"}
     print(json.dumps(summary))
     return summary
 
