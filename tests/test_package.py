@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -49,6 +50,10 @@ def test_zip_holds_the_extension_and_nothing_else(built_zip):
         assert not any(n.startswith("model/assets/") and n.endswith((".png", ".jsonl"))
                        for n in names)
     assert "scripts/train.py" not in names and "scripts/setup.sh" not in names
+    # Built without --wheels: no wheels inside, and the zipped manifest lists none.
+    assert not any(n.startswith("wheels/") or n.endswith(".whl") for n in names)
+    manifest = tomllib.loads(zipfile.ZipFile(built_zip).read("blender_manifest.toml").decode())
+    assert "wheels" not in manifest and manifest["id"] == "signgen"
 
 
 def test_manifest_validation_names_the_problems(tmp_path):
@@ -76,6 +81,8 @@ _USER_SCRIPT = textwrap.dedent('''
                                              enable_on_install=True)
     name = "bl_ext.user_default.signgen"
     out["enabled"] = name in bpy.context.preferences.addons
+    out["op_module"] = bpy.types.SIGNGEN_OT_import_keypoints.__module__
+    out["repo_package_loaded"] = "signgen" in sys.modules
     prefs = bpy.context.preferences.addons[name].preferences
     out["prefs"] = [prefs.backend, prefs.checkpoint_path]
     bpy.ops.import_scene.gltf(filepath=rig_path)
@@ -119,6 +126,9 @@ def test_installed_zip_enables_and_bakes(built_zip, shared_rigs, shared_data, tm
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = json.loads(result.read_text())
     assert out["enabled"] and out["prefs"] == ["auto", ""]
+    # The operators are the installed copy's, never the repository's package.
+    assert out["op_module"].startswith("bl_ext.user_default.signgen.")
+    assert not out["repo_package_loaded"]
     assert out["action"].startswith("SignGen") and out["preset"].startswith("Unreal")
     assert out["violations"] > 0
     assert "Checkpoint not found: /nonexistent/model.pt" in out["missing_checkpoint"]
