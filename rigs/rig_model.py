@@ -531,8 +531,14 @@ def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     out[..., 2, 1] = hy * vz + vx
     out[..., 2, 2] = c + hz * vz
     far = c < -0.9
+    # A zero vector (coincident keypoints: 2-D footage, detector collapse) has no direction:
+    # no turn rather than a singular matrix.
+    degenerate = (norm(a) < 0.5) | (norm(b) < 0.5)
+    far &= ~degenerate
     if far.any():
         out[far] = _rotation_between_axis_angle(a[far], b[far])
+    if degenerate.any():
+        out[degenerate] = np.eye(3)
     return out
 
 

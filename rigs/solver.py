@@ -26,7 +26,7 @@ import numpy as np
 
 from ..core.kinematics import palm_frame
 from ..core.sequence import KeypointSequence
-from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
+from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
@@ -109,6 +109,16 @@ def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     return joints, seen
 
 
+def _collapsed_joints(joints: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
+    """(T, 50) True where a joint sits on its parent (a bone of zero length has no direction:
+    2-D footage and detector collapse produce them); such joints are treated as missing."""
+    joints = np.asarray(joints, dtype=np.float64)
+    collapsed = np.zeros(joints.shape[:2], dtype=bool)
+    for parent, child in BONES:
+        collapsed[:, child] |= np.linalg.norm(joints[:, child] - joints[:, parent], axis=-1) < tolerance
+    return collapsed
+
+
 def _validate_map(rig: Rig, bone_map: Mapping[str, str]) -> dict[str, str]:
     bad_roles = [r for r in bone_map if r not in ROLES]
     if bad_roles:
@@ -127,7 +137,7 @@ class _Solver:
         self.rig, self.map, self.opt = rig, bone_map, options
         self.report: list[str] = []
         self.T = seq.num_frames
-        mask = seq.mask.copy()
+        mask = seq.mask & ~_collapsed_joints(seq.joints)
         self.J, self.seen = fill_masked(seq.joints, mask)
         hidden = int((~mask).sum())
         if hidden:

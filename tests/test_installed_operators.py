@@ -351,19 +351,12 @@ def test_real_rig_sign_import_jump_clear(installed_run, shared_data):
     assert "dev.skels" in g["skels_bad_clip"] and g["bad_clip_unchanged"] == [True, openpose]
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (rigs/solver): baking How2Sign OpenPose clip "
-                   "_2FBDaOPYig_2-3 onto mpfb_game_engine gives NaN rotations for ring_03_l")
 def test_openpose_folder_bakes_onto_the_real_rig(installed_run):
+    """2-D How2Sign footage has coincident keypoints (zero-length bones): they are treated as
+    missing, never turned into singular rotations."""
     g = installed_run[0]["game_engine"]
     assert g["openpose_bake"] == "", g["openpose_bake"]
     assert g["openpose_take"][0].startswith("SignGen") and g["openpose_take"][2] > 100
-
-
-def test_failed_openpose_bake_leaves_no_half_take(installed_run):
-    g = installed_run[0]["game_engine"]
-    if g["openpose_bake"] == "":
-        pytest.skip("the bake succeeded (the known bug is fixed): nothing failed to check")
-    assert g["openpose_bake_failed_cleanly"]
 
 
 def test_exports_parse_back(installed_run, shared_data):

@@ -423,3 +423,20 @@ def test_quaternion_signs_are_made_continuous():
     # and matrices -> quaternions -> matrices round-trips for all four Shepperd branches
     m = quaternion_to_matrix(rng.normal(size=(200, 4)))
     assert np.allclose(quaternion_to_matrix(matrix_to_quaternion(m)), m, atol=1e-9)
+
+
+def test_collapsed_keypoints_never_become_singular_rotations(shared_data):
+    """2-D footage puts finger points on top of each other: a zero-length bone has no
+    direction; the solver treats the point as missing and every rotation stays finite."""
+    import warnings
+
+    from signgen.rigs.solver import _collapsed_joints
+    clips = sorted((shared_data / "how2sign_openpose" / "clips" / "dev" / "json").iterdir())
+    seq = load_keypoints(clips[0])[0]
+    assert _collapsed_joints(seq.joints).any()  # this clip really has coincident keypoints
+    rig, bone_map = synthetic_rig()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        result = retarget(seq, rig, bone_map)
+    assert result.rotations and all(np.isfinite(q).all() for q in result.rotations.values())
+    assert any("masked keypoints interpolated" in line for line in result.report)
