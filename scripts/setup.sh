@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Idempotent set-up: a project-local virtual environment in .venv/ with the pinned requirements.
-# Re-running it is cheap: it reinstalls only when requirements.txt changed.
+# Re-running it is cheap: it reinstalls only when requirements.txt or requirements.lock changed.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
@@ -10,10 +10,10 @@ if [ ! -x .venv/bin/python ]; then
   "$python" -m venv .venv
 fi
 stamp=.venv/.signgen-requirements.sha256
-want="$(sha256sum requirements.txt | cut -d' ' -f1)"
+want="$(cat requirements.txt requirements.lock | sha256sum | cut -d' ' -f1)"
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
   .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -r requirements.txt
+  .venv/bin/python -m pip install --quiet -r requirements.txt -c requirements.lock
   echo "$want" > "$stamp"
 fi
 echo "SignGen environment ready: $root/.venv"
