@@ -479,21 +479,37 @@ def _rigid_palm(a: np.ndarray, b: np.ndarray, profile: np.ndarray, side: str,
     return out
 
 
-def _torso_violation(directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    joints = from_directions(directions, lengths)
-    depth = kals.torso_depth(joints)
+_HAND_JOINTS = [j for s in SIDES for j in range(HAND_START[s], HAND_START[s] + HAND_SIZE)]
+
+
+def _hand_torso_depth(directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(n, 42) depth of the hand joints inside the torso box (<= 0 outside)."""
+    return kals.torso_depth(from_directions(directions, lengths))[:, _HAND_JOINTS]
+
+
+def _torso_violation(directions: np.ndarray, lengths: np.ndarray,
+                     excused: np.ndarray | None = None) -> np.ndarray:
+    """(n,) a hand joint is deeper in the torso box than the margin; `excused` (42,) marks the
+    joints an end pose already has inside (they may stay there)."""
     margin = kals.KalsThresholds().torso_margin or 0.0
-    hands = [j for s in SIDES for j in range(HAND_START[s], HAND_START[s] + HAND_SIZE)]
-    return depth[:, hands].max(axis=1) > margin
+    inside = _hand_torso_depth(directions, lengths) > margin
+    if excused is not None:
+        inside &= ~excused[None]
+    return inside.any(axis=1)
 
 
 def _keep_hands_out_of_torso(local: np.ndarray, a: np.ndarray, b: np.ndarray,
                              lengths: np.ndarray) -> np.ndarray:
-    """World directions of `local`; where a hand would pass through the torso box and neither
-    end pose is inside it, the upper arms swing forward (a sin^2 bump over the transition)
-    until it clears, the forearms and hands following."""
+    """World directions of `local`; where a hand joint that neither end pose has inside the
+    torso box would pass through it, the upper arms swing forward (a sin^2 bump over the
+    transition) until it clears, the forearms and hands following. The weakest swing that
+    clears wins; if none does, the one that leaves the fewest frames inside. (Judged per joint:
+    one finger inside at an end pose no longer excuses the whole hand passing through.)"""
     out = from_local(local)
-    if _torso_violation(np.stack([a, b]), lengths).any() or not _torso_violation(out, lengths).any():
+    margin = kals.KalsThresholds().torso_margin or 0.0
+    excused = (_hand_torso_depth(np.stack([a, b]), lengths) > margin).any(axis=0)
+    best, best_count = out, int(_torso_violation(out, lengths, excused).sum())
+    if best_count == 0:
         return out
     t = (np.arange(out.shape[0]) + 1) / (out.shape[0] + 1)
     bump = np.sin(np.pi * t) ** 2
@@ -502,9 +518,12 @@ def _keep_hands_out_of_torso(local: np.ndarray, a: np.ndarray, b: np.ndarray,
         trial = local.copy()  # upper arms hang off the neck: their local frame is the world's
         trial[:, upper] = _unit(trial[:, upper] + strength * bump[:, None, None] * _Z)
         trial = from_local(trial)
-        if not _torso_violation(trial, lengths).any():
-            return trial
-    return trial
+        count = int(_torso_violation(trial, lengths, excused).sum())
+        if count < best_count:
+            best, best_count = trial, count
+        if count == 0:
+            break
+    return best
 
 
 def transition_length(before_pose: np.ndarray, after_pose: np.ndarray, *, max_speed: float,

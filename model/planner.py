@@ -294,8 +294,8 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
 
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};
-    meta["joins"]: [{start, stop, max_speed, kals: [rules violated inside], new_kals: [those
-    not already violated at the two poses it joins]}] for every in-between.
+    meta["joins"]: [{start, stop, max_speed, kals: [rules violated inside], new_kals: ["rule:joint:detail"
+    not already broken by that joint in the clip before or after it]}] for every in-between.
     `lexicon_dirs` are extra lexicon folders (a user's own signs), searched before the default
     ones (lexicon.default_lexicon_dirs); `lexicon` (a loaded Lexicon) replaces both.
     """
@@ -335,7 +335,10 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
         members = [k for k, (i, _) in enumerate(owners) if i == index]
         if item.kind == "fingerspelled" and len(members) > 1:
             hands = [owners[k][1]["hand"] for k in members]
-            side = max(set(hands), key=hands.count)
+            # the hand most letters use; on a tie the dominant one (not set order, which
+            # changes with PYTHONHASHSEED)
+            side = max((dominant_hand, "left" if dominant_hand == "right" else "right"),
+                       key=hands.count)
             for k, clip in zip(members, joins.steady_arm([fitted[k] for k in members], side)):
                 fitted[k] = clip
     same_word = [a[0] == b[0] and items[a[0]].kind == "fingerspelled"
@@ -348,17 +351,27 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
     result = kals.check(out.joints, reference_lengths=joins.REFERENCE_BONE_LENGTHS)
     joins_meta = []
     for (start, stop), cap in zip(joined.transitions, joined.speeds):
-        inside = {(s.rule, s.detail) for s in result.spans if s.start < stop and s.end >= start}
-        edges = {(s.rule, s.detail) for s in result.spans
-                 if s.start <= start - 1 <= s.end or s.start <= stop <= s.end}
+        # per joint (a torso span's detail is the same for every joint), against the clips on
+        # either side: a rule a joint already breaks in its neighbouring sign is not new
+        inside = _broken(result.spans, start, stop)
+        near: set[tuple[str, str, str]] = set()
+        for a, b in joined.items:
+            if b == start or a == stop:
+                near |= _broken(result.spans, a, b)
         joins_meta.append({"start": start, "stop": stop, "max_speed": cap,
-                           "kals": sorted({rule for rule, _ in inside}),
-                           "new_kals": sorted(f"{rule}:{detail}" for rule, detail in inside - edges)})
+                           "kals": sorted({rule for rule, _, _ in inside}),
+                           "new_kals": sorted(f"{rule}:{joint}:{detail}"
+                                              for rule, joint, detail in inside - near)})
     out.text = text
     out.meta.update(source="planner", sign_language=lang, plan=plan, joins=joins_meta,
                     speed=float(speed), seed=int(seed), kvr=result.kvr)
     words = [(w, item.kind) for item in items for w in item.words]
     return PlannedSigning(sequence=out, words=words)
+
+
+def _broken(spans: list[kals.ViolationSpan], start: int, stop: int) -> set[tuple[str, str, str]]:
+    """(rule, joint, detail) of the spans that touch frames [start, stop)."""
+    return {(s.rule, s.joint, s.detail) for s in spans if s.start < stop and s.end >= start}
 
 
 def _plan_meta(items: list[PlanItem], owners: list[tuple[int, dict]], joined: joins.Joined
