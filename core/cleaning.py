@@ -177,8 +177,8 @@ def _savgol_numpy(values: np.ndarray, window: int, polyorder: int) -> np.ndarray
     centre = np.linalg.pinv(np.vander(offsets, polyorder + 1, increasing=True))[0]
     out = np.empty_like(values)
     n = values.shape[0]
-    for k in range(half, n - half):
-        out[k] = np.tensordot(centre, values[k - half:k + half + 1], axes=(0, 0))
+    windows = np.lib.stride_tricks.sliding_window_view(values, window, axis=0)  # window last
+    out[half:n - half] = np.tensordot(windows, centre, axes=([-1], [0]))
     # the ends: a polynomial fitted to the first / last window, evaluated inside it
     fit = np.vander(np.arange(window, dtype=np.float64), polyorder + 1, increasing=True)
     project = fit @ np.linalg.pinv(fit)  # (window, window): fitted values from samples
@@ -208,7 +208,10 @@ def smooth(seq: KeypointSequence, window: int = 5, polyorder: int = 2) -> Keypoi
     if polyorder >= window:
         raise ValueError("polyorder must be smaller than window")
     joints = seq.joints.astype(np.float64).copy()
-    for j in range(joints.shape[1]):
+    whole = seq.mask.all(axis=0)  # joints seen in every frame: one filter call for all of them
+    if whole.any() and joints.shape[0] >= window:
+        joints[:, whole] = savgol(joints[:, whole], window, polyorder)
+    for j in np.flatnonzero(~whole):
         for start, end in _runs(seq.mask[:, j]):
             if end - start + 1 >= window:
                 joints[start:end + 1, j] = savgol(joints[start:end + 1, j], window, polyorder)

@@ -121,14 +121,21 @@ def torso_depth(joints: np.ndarray) -> np.ndarray:
     shallow in front because monocular depth of hands near the chest is unreliable.
     """
     joints = np.asarray(joints, dtype=np.float64)
-    left, right = joints[:, L_SHOULDER], joints[:, R_SHOULDER]
-    half = 0.45 * np.abs(left[:, 0] - right[:, 0])
-    centre_x = 0.5 * (left[:, 0] + right[:, 0])
-    top = 0.5 * (left[:, 1] + right[:, 1]) - 0.15
-    mid_z = 0.5 * (left[:, 2] + right[:, 2])
-    dx = half[:, None] - np.abs(joints[..., 0] - centre_x[:, None])
-    dy = np.minimum(top[:, None] - joints[..., 1], joints[..., 1] - (top[:, None] - 1.35))
-    dz = np.minimum(mid_z[:, None] + 0.15 - joints[..., 2], joints[..., 2] - (mid_z[:, None] - 0.35))
+    return torso_depth_of(joints, joints[:, L_SHOULDER], joints[:, R_SHOULDER])
+
+
+def torso_depth_of(points: np.ndarray, left_shoulder: np.ndarray,
+                   right_shoulder: np.ndarray) -> np.ndarray:
+    """`torso_depth` of any (..., T, N, 3) points against the box of (T, 3) shoulders."""
+    left, right = np.asarray(left_shoulder, np.float64), np.asarray(right_shoulder, np.float64)
+    half = (0.45 * np.abs(left[:, 0] - right[:, 0]))[:, None]
+    centre_x = (0.5 * (left[:, 0] + right[:, 0]))[:, None]
+    top = (0.5 * (left[:, 1] + right[:, 1]) - 0.15)[:, None]
+    mid_z = (0.5 * (left[:, 2] + right[:, 2]))[:, None]
+    x, y, z = points[..., 0], points[..., 1], points[..., 2]
+    dx = half - np.abs(x - centre_x)
+    dy = np.minimum(top - y, y - (top - 1.35))
+    dz = np.minimum(mid_z + 0.15 - z, z - (mid_z - 0.35))
     return np.minimum(np.minimum(dx, dy), dz)
 
 

@@ -115,26 +115,24 @@ def keep_hands_out_of_torso(joints: np.ndarray, margin: float | None = None) -> 
     margin = kals.KalsThresholds().torso_margin if margin is None else margin
     out = np.asarray(joints, dtype=np.float64).copy()
     frames = out.shape[0]
+    left, right = out[:, ARM_JOINTS["left"][0]], out[:, ARM_JOINTS["right"][0]]
+    # about -x (signer's right): by the right-hand rule a hanging arm swings towards +z
+    axis = _unit(right - left)
     for side in SIDES:
         shoulder = ARM_JOINTS[side][0]
         moved = _arm_joints(side)
-        hand = moved[2:]
-        # about -x (signer's right): by the right-hand rule a hanging arm swings towards +z
-        axis = _unit(out[:, ARM_JOINTS["right"][0]] - out[:, ARM_JOINTS["left"][0]])
-        needed = np.zeros(frames)
-        pending = np.ones(frames, bool)
-        for angle in _SWINGS:  # smallest swing that clears the torso, per frame
-            trial = out.copy()
-            trial[:, moved] = _swing(out[:, moved], out[:, shoulder], axis, np.full(frames, angle))
-            clear = (kals.torso_depth(trial)[:, hand] <= margin).all(axis=1)
-            newly = pending & clear
-            needed[newly] = angle
-            pending &= ~clear
-            if not pending.any():
-                break
-        needed[pending] = _SWINGS[-1]
-        if not needed.any():
+        hand = out[:, moved[2:]]
+        if (kals.torso_depth_of(hand, left, right) <= margin).all():
             continue
+        # every candidate swing at once: (S, T, 21, 3) hand points
+        d = hand - out[:, shoulder, None]
+        cos, sin = np.cos(_SWINGS)[:, None, None, None], np.sin(_SWINGS)[:, None, None, None]
+        k = axis[None, :, None]
+        swung = out[None, :, shoulder, None] + d * cos + np.cross(k, d) * sin \
+            + k * np.sum(k * d, -1, keepdims=True) * (1 - cos)
+        clear = (kals.torso_depth_of(swung, left, right) <= margin).all(axis=-1)  # (S, T)
+        first = np.where(clear.any(axis=0), clear.argmax(axis=0), len(_SWINGS) - 1)
+        needed = _SWINGS[first]
         # ease in and out: widen by 5 frames each way, then a Gaussian-like smoothing (never
         # below what a frame needs) so the swing starts and ends gently
         widened = np.array([needed[max(0, t - 5):t + 6].max() for t in range(frames)])
