@@ -294,3 +294,18 @@ def test_a_fingerspelled_word_stays_in_one_place(lexicon: Lexicon):
     # and the arm still has the reference lengths, the hand its recorded directions
     assert np.allclose(kin.bone_lengths(seq.joints), joins.REFERENCE_BONE_LENGTHS[None],
                        rtol=1e-4, atol=1e-5)
+
+
+def test_a_tied_word_is_steadied_on_the_dominant_hand(lexicon: Lexicon):
+    """#Ondřej in cse: three letters signed with each hand (two-handed letters, not mirrored).
+    The tie goes to the dominant hand, whatever the process's hash seed (it used to follow
+    set order)."""
+    dominant = "right"
+    seq = plan_and_generate("#Ondřej", sign_language="cse", lexicon=lexicon).sequence
+    letters = seq.meta["plan"][0]["letters"]
+    hands = [l["hand"] for l in letters]
+    assert hands.count("left") == hands.count("right") == 3 and not any(l["mirrored"] for l in letters)
+    centres = {side: np.array([np.median(seq.joints[l["start"]:l["stop"], joins.ARM_JOINTS[side][2]],
+                                         axis=0) for l in letters]) for side in ("left", "right")}
+    spread = {side: np.linalg.norm(c - c.mean(axis=0), axis=-1).max() for side, c in centres.items()}
+    assert spread[dominant] < 0.02 < spread["left" if dominant == "right" else "right"], spread
