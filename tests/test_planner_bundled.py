@@ -22,7 +22,7 @@ SENTENCES = {
     "names around a forced phrase": ("#Jürgen essen [im norden sonne] #Bob kinder", 3),
 }
 RULES = ("bone_length", "joint_angle", "torso")
-JOIN_TO_SIGN_SPEED = 1.5  # a join's fastest frame vs the sentence's 99th-percentile sign frame
+JOIN_TO_SIGN_SPEED = 1.0  # a join's fastest frame vs the sentence's 99th-percentile sign frame (0.61 seen)
 
 
 @pytest.fixture(scope="module")
