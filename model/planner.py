@@ -294,8 +294,9 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
 
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};
-    meta["joins"]: [{start, stop, max_speed, kals: [rules violated inside], new_kals: ["rule:joint:detail"
-    not already broken by that joint in the clip before or after it]}] for every in-between.
+    meta["joins"]: [{start, stop, max_speed, kals: [rules violated inside], new_kals:
+    ["rule:joint:detail" not already broken by that joint in the clip before or after it]}]
+    for every in-between.
     `lexicon_dirs` are extra lexicon folders (a user's own signs), searched before the default
     ones (lexicon.default_lexicon_dirs); `lexicon` (a loaded Lexicon) replaces both.
     """

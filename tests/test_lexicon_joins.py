@@ -304,8 +304,11 @@ def test_a_tied_word_is_steadied_on_the_dominant_hand(lexicon: Lexicon):
     seq = plan_and_generate("#Ondřej", sign_language="cse", lexicon=lexicon).sequence
     letters = seq.meta["plan"][0]["letters"]
     hands = [l["hand"] for l in letters]
-    assert hands.count("left") == hands.count("right") == 3 and not any(l["mirrored"] for l in letters)
-    centres = {side: np.array([np.median(seq.joints[l["start"]:l["stop"], joins.ARM_JOINTS[side][2]],
-                                         axis=0) for l in letters]) for side in ("left", "right")}
-    spread = {side: np.linalg.norm(c - c.mean(axis=0), axis=-1).max() for side, c in centres.items()}
+    assert hands.count("left") == hands.count("right") == 3
+    assert not any(l["mirrored"] for l in letters)
+    spread = {}
+    for side in ("left", "right"):
+        wrist = joins.ARM_JOINTS[side][2]
+        c = np.array([np.median(seq.joints[l["start"]:l["stop"], wrist], axis=0) for l in letters])
+        spread[side] = np.linalg.norm(c - c.mean(axis=0), axis=-1).max()
     assert spread[dominant] < 0.02 < spread["left" if dominant == "right" else "right"], spread

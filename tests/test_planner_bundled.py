@@ -22,7 +22,8 @@ SENTENCES = {
     "names around a forced phrase": ("#Jürgen essen [im norden sonne] #Bob kinder", 3),
 }
 RULES = ("bone_length", "joint_angle", "torso")
-JOIN_TO_SIGN_SPEED = 1.0  # a join's fastest frame vs the sentence's 99th-percentile sign frame (0.61 seen)
+# a join's fastest frame vs the sentence's 99th-percentile sign frame (0.61 seen)
+JOIN_TO_SIGN_SPEED = 1.0
 
 
 @pytest.fixture(scope="module")
