@@ -47,29 +47,17 @@ def thresholds(limits: str = "CALIBRATED", *, bone_tolerance: float = 0.05,
 # ---------------------------------------------------------------------------- the union
 
 @dataclasses.dataclass(frozen=True)
-class LayeredSpan:
+class LayeredSpan(kals.ViolationSpan):
     """A `core.kals.ViolationSpan` with the layer it was found on."""
 
-    layer: str
-    rule: str
-    joint: str
-    detail: str
-    start: int
-    end: int  # inclusive
-    peak: float
+    layer: str = "source"
 
     @classmethod
     def of(cls, layer: str, span: kals.ViolationSpan) -> "LayeredSpan":
-        return cls(layer, span.rule, span.joint, span.detail, span.start, span.end, span.peak)
-
-    @property
-    def num_frames(self) -> int:
-        return self.end - self.start + 1
+        return cls(**dataclasses.asdict(span), layer=layer)
 
     def to_dict(self) -> dict:
-        return {"layer": self.layer, "rule": self.rule, "joint": self.joint,
-                "detail": self.detail, "start": self.start, "end": self.end,
-                "frames": self.num_frames, "peak": round(float(self.peak), 6)}
+        return {"layer": self.layer, **super().to_dict()}
 
 
 @dataclasses.dataclass
