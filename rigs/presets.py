@@ -227,12 +227,24 @@ def preset_from_dict(data: Any, source: str = "<dict>") -> Preset:
                   priority=priority, flat=hierarchy == "flat", source=source)
 
 
+# Parsed presets by (path, modification time, size): detection runs on every take, and a
+# preset file only needs validating again when it changes (Preset is frozen, so sharing is safe).
+_PRESET_CACHE: dict[tuple[str, int, int], Preset] = {}
+
+
 def load_preset(path: str | Path) -> Preset:
     path = Path(path)
     try:
-        size = path.stat().st_size
+        stat = path.stat()
     except OSError as exc:
         raise PresetError(f"preset {path}: cannot read ({exc.strerror})") from exc
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    if key not in _PRESET_CACHE:
+        _PRESET_CACHE[key] = _parse_preset(path, stat.st_size)
+    return _PRESET_CACHE[key]
+
+
+def _parse_preset(path: Path, size: int) -> Preset:
     if size > MAX_PRESET_BYTES:
         raise PresetError(f"preset {path}: file is {size} bytes, more than {MAX_PRESET_BYTES}")
     try:
