@@ -37,44 +37,19 @@ from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.rigs.bake import bake_result  # noqa: E402
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
+from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
+from signgen.rigs.rig_model import RigError  # noqa: E402
 
 DEFAULT_KEYPOINTS = signgen_bootstrap.SHARED / "data" / "phoenix14t_pt50" / "dev.skels"
 RIGIFY = "blender-rigify-human"
 
 
 def load_rig(spec: str) -> bpy.types.Object:
-    """A fresh scene holding the rig: Blender's generated Rigify human, a .glb/.gltf/.fbx, or
-    the first armature of a .blend (appended)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if spec == RIGIFY:
-        import addon_utils
-        addon_utils.enable("rigify", default_set=True)
-        bpy.ops.object.armature_human_metarig_add()
-        metarig = bpy.context.object
-        bpy.ops.pose.rigify_generate()
-        rig = bpy.context.object
-        bpy.data.objects.remove(metarig)
-        return rig
-    path = Path(spec)
-    if not path.is_file():
-        raise SystemExit(f"--rig {spec}: no such file")
-    suffix = path.suffix.lower()
-    if suffix in (".glb", ".gltf"):
-        bpy.ops.import_scene.gltf(filepath=str(path))
-    elif suffix == ".fbx":
-        bpy.ops.import_scene.fbx(filepath=str(path))
-    elif suffix == ".blend":
-        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
-            dst.objects = list(src.objects)
-        for obj in dst.objects:
-            if obj is not None:
-                bpy.context.scene.collection.objects.link(obj)
-    else:
-        raise SystemExit(f"--rig {spec}: expected .glb, .gltf, .fbx or .blend")
-    arms = [o for o in bpy.data.objects if o.type == "ARMATURE" and o.library is None]
-    if not arms:
-        raise SystemExit(f"--rig {spec}: no armature in the file")
-    return max(arms, key=lambda o: len(o.data.bones))
+    """A fresh scene holding the rig (rigs.rig_files.load_rig_scene); bad specs end the run."""
+    try:
+        return load_rig_scene(spec)
+    except RigError as exc:
+        raise SystemExit(f"--rig: {exc}") from exc
 
 
 def stats(errors: np.ndarray) -> tuple[float, float]:

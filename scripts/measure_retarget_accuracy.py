@@ -42,6 +42,8 @@ from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_STAR
                                    SIDES, canonical_to_blender)
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
+from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
+from signgen.rigs.rig_model import RigError  # noqa: E402
 from signgen.rigs.solver import RetargetOptions, RetargetResult, retarget  # noqa: E402
 
 RIGS = signgen_bootstrap.SHARED / "rigs"
@@ -64,28 +66,10 @@ def default_keypoints() -> list[Path]:
 
 def load_rig(spec: str) -> Any:
     """Load a rig into a fresh factory scene and return its armature object."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if spec == "rigify":
-        import addon_utils
-        addon_utils.enable("rigify", default_set=True)
-        bpy.ops.object.armature_human_metarig_add()
-        bpy.ops.pose.rigify_generate()
-        return bpy.data.objects["rig"]
-    path = Path(spec)
-    if path.suffix.lower() in (".glb", ".gltf"):
-        bpy.ops.import_scene.gltf(filepath=str(path))
-    elif path.suffix.lower() == ".blend":
-        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
-            dst.objects = list(src.objects)
-        for ob in dst.objects:
-            if ob is not None:
-                bpy.context.scene.collection.objects.link(ob)
-    else:
-        raise SystemExit(f"{spec}: unsupported rig file (use .glb, .gltf, .blend or 'rigify')")
-    arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
-    if not arms:
-        raise SystemExit(f"{spec}: no armature in the file")
-    return max(arms, key=lambda o: len(o.data.bones))
+    try:
+        return load_rig_scene(spec)
+    except RigError as exc:
+        raise SystemExit(str(exc)) from exc
 
 
 # ---------------------------------------------------------------- applying and evaluating

@@ -245,17 +245,9 @@ def test_closed_form_inverses_and_rotations():
 
 
 def _load_armature(path: Path):
-    bpy = pytest.importorskip("bpy")
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if path.suffix == ".blend":
-        with bpy.data.libraries.load(str(path), link=False) as (src, dst):
-            dst.objects = list(src.objects)
-        for ob in dst.objects:
-            if ob is not None:
-                bpy.context.scene.collection.objects.link(ob)
-    else:
-        bpy.ops.import_scene.gltf(filepath=str(path))
-    return max((o for o in bpy.data.objects if o.type == "ARMATURE"), key=lambda o: len(o.data.bones))
+    pytest.importorskip("bpy")
+    from signgen.rigs.rig_files import load_rig_scene
+    return load_rig_scene(str(path))
 
 
 @pytest.mark.parametrize("rig_file", ["mpfb_game_engine.glb", "mpfb_rigify.blend"])
