@@ -29,3 +29,17 @@ def shared_rigs() -> Path:
     if not RIGS.is_dir():
         pytest.fail(f"the shared rigs folder is missing: {RIGS}")
     return RIGS
+
+
+@pytest.fixture(scope="module")
+def addon():
+    """The extension registered on a factory-empty scene for one test module, removed after."""
+    import bpy  # only the Blender tests pay for importing Blender
+    package = sys.modules[signgen_bootstrap.PACKAGE_NAME]
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
+        package.unregister()
+    package.register()
+    yield package
+    package.unregister()
+    bpy.ops.wm.read_factory_settings(use_empty=True)

@@ -2,7 +2,6 @@
 (SignGen's default Rigify character, the MPFB rigs in ../shared/rigs) and real keypoint files."""
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,18 +15,6 @@ from signgen.operators import pipeline  # noqa: E402
 from signgen.operators.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
 
 pytestmark = pytest.mark.bpy
-
-
-@pytest.fixture(scope="module")
-def addon():
-    package = sys.modules["signgen"]
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
-        package.unregister()
-    package.register()
-    yield package
-    package.unregister()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
 @pytest.fixture(scope="module")

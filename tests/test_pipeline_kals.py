@@ -31,18 +31,6 @@ FOLD_DEG = 165.0
 FOREARM = "right_elbow->right_wrist"
 
 
-@pytest.fixture(scope="module")
-def addon():
-    package = sys.modules["signgen"]
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    if hasattr(bpy.types.Scene, "signgen"):  # another test left it registered
-        package.unregister()
-    package.register()
-    yield package
-    package.unregister()
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-
-
 @pytest.fixture(scope="module", params=["mpfb_game_engine.glb", "default character"])
 def rig_blend(request, addon, shared_rigs, tmp_path_factory) -> Path:
     """The MPFB game-engine rig (glTF) and SignGen's default Rigify character, saved once."""
