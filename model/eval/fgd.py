@@ -66,6 +66,21 @@ def fingerprint(seqs: Sequence[KeypointSequence]) -> str:
     return h.hexdigest()[:16]
 
 
+def load_or_train(cls, seqs: Sequence[KeypointSequence], path: Path, **train_kwargs: object):
+    """`cls.load(path)` if that file was trained on exactly these sequences, else
+    `cls.train(seqs, **train_kwargs)` saved over it (a stale or foreign file is retrained)."""
+    if path.exists():
+        try:
+            model = cls.load(path)
+            if model.data_fingerprint == fingerprint(seqs):
+                return model
+        except (ValueError, RuntimeError, KeyError):
+            pass
+    model = cls.train(seqs, **train_kwargs)
+    model.save(path)
+    return model
+
+
 class FGD:
     """Trained autoencoder + the reference mean/std used to standardise inputs."""
 
@@ -132,14 +147,4 @@ class FGD:
     def cached(cls, seqs: Sequence[KeypointSequence], path: str | Path, **train_kwargs: object
                ) -> "FGD":
         """Load `path` if it was trained on these sequences, else train and save it."""
-        path = Path(path)
-        if path.exists():
-            try:
-                fgd = cls.load(path)
-                if fgd.data_fingerprint == fingerprint(seqs):
-                    return fgd
-            except (ValueError, RuntimeError, KeyError):
-                pass  # stale or foreign file: retrain over it
-        fgd = cls.train(seqs, **train_kwargs)  # type: ignore[arg-type]
-        fgd.save(path)
-        return fgd
+        return load_or_train(cls, seqs, Path(path), **train_kwargs)

@@ -23,7 +23,7 @@ from torch import nn
 
 from ...core.sequence import KeypointSequence
 from .backtranslate import words
-from .fgd import fingerprint
+from .fgd import fingerprint, load_or_train
 from .metrics import bleu, rouge_l
 
 FRAME_STEP = 3           # 25 fps -> ~8 fps: enough for sign rhythm, short GRU inputs
@@ -210,14 +210,5 @@ class PoseToText:
     def cached(cls, seqs: Sequence[KeypointSequence], cache_dir: str | Path, *, steps: int = 300,
                **train_kwargs: object) -> "PoseToText":
         """Load the model trained on these sequences from cache_dir, else train and save it."""
-        path = cls.cache_path(seqs, cache_dir, steps)
-        if path.exists():
-            try:
-                model = cls.load(path)
-                if model.data_fingerprint == fingerprint(seqs):
-                    return model
-            except (ValueError, RuntimeError, KeyError):
-                pass  # stale or foreign file: retrain over it
-        model = cls.train(seqs, steps=steps, **train_kwargs)  # type: ignore[arg-type]
-        model.save(path)
-        return model
+        return load_or_train(cls, seqs, cls.cache_path(seqs, cache_dir, steps), steps=steps,
+                             **train_kwargs)
