@@ -122,20 +122,22 @@ def keep_hands_out_of_torso(joints: np.ndarray, margin: float | None = None) -> 
         shoulder = ARM_JOINTS[side][0]
         moved = _arm_joints(side)
         hand = out[:, moved[2:]]
-        if (kals.torso_depth_of(hand, left, right) <= margin).all():
+        inside = ~(kals.torso_depth_of(hand, left, right) <= margin).all(axis=-1)  # (T,)
+        if not inside.any():
             continue
-        # every candidate swing at once: (S, T, 21, 3) hand points
-        d = hand - out[:, shoulder, None]
+        # every candidate swing at once, for the frames that need one: (S, F, 21, 3)
+        d = hand[inside] - out[inside, shoulder, None]
         cos, sin = np.cos(_SWINGS)[:, None, None, None], np.sin(_SWINGS)[:, None, None, None]
-        k = axis[None, :, None]
-        swung = out[None, :, shoulder, None] + d * cos + np.cross(k, d) * sin \
+        k = axis[inside][None, :, None]
+        swung = out[None, inside, shoulder, None] + d * cos + np.cross(k, d) * sin \
             + k * np.sum(k * d, -1, keepdims=True) * (1 - cos)
-        clear = (kals.torso_depth_of(swung, left, right) <= margin).all(axis=-1)  # (S, T)
-        first = np.where(clear.any(axis=0), clear.argmax(axis=0), len(_SWINGS) - 1)
-        needed = _SWINGS[first]
+        clear = (kals.torso_depth_of(swung, left[inside], right[inside]) <= margin).all(axis=-1)
+        needed = np.zeros(frames)
+        needed[inside] = _SWINGS[np.where(clear.any(axis=0), clear.argmax(axis=0), len(_SWINGS) - 1)]
         # ease in and out: widen by 5 frames each way, then a Gaussian-like smoothing (never
         # below what a frame needs) so the swing starts and ends gently
-        widened = np.array([needed[max(0, t - 5):t + 6].max() for t in range(frames)])
+        padded = np.pad(needed, 5, mode="constant")
+        widened = np.lib.stride_tricks.sliding_window_view(padded, 11).max(axis=-1)
         kernel = np.exp(-0.5 * (np.arange(-6, 7) / 2.5) ** 2)
         kernel /= kernel.sum()
         smooth = np.convolve(np.pad(widened, 6, mode="edge"), kernel, mode="valid")
