@@ -1,7 +1,8 @@
 """Build the installable SignGen extension zip (Blender 4.2+ extension format).
 
     python scripts/build_extension.py                 # dist/signgen-<version>.zip, no wheels
-    python scripts/build_extension.py --wheels        # + onnxruntime wheels for Linux/Windows/macOS
+    python scripts/build_extension.py --wheels        # + onnxruntime wheels (cp311, cp313) for
+                                                      #   Linux/Windows/macOS
     python scripts/build_extension.py --wheels --split-platforms   # one zip per platform
 
 Steps: validate blender_manifest.toml (required fields, id/version syntax, that its [build]
@@ -24,7 +25,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 ONNXRUNTIME = "onnxruntime==1.32.0"
-PYTHON_VERSION = "3.11"  # Blender 4.2 - 5.0 embed Python 3.11
+# Blender 4.2 - 5.0 embed Python 3.11, Blender 5.1+ Python 3.13 (and Debian 13's 4.3.2 uses the
+# system's 3.13): one onnxruntime wheel per Python and platform; Blender's installer picks the
+# wheels matching the running Python.
+PYTHON_VERSIONS = ("3.11", "3.13")
 # pip platform tags of the wheels Blender's platforms need (one per platform).
 PLATFORMS = {
     "linux-x64": "manylinux_2_28_x86_64",
@@ -111,16 +115,25 @@ def stage_source(stage: Path) -> None:
 
 
 def download_wheels(folder: Path, platforms: dict[str, str]) -> list[Path]:
-    """onnxruntime for each platform + its pure-Python dependencies, as wheels only."""
+    """onnxruntime for each Python and platform + its pure-Python dependencies, wheels only."""
     folder.mkdir(parents=True, exist_ok=True)
     pip = [sys.executable, "-m", "pip", "download", "--only-binary=:all:", "--no-deps",
-           "--python-version", PYTHON_VERSION, "-d", str(folder)]
-    for tag in platforms.values():
-        run(pip + ["--platform", tag, ONNXRUNTIME])
-    run(pip + ["--platform", "any"] + list(PURE_DEPENDENCIES))  # py3-none-any only
+           "-d", str(folder)]
+    for version in PYTHON_VERSIONS:
+        for tag in platforms.values():
+            run(pip + ["--python-version", version, "--platform", tag, ONNXRUNTIME])
+    # py3-none-any only, the same wheel for every Python
+    run(pip + ["--python-version", PYTHON_VERSIONS[0], "--platform", "any"]
+        + list(PURE_DEPENDENCIES))
     wheels = sorted(folder.glob("*.whl"))
-    if not any(w.name.startswith("onnxruntime-") for w in wheels):
-        raise BuildError(f"no onnxruntime wheel was downloaded into {folder}")
+    for version in PYTHON_VERSIONS:
+        cp = "cp" + version.replace(".", "")
+        found = {tag for tag in platforms.values()
+                 if any(w.name.startswith("onnxruntime-") and f"-{cp}-" in w.name
+                        and w.name.endswith(f"{tag}.whl") for w in wheels)}
+        if found != set(platforms.values()):
+            raise BuildError(f"onnxruntime {cp} wheels missing in {folder} for "
+                             f"{sorted(set(platforms.values()) - found)}")
     return wheels
 
 

@@ -8,8 +8,9 @@
 # What it does (each step skipped when its stamp says it is done):
 #   1. `debootstrap --variant=minbase trixie $CACHE/trixie` (Debian's mirror);
 #   2. inside that root: `apt-get install --no-install-recommends blender libegl1 libegl-mesa0
-#      libgl1-mesa-dri python3-pip python3-venv xvfb xauth imagemagick xdotool`
-#      (without libEGL Blender aborts while rendering);
+#      libgl1-mesa-dri python3-numpy python3-pip python3-venv xvfb xauth imagemagick xdotool`
+#      (without libEGL Blender aborts while rendering; Debian's Blender does not pull numpy,
+#      which Blender's own builds bundle);
 #   3. onnxruntime and pose-format for Blender's own Python 3.13: cp313 wheels are downloaded
 #      OUTSIDE the root with `pip download --only-binary=:all: --platform manylinux_2_28_x86_64
 #      --python-version 3.13` into $CACHE/wheels/py313, then installed INSIDE with
@@ -34,7 +35,7 @@ rootfs="$cache/trixie"
 mirror="${SIGNGEN_DEBIAN_MIRROR:-http://deb.debian.org/debian}"
 python="${PYTHON:-$repo/.venv/bin/python}"
 [ -x "$python" ] || python=python3
-packages="blender libegl1 libegl-mesa0 libgl1-mesa-dri python3-pip python3-venv xvfb xauth imagemagick xdotool"
+packages="blender libegl1 libegl-mesa0 libgl1-mesa-dri python3-numpy python3-pip python3-venv xvfb xauth imagemagick xdotool"
 # Versions the add-on needs in Blender's Python (the same pins as requirements.txt).
 wheels313="onnxruntime==1.32.0 pose-format==0.15.0"
 
@@ -101,28 +102,33 @@ run_in_root() { "$cache/bin/trixie-run" "$@"; }
 if [ "$(cat "$rootfs/.signgen-apt" 2>/dev/null)" != "$packages" ]; then
   log "apt-get install in the root: $packages"
   cp /etc/resolv.conf "$rootfs/etc/resolv.conf"
-  run_in_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq >&2 \
-    || fail "apt-get update inside the root failed"
+  [ -e "$rootfs/etc/mtab" ] || ln -s ../proc/self/mounts "$rootfs/etc/mtab"  # Blender reads it
+  run_in_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq > "$cache/apt.log" 2>&1 \
+    || fail "apt-get update inside the root failed: $(tail -5 "$cache/apt.log")"
   # shellcheck disable=SC2086
   run_in_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-    $packages >&2 || fail "apt-get install $packages inside the root failed"
+    $packages >> "$cache/apt.log" 2>&1 \
+    || fail "apt-get install $packages inside the root failed: $(tail -5 "$cache/apt.log")"
   run_in_root apt-get clean
   echo "$packages" > "$rootfs/.signgen-apt"
 fi
 
 # ---- 3. onnxruntime + pose-format for Blender's Python 3.13 (wheels from outside)
-if [ "$(cat "$rootfs/.signgen-wheels" 2>/dev/null)" != "$wheels313" ]; then
+if [ "$(cat "$rootfs/.signgen-wheels" 2>/dev/null)" != "$packages|$wheels313" ]; then
   log "pip download (cp313, manylinux_2_28_x86_64): $wheels313"
   # shellcheck disable=SC2086
   "$python" -m pip download --quiet --only-binary=:all: --platform manylinux_2_28_x86_64 \
     --python-version 3.13 -d "$cache/wheels/py313" $wheels313 >&2 \
     || fail "pip download of $wheels313 for Python 3.13 failed"
-  # Debian's python3-numpy (Blender's own) satisfies numpy, so pip keeps it.
+  # Debian's python3-numpy (Blender's own) satisfies numpy, so pip keeps it. The root's
+  # /usr/local site-packages holds only what this step installs: start it afresh.
+  rm -rf "$rootfs/usr/local/lib/python3.13/dist-packages"
+  mkdir -p "$rootfs/usr/local/lib/python3.13/dist-packages"
   # shellcheck disable=SC2086
   SIGNGEN_BIND="$cache/wheels/py313" run_in_root python3.13 -m pip install --quiet \
     --break-system-packages --no-index --find-links "$cache/wheels/py313" $wheels313 >&2 \
     || fail "pip install of $wheels313 inside the root failed"
-  echo "$wheels313" > "$rootfs/.signgen-wheels"
+  echo "$packages|$wheels313" > "$rootfs/.signgen-wheels"
 fi
 
 # ---- check: the binary starts and imports what the add-on needs
