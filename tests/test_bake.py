@@ -107,8 +107,9 @@ def test_bake_creates_new_action_and_keeps_the_old_one(mpfb):
                            scene_fps=25)
     assert new.name == "Guten Tag" and new is not old
     assert mpfb.animation_data.action is new
-    assert mpfb.animation_data.action_slot is not None and \
-        mpfb.animation_data.action_slot.identifier.startswith("OB")
+    if act.has_slotted_actions():  # 4.4+: the take is bound through an object slot
+        assert mpfb.animation_data.action_slot is not None and \
+            mpfb.animation_data.action_slot.identifier.startswith("OB")
     # The old action survives untouched on a muted NLA track.
     assert bpy.data.actions.get(old_name) is old
     tracks = bake.signgen_tracks(mpfb)
@@ -312,9 +313,10 @@ def test_nla_tweak_mode_is_refused(mpfb):
     first = bake.bake_result(mpfb, _result(_swept_rotations(ARM_BONES, 5)), action_name="a",
                              scene_fps=25)
     anim = mpfb.animation_data
-    slot = anim.action_slot
+    slot = getattr(anim, "action_slot", None)  # None before 4.4's slotted actions
     strip = anim.nla_tracks.new().strips.new("a", 1, first)
-    strip.action_slot = slot
+    if slot is not None:
+        strip.action_slot = slot
     anim.action = None
     anim.use_tweak_mode = True
     try:
