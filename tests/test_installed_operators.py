@@ -174,11 +174,14 @@ _SCRIPT = textwrap.dedent('''
     row = max(range(len(rows)), key=lambda i: rows[i].frame_start)
     scene().frame_set(scene().frame_start)
     for bone in rig.pose.bones:
-        bone.select = False  # 5.0: PoseBone.select; the bone must be selected by the jump
+        # 5.0: PoseBone.select, 4.x: Bone.select; the bone must be selected by the jump
+        (bone if hasattr(bone, "select") else bone.bone).select = False
     g["jump"] = run(bpy.ops.signgen.jump_to_violation, index=row)
     item = rows[row]
     g["jump_state"] = [scene().frame_current, item.frame_start, item.bone,
-                       item.bone in rig.pose.bones and rig.pose.bones[item.bone].select,
+                       item.bone in rig.pose.bones and getattr(rig.pose.bones[item.bone],
+                                                               "select",
+                                                               rig.data.bones[item.bone].select),
                        rig.data.bones.active.name if rig.data.bones.active else ""]
     # export the take on this rig, and the stored keypoints
     for fmt, ext in (("BVH", "bvh"), ("GLB", "glb"), ("POSE", "pose"), ("NPZ", "npz")):
