@@ -233,10 +233,11 @@ def test_highlights_go_into_a_take_playing_from_the_nla(rig, phoenix):
     take = _take(rig, seq.num_frames, scene_fps=25.0, start_frame=11)
     # The take moves to an NLA strip; the rig gets an unrelated active action back.
     anim = rig.animation_data
-    slot = anim.action_slot
+    slot = getattr(anim, "action_slot", None)  # None before 4.4's slotted actions
     track = anim.nla_tracks.new()
     strip = track.strips.new(take.name, 11, take)
-    strip.action_slot = slot
+    if slot is not None:
+        strip.action_slot = slot
     anim.action = None
     before = _snapshot(rig)
     take_curves = len(act.action_fcurves(take))

@@ -2,6 +2,7 @@
 (SignGen's default Rigify character, the MPFB rigs in ../shared/rigs) and real keypoint files."""
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +130,8 @@ def test_retarget_bake_animates_default_character(addon, character, skels):
     assert scene.frame_start <= item.frame_start <= item.frame_end <= scene.frame_end + 1
     settings.violation_index = row
     assert scene.frame_current == item.frame_start
-    assert character.pose.bones[item.bone].select
+    pose_bone = character.pose.bones[item.bone]  # 5.0: PoseBone.select, 4.x: Bone.select
+    assert getattr(pose_bone, "select", None) or character.data.bones[item.bone].select
     assert character.data.bones.active.name == item.bone
     bpy.ops.signgen.jump_to_violation(index=0)
     assert scene.frame_current == settings.violations[0].frame_start
@@ -156,7 +158,10 @@ def test_sign_twice_keeps_both_takes_and_the_users_action(addon, character):
     tracks = [t for t in character.animation_data.nla_tracks]
     kept = {s.action.name for t in tracks for s in t.strips}
     assert {user, first} <= kept  # earlier actions parked on NLA tracks, intact
-    assert len(bpy.data.actions[user].layers[0].strips[0].channelbags[0].fcurves) == 3
+    action = bpy.data.actions[user]  # channelbags on 4.4+, the action's own curves before
+    bags = [b for layer in getattr(action, "layers", ()) for s in layer.strips
+            for b in s.channelbags]
+    assert len(bags[0].fcurves if bags else action.fcurves) == 3
     assert bpy.data.actions[first].use_fake_user and bpy.data.actions[second].use_fake_user
 
 
@@ -296,6 +301,8 @@ def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
     # Without model/inference.py the message says the generator is missing; with it, the
     # loader's error must name the file.
     expected = "corrupt.pt" if pipeline._generator_installed() else "generator is not available"
+    if importlib.util.find_spec("torch") is None:  # a Blender without PyTorch (the matrix venvs)
+        expected = "needs PyTorch"
     with pytest.raises(pipeline.SignGenError, match=expected):
         pipeline.generate_keypoints("hallo welt", checkpoint=str(corrupt))
 
