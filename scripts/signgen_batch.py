@@ -363,14 +363,14 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if summary["failed"] == 0 else 1
 
 
-def _leave_bpy_42_module(status: int) -> None:
-    """bpy 4.2 as a Python MODULE segfaults at interpreter exit once an add-on's panels were
-    registered (Rigify's, by the default character): its SpaceType destructor calls
-    bpy_class_free after Python is finalised (gdb: PyThreadState_New(interp=0)). Everything
-    is written and flushed by then, so leave without that teardown. The Blender binary and
-    later bpy modules exit normally."""
+def _leave_old_bpy_module(status: int) -> None:
+    """bpy 4.x as a Python MODULE does not survive interpreter exit once an add-on's panels
+    were registered (Rigify's, by the default character): 4.2.23 segfaults (gdb: its SpaceType
+    destructor calls bpy_class_free after Python is finalised, PyThreadState_New(interp=0)),
+    4.5.17 hangs there. Everything is written and flushed by then, so leave without that
+    teardown. The Blender binary and the 5.x modules exit normally."""
     bpy = sys.modules.get("bpy")
-    if bpy is not None and not bpy.app.binary_path and tuple(bpy.app.version) < (4, 3, 0):
+    if bpy is not None and not bpy.app.binary_path and tuple(bpy.app.version) < (5, 0, 0):
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(status)
@@ -379,5 +379,5 @@ def _leave_bpy_42_module(status: int) -> None:
 if __name__ == "__main__":
     # Also inside `blender -b --python`: SystemExit ends Blender with this status.
     code = main()
-    _leave_bpy_42_module(code)
+    _leave_old_bpy_module(code)
     sys.exit(code)

@@ -256,8 +256,8 @@ _SCRIPT = textwrap.dedent('''
                    any(o.type == "MESH" for o in bpy.data.objects)]
     out["reimport"] = back
     open(result_path, "w").write(json.dumps(out))
-    if not bpy.app.binary_path and tuple(bpy.app.version) < (4, 3, 0):
-        os._exit(0)  # bpy 4.2 module: segfault at exit with Rigify's panels (see signgen_batch)
+    if not bpy.app.binary_path and tuple(bpy.app.version) < (5, 0, 0):
+        os._exit(0)  # bpy 4.x module: crash/hang at exit with Rigify's panels (signgen_batch)
 ''')
 
 
