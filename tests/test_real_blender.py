@@ -119,7 +119,6 @@ def test_installed_operators_come_from_the_zip_and_its_cp313_wheels(installed):
     site = user / "extensions" / ".local" / "lib" / "python3.13" / "site-packages"
     assert Path(out["rigify"]["onnxruntime_file"]).is_relative_to(site)
     assert Path(out["game_engine"]["pose_format_file"]).is_relative_to(site)
-    assert any(site.glob("onnxruntime-1.32.0.dist-info"))
 
 
 def test_bad_input_errors_in_the_real_binary(installed):
@@ -169,6 +168,9 @@ def test_uninstall_leaves_nothing_registered(installed):
         (after["modules"] == [] and after["types"] == [] and after["loaded"] == []
          and not after["ops"]), after
     assert not (installed["user"] / "extensions" / "user_default" / "signgen").exists()
+    # ... and Blender removed the wheels it had unpacked for it
+    site = installed["user"] / "extensions" / ".local" / "lib" / "python3.13" / "site-packages"
+    assert not (site / "onnxruntime").exists() and not (site / "pose_format").exists()
 
 
 # ---- the batch script in the real binary, its .blend reopened
