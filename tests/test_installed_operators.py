@@ -64,6 +64,11 @@ _SCRIPT = textwrap.dedent('''
             return ["", False, 0]
         return [action.name, action.name in known, keyed(action)]
 
+    def selected(rig, name):
+        """5.0+: PoseBone.select (5.3 has no Bone.select), 4.x: Bone.select."""
+        pose_bone = rig.pose.bones[name]
+        return pose_bone.select if hasattr(pose_bone, "select") else rig.data.bones[name].select
+
     def actions():
         return sorted(a.name for a in bpy.data.actions)
 
@@ -179,9 +184,7 @@ _SCRIPT = textwrap.dedent('''
     g["jump"] = run(bpy.ops.signgen.jump_to_violation, index=row)
     item = rows[row]
     g["jump_state"] = [scene().frame_current, item.frame_start, item.bone,
-                       item.bone in rig.pose.bones and getattr(rig.pose.bones[item.bone],
-                                                               "select",
-                                                               rig.data.bones[item.bone].select),
+                       item.bone in rig.pose.bones and selected(rig, item.bone),
                        rig.data.bones.active.name if rig.data.bones.active else ""]
     # export the take on this rig, and the stored keypoints
     for fmt, ext in (("BVH", "bvh"), ("GLB", "glb"), ("POSE", "pose"), ("NPZ", "npz")):

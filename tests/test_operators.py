@@ -131,7 +131,8 @@ def test_retarget_bake_animates_default_character(addon, character, skels):
     settings.violation_index = row
     assert scene.frame_current == item.frame_start
     pose_bone = character.pose.bones[item.bone]  # 5.0: PoseBone.select, 4.x: Bone.select
-    assert getattr(pose_bone, "select", None) or character.data.bones[item.bone].select
+    assert pose_bone.select if hasattr(pose_bone, "select") else \
+        character.data.bones[item.bone].select
     assert character.data.bones.active.name == item.bone
     bpy.ops.signgen.jump_to_violation(index=0)
     assert scene.frame_current == settings.violations[0].frame_start
