@@ -27,7 +27,7 @@ VERSIONS=(4.2.23 4.5.17 5.0.1 5.3.1)
 # Python 3.13 pins (requirements.lock is for 3.11: scipy 1.13 has no cp313 wheel).
 pip_python="$repo/.venv/bin/python"  # any Python with pip, for the downloads
 [ -x "$pip_python" ] || pip_python=python3
-PINS313="onnxruntime==1.32.0 pose-format==0.15.0 scipy==1.16.3 pytest==9.2.0"
+PINS313="onnxruntime==1.32.0 pose-format==0.15.0 scipy==1.17.1 pytest==9.2.0"
 
 log() { echo "bpy_matrix: $*" >&2; }
 fail() { log "ERROR: $*"; exit 1; }
@@ -69,7 +69,7 @@ setup_313() {
   if [ "$(cat "$rootfs$inside/.signgen-stamp" 2>/dev/null)" != "$want" ]; then
     log "pip download (cp313, manylinux_2_28_x86_64): $want"
     # shellcheck disable=SC2086
-    "$pip_python" -m pip download --quiet --only-binary=:all: --platform manylinux_2_28_x86_64 \
+    "$pip_python" -m pip download --quiet --only-binary=:all: --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
       --python-version 3.13 -d "$wheels" $want >&2 \
       || fail "pip download of bpy==$version and its dependencies for Python 3.13 failed"
     rm -rf "$rootfs$inside"
@@ -101,8 +101,10 @@ run_tests() {
   log "bpy $version (reports '$got'): pytest -m bpy"
   cd "$repo"
   # SIGNGEN_BPY_ONLY: collect only test files that use bpy (the others may need torch).
+  local paths=(tests)  # unless test files or folders were named
+  for a in "$@"; do case "$a" in tests*) paths=() ;; esac; done
   SIGNGEN_BPY_ONLY=1 SIGNGEN_EXPECT_BPY="$version" exec "$py" -m pytest -m bpy \
-    -p no:cacheprovider "$@" tests
+    -p no:cacheprovider "$@" "${paths[@]}"
 }
 
 case "${1:-all}" in
