@@ -103,6 +103,13 @@ def pytest_runtest_makereport(item, call):
     if report.skipped and call.excinfo is not None and _bpy_skip(str(call.excinfo.value)):
         report.outcome = "failed"
         report.longrepr = _bpy_failure(str(call.excinfo.value))
+    # On 4.x only, and only for exactly this error on a file that has 5.0's header: an
+    # expected failure named as such (the file cannot be opened by that Blender at all).
+    if report.failed and call.excinfo is not None and _old_bpy():
+        found = _NOT_A_BLEND.search(str(call.excinfo.value))
+        if found and _blend_needs_5(Path(found.group(1))):
+            report.outcome = "skipped"
+            report.wasxfail = f"{Path(found.group(1)).name} {NEEDS_5_REASON}"
     return report
 
 
@@ -114,3 +121,39 @@ def pytest_sessionstart(session):
         got = ".".join(str(v) for v in bpy.app.version)
         if got != want:
             raise pytest.UsageError(f"SIGNGEN_EXPECT_BPY={want} but bpy is {got}")
+
+
+# ---- bpy 4.x modules cannot leave the interpreter (see scripts/signgen_batch.py)
+_EXIT_STATUS: list[int] = []
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT_STATUS.append(int(exitstatus))
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    """Once the reports are written: bpy 4.2.23 segfaults and 4.5.17 hangs at interpreter exit
+    after Rigify's panels were registered, so a 4.x module leaves here with the run's status."""
+    bpy = sys.modules.get("bpy")
+    if bpy is not None and not bpy.app.binary_path and tuple(bpy.app.version) < (5, 0, 0):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT_STATUS[-1] if _EXIT_STATUS else 1)
+
+
+# ---- .blend files saved by Blender 5.0+ (new file header) do not open in 4.x
+NEEDS_5_REASON = "is saved by Blender 5.0+ (new .blend header): Blender 4.x cannot read it"
+_NOT_A_BLEND = re.compile(r"Failed to read blend file '([^']+\.blend)', not a blend file")
+
+
+def _blend_needs_5(path: Path) -> bool:
+    """A .blend with 5.0's "BLENDER17-01" header (also visible at the start of a zstd frame,
+    whose first block these files store raw)."""
+    return path.is_file() and b"BLENDER17" in path.read_bytes()[:64]
+
+
+def _old_bpy() -> bool:
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and tuple(bpy.app.version) < (5, 0, 0)
+

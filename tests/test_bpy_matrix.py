@@ -56,5 +56,10 @@ def test_bpy_tests_pass_on(version, tmp_path):
         f"{proc.stdout[-6000:]}\n{proc.stderr[-2000:]}")
     files = {c.get("classname").split(".")[-1] for c in cases}
     assert files == _bpy_test_files(), f"bpy {version} ran {sorted(files)}"
-    skipped = [c.get("name") for c in cases if c.find("skipped") is not None]
-    assert len(skipped) <= 2, f"bpy {version} skipped {skipped}"
+    # Expected failures: only a shared .blend saved by 5.0 that 4.x cannot open (conftest).
+    skipped = [f"{c.get('name')}: {c.find('skipped').get('message')}" for c in cases
+               if c.find("skipped") is not None]
+    other = [s for s in skipped if "Blender 4.x cannot read it" not in s]
+    assert len(other) <= 2, f"bpy {version} skipped {other}"
+    if version.startswith("5."):
+        assert len(other) == len(skipped), skipped
