@@ -117,7 +117,7 @@ fi
 if [ "$(cat "$rootfs/.signgen-wheels" 2>/dev/null)" != "$packages|$wheels313" ]; then
   log "pip download (cp313, manylinux_2_28_x86_64): $wheels313"
   # shellcheck disable=SC2086
-  "$python" -m pip download --quiet --only-binary=:all: --platform manylinux_2_28_x86_64 \
+  "$python" -m pip download --quiet --only-binary=:all: --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 \
     --python-version 3.13 -d "$cache/wheels/py313" $wheels313 >&2 \
     || fail "pip download of $wheels313 for Python 3.13 failed"
   # Debian's python3-numpy (Blender's own) satisfies numpy, so pip keeps it. The root's
