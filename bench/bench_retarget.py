@@ -3,8 +3,8 @@
     .venv/bin/python bench/bench_retarget.py [--rig FILE.glb|FILE.blend] [--keypoints FILE]
                                              [--index N] [--repeat K]
 
-ours:    rigs.blender_rig.rig_from_armature + rigs.presets.detect_preset + rigs.solver.retarget
-         + rigs.bake.bake_result
+ours:    app.blender.blender_rig.rig_from_armature + rigs.presets.detect_preset + rigs.solver.retarget
+         + app.blender.bake.bake_result
 blender: bench/blender_route.py (keypoints fitted to the rig's proportions, keyed empties, IK +
          pole on the arms, Damped Track on clavicles, hands and fingers (to far aim targets),
          bpy.ops.nla.bake with visual keying)
@@ -34,10 +34,10 @@ import numpy as np  # noqa: E402
 
 import blender_route as route  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
-from signgen.rigs.bake import bake_result  # noqa: E402
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.bake import bake_result  # noqa: E402
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
-from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
+from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.rigs.rig_model import RigError  # noqa: E402
 
 DEFAULT_KEYPOINTS = signgen_bootstrap.SHARED / "data" / "phoenix14t_pt50" / "dev.skels"
@@ -45,7 +45,7 @@ RIGIFY = "blender-rigify-human"
 
 
 def load_rig(spec: str) -> bpy.types.Object:
-    """A fresh scene holding the rig (rigs.rig_files.load_rig_scene); bad specs end the run."""
+    """A fresh scene holding the rig (app.blender.rig_files.load_rig_scene); bad specs end the run."""
     try:
         return load_rig_scene(spec)
     except RigError as exc:

@@ -26,7 +26,7 @@ import numpy as np
 from signgen.core.sequence import KeypointSequence
 from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, L_SHOULDER, NECK, R_SHOULDER,
                                    canonical_to_blender, hand_joint)
-from signgen.rigs import actions as act
+from signgen.app.blender import actions as act
 
 
 def role_joints(role: str) -> tuple[int, int] | None:
@@ -337,7 +337,7 @@ def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, 
     A bone's direction is its posed head -> its rest "effective end" (the head of the next
     mapped bone of the chain, else its only offset child's head, else its tail: importers
     invent tails) carried rigidly by the bone's own evaluated matrix."""
-    from signgen.rigs.blender_rig import rig_from_armature
+    from signgen.app.blender.blender_rig import rig_from_armature
     rig = rig_from_armature(obj)
     segs = measured_segments(bone_map)
     ends = []

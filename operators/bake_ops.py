@@ -7,7 +7,7 @@ from bpy.props import IntProperty
 
 from .common import (SignGenOperatorMixin, quick_target_problem, settings_of, take_options,
                      target_of)
-from .pipeline import SignGenError, match_rig, retarget_and_bake, stored_sequence
+from ..app.take import SignGenError, match_rig, retarget_and_bake, stored_sequence
 
 
 class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
@@ -77,7 +77,7 @@ class SIGNGEN_OT_clear_highlights(SignGenOperatorMixin, bpy.types.Operator):
         rigs.add(obj)
         rigs = {r for r in rigs if r is not None and r.type == 'ARMATURE'}
         try:
-            from ..signgen_addon.highlight import clear_highlights
+            from ..app.blender.highlight import clear_highlights
         except ImportError:
             clear_highlights = None
         for rig in rigs:

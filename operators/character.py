@@ -21,7 +21,7 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
         return True
 
     def run(self, context, progress) -> set[str]:
-        from ..rigs.default_character import build_default_character
+        from ..app.blender.default_character import build_default_character
         rig = build_default_character(context)
         settings_of(context).target_rig = rig
         self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")

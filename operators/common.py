@@ -8,7 +8,7 @@ from typing import Any, Callable
 
 import bpy
 
-from .pipeline import SignGenError, TakeOptions
+from ..app.take import SignGenError, TakeOptions
 
 
 class SignGenOperatorMixin:
@@ -81,5 +81,5 @@ def quick_target_problem(context: bpy.types.Context) -> str:
 
 
 def target_of(context: bpy.types.Context) -> bpy.types.Object:
-    from .pipeline import resolve_target
+    from ..app.take import resolve_target
     return resolve_target(context, settings_of(context).target_rig)

@@ -5,7 +5,7 @@ import bpy
 
 from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, sentence_of,
                      settings_of, take_options, target_of)
-from .pipeline import generate_keypoints, retarget_and_bake, scene_fps, store_sequence
+from ..app.take import generate_keypoints, retarget_and_bake, scene_fps, store_sequence
 
 
 def _sentence_problem(context: bpy.types.Context) -> str:
@@ -54,7 +54,7 @@ class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
         return not problem
 
     def run(self, context, progress) -> set[str]:
-        from .preview import build_preview
+        from ..app.blender.preview import build_preview
         seq, words, label = _generate(context, progress)
         store_sequence(context.scene, seq, label)
         settings_of(context).plan_words = _words_text(words)
@@ -84,14 +84,14 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)            # check the rig before spending time generating
         options = take_options(context)
-        from .pipeline import match_rig
+        from ..app.take import match_rig
         match_rig(obj, options.preset, options.default_preset)
         seq, words, label = _generate(context, lambda v: progress(0.4 * v))
         take = retarget_and_bake(context, obj, seq, options,
                                  progress=lambda v: progress(0.4 + 0.6 * v))
         store_sequence(context.scene, seq, label)  # only once the take exists
         settings_of(context).plan_words = _words_text(words)
-        from .preview import remove_preview
+        from ..app.blender.preview import remove_preview
         remove_preview(context.scene)  # a preview of an earlier sentence would mislead
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "

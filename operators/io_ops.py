@@ -8,7 +8,7 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .common import SignGenOperatorMixin, settings_of, take_options, target_of
-from .pipeline import (SignGenError, load_keypoint_file, retarget_and_bake, scene_fps,
+from ..app.take import (SignGenError, load_keypoint_file, retarget_and_bake, scene_fps,
                        store_sequence, stored_sequence)
 
 
@@ -51,7 +51,7 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
                        f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)")
         settings_of(context).plan_words = ""
         if self.preview:
-            from .preview import build_preview
+            from ..app.blender.preview import build_preview
             build_preview(context.scene, seq, settings_of(context).start_frame,
                           scene_fps(context.scene) / seq.fps)
         msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
@@ -131,7 +131,7 @@ def export_take(context: bpy.types.Context, fmt: str, path: str,
         (export_rig_bvh if fmt == 'BVH' else export_rig_gltf)(context, obj, path)
         return path
     # glTF writes the active action: lend it the take that plays from the NLA strip.
-    from ..rigs import actions as act
+    from ..app.blender import actions as act
     act.assign_action(obj, strip.action, getattr(strip, "action_slot", None))
     try:
         export_rig_gltf(context, obj, path)

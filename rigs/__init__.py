@@ -1,1 +1,2 @@
-"""Rig presets (data files), rig detection, the IK retarget solver and keyframe baking."""
+"""Pure rig math: the rig model, rig presets (data files) and detection, the IK retarget
+solver. bpy-free; the Blender side (reading armatures, baking) is in app/blender/."""

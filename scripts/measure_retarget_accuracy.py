@@ -7,7 +7,7 @@
 For every rig (default: every .glb/.blend in ../shared/rigs and Blender's own generated
 Rigify human) and every keypoint file (default: PHOENIX14T dev .skels and two DGS .pose
 files), it detects the preset, retargets, applies the rotations to the pose bones frame by
-frame (or bakes them with rigs.bake with --bake), lets Blender evaluate the rig (constraints
+frame (or bakes them with app.blender.bake with --bake), lets Blender evaluate the rig (constraints
 included) and compares with the source:
   * bone direction error (degrees) of every mapped arm and finger bone: the posed bone's
     head -> next joint in world space against the keypoint segment, mapped canonical ->
@@ -40,9 +40,9 @@ from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.sequence import KeypointSequence  # noqa: E402
 from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START,  # noqa: E402
                                    SIDES, canonical_to_blender)
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
-from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
+from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.rigs.rig_model import RigError  # noqa: E402
 from signgen.rigs.solver import RetargetOptions, RetargetResult, retarget  # noqa: E402
 
@@ -91,7 +91,7 @@ def apply_and_evaluate(obj: Any, result: RetargetResult, bake: bool = False
     for n in names:
         pbs[n].rotation_mode = "QUATERNION"
     if bake:
-        from signgen.rigs.bake import bake_result
+        from signgen.app.blender.bake import bake_result
         bpy.context.scene.render.fps = int(round(result.fps))
         bpy.context.scene.render.fps_base = 1.0
         bake_result(obj, result, action_name="measure", start_frame=1)
@@ -320,7 +320,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keypoints", action="append", type=Path, help="keypoint file")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sequences", type=int, default=2, help="sequences per keypoint file")
-    ap.add_argument("--bake", action="store_true", help="bake with rigs.bake and frame_set")
+    ap.add_argument("--bake", action="store_true", help="bake with app.blender.bake and frame_set")
     ap.add_argument("--arm-mode", default="direction", choices=("direction", "reach"))
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--plot", type=Path, help="folder for a front/side plot per rig and sequence")

@@ -202,7 +202,7 @@ def prepare_base_scene(args: argparse.Namespace, workdir: Path) -> tuple[Path, s
     else:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         if not rig_path or rig_path == "rigify":
-            from signgen.rigs.default_character import build_default_character
+            from signgen.app.blender.default_character import build_default_character
             build_default_character(bpy.context, with_body=not rig_path)
         elif rig_path.lower().endswith((".glb", ".gltf", ".vrm")):
             bpy.ops.import_scene.gltf(filepath=os.path.abspath(rig_path))
@@ -223,7 +223,7 @@ def prepare_base_scene(args: argparse.Namespace, workdir: Path) -> tuple[Path, s
 
 
 def _take_options(args: argparse.Namespace) -> Any:
-    from signgen.operators.pipeline import TakeOptions
+    from signgen.app.take import TakeOptions
     return TakeOptions(start_frame=args.start_frame, fps_mode='KEEP',
                        output_mode='NLA' if args.nla else 'ACTION', preset=args.preset,
                        symmetry_check=args.symmetry, kals_limits=args.kals_limits.upper(),
@@ -232,7 +232,7 @@ def _take_options(args: argparse.Namespace) -> Any:
 
 
 def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
-    from signgen.operators import pipeline
+    from signgen.app import take as pipeline
     if item.keypoints:
         seq, _count = pipeline.load_keypoint_file(item.keypoints, item.clip_index)
         if abs(args.speed - 1.0) > 1e-6:
@@ -248,7 +248,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
              out: Path) -> dict:
     import bpy
     from signgen.core.kals import spans_to_json
-    from signgen.operators import pipeline
+    from signgen.app import take as pipeline
     from signgen.operators.io_ops import SUFFIX, export_take
     record: dict[str, Any] = {"id": item.id, "status": "failed", "error": "", "files": [],
                               "text": item.text, "keypoints": item.keypoints}
@@ -293,7 +293,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
         record["files"].append(final.name)
 
     if args.render:
-        from signgen.operators import render
+        from signgen.app.blender import render
         frames = list(range(take.frame_start, take.frame_end + 1, max(args.frame_step, 1)))
         if args.max_frames > 0 and len(frames) > args.max_frames:
             picks = [round(i * (len(frames) - 1) / max(args.max_frames - 1, 1))
@@ -327,7 +327,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bootstrap()
     items = read_items(args)
-    from signgen.operators.pipeline import SignGenError
+    from signgen.app.take import SignGenError
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
         started = time.perf_counter()

@@ -11,7 +11,7 @@ from typing import Any
 
 import bpy
 
-from . import highlight as hl
+from ..app.blender import highlight as hl
 
 COLOR = (1.0, 0.1, 0.1, 0.9)
 POINT_SIZE = 10.0

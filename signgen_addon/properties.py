@@ -76,7 +76,7 @@ def _target_changed(self: "SignGenSettings", _context: bpy.types.Context) -> Non
     if self.target_rig is None:
         return
     try:
-        from ..operators.pipeline import match_rig
+        from ..app.take import match_rig
         match = match_rig(self.target_rig, AUTO_PRESET)
         self.detected_preset = match.detected_name or match.preset_name
         self.detection_message = match.message[:200]

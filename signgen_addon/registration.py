@@ -76,6 +76,6 @@ def unregister() -> None:
         if getattr(cls, "is_registered", True):
             bpy.utils.unregister_class(cls)
     # Generators hold model weights; drop them with the add-on.
-    pipeline = sys.modules.get(f"{_package()}.operators.pipeline")
+    pipeline = sys.modules.get(f"{_package()}.app.take")
     if pipeline is not None:
         pipeline._GENERATORS.clear()

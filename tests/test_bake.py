@@ -12,8 +12,8 @@ bpy = pytest.importorskip("bpy")
 import addon_utils  # noqa: E402
 import mathutils  # noqa: E402
 
-from signgen.rigs import actions as act  # noqa: E402
-from signgen.rigs import bake  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
+from signgen.app.blender import bake  # noqa: E402
 
 ARM_BONES = ("upperarm_l", "lowerarm_l", "hand_l", "index_01_l", "index_02_l", "thumb_01_r")
 

@@ -1,5 +1,5 @@
 """End to end on real data: a PHOENIX14T sequence retargeted by rigs.solver onto the MPFB rig,
-baked by rigs.bake, checked by core.kals and highlighted; then a second take on top."""
+baked by app.blender.bake, checked by core.kals and highlighted; then a second take on top."""
 from __future__ import annotations
 
 import json
@@ -13,11 +13,11 @@ bpy = pytest.importorskip("bpy")
 from signgen.core import kals  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
 from signgen.core.skeleton import FINGER_CHAINS, HAND_POINT_NAMES, SIDES  # noqa: E402
-from signgen.rigs import actions as act  # noqa: E402
-from signgen.rigs import bake  # noqa: E402
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
+from signgen.app.blender import bake  # noqa: E402
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
-from signgen.signgen_addon import highlight as hl  # noqa: E402
+from signgen.app.blender import highlight as hl  # noqa: E402
 
 solver = pytest.importorskip("signgen.rigs.solver")
 

@@ -16,7 +16,7 @@ import blender_route as route  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
 from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS,  # noqa: E402
                                    canonical_to_blender, hand_joint)
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 
 

@@ -13,9 +13,9 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core import kals  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
-from signgen.rigs import actions as act  # noqa: E402
-from signgen.rigs import bake  # noqa: E402
-from signgen.signgen_addon import highlight as hl  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
+from signgen.app.blender import bake  # noqa: E402
+from signgen.app.blender import highlight as hl  # noqa: E402
 
 # Primal joint -> MPFB game-engine bone that starts at that joint (test mapping).
 FINGER_BONES = {"thumb": ("cmc", "mcp", "ip"), "index": ("mcp", "pip", "dip"),

@@ -88,8 +88,8 @@ _SCRIPT = textwrap.dedent('''
     out["module_file"] = module.__file__
     out["op_module"] = bpy.types.SIGNGEN_OT_sign.__module__
     out["repo_signgen_imported"] = "signgen" in sys.modules
-    pipeline = sys.modules[NAME + ".operators.pipeline"]
-    highlight = sys.modules[NAME + ".signgen_addon.highlight"]
+    pipeline = sys.modules[NAME + ".app.take"]
+    highlight = sys.modules[NAME + ".app.blender.highlight"]
     # The installed package bundles its own core: the clips it stores are its own classes.
     out["pipeline_file"] = pipeline.__file__
 
@@ -290,7 +290,7 @@ def test_operators_come_from_the_installed_extension(installed_run):
     assert not out["repo_signgen_imported_before"] and not out["repo_signgen_imported"]
     installed = user / "extensions" / "user_default" / "signgen"
     assert Path(out["module_file"]) == installed / "__init__.py"
-    assert Path(out["pipeline_file"]) == installed / "operators" / "pipeline.py"
+    assert Path(out["pipeline_file"]) == installed / "app" / "take.py"
     assert out["op_module"].startswith("bl_ext.user_default.signgen.")
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from signgen.core.skeleton import L_SHOULDER, NECK, RIGHT_HAND_START, R_SHOULDER
-from signgen.model import lexicon as lexmod
-from signgen.model.lexicon import Lexicon, LexiconError, read_index
+from signgen.planner import lexicon as lexmod
+from signgen.planner.lexicon import Lexicon, LexiconError, read_index
 
 HEADER = "path,spoken_language,signed_language,start,end,words,glosses,priority\n"
 

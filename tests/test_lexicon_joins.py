@@ -12,9 +12,9 @@ from signgen.core import kinematics as kin
 from signgen.core.io.skels import read_skels
 from signgen.core.sequence import KeypointSequence
 from signgen.core.skeleton import BONES, HAND_SIZE, MIRROR_INDEX, mirror_sagittal
-from signgen.model import joins
-from signgen.model.lexicon import Lexicon, match_key
-from signgen.model.planner import LETTER_HOLD_S, plan_and_generate
+from signgen.planner import joins
+from signgen.planner.lexicon import Lexicon, match_key
+from signgen.planner.planner import LETTER_HOLD_S, plan_and_generate
 
 MAX_SPEED = 0.12  # planner's in-between speed cap at speed 1 (shoulder widths per frame)
 LETTER_SPEED = 0.2  # ... between the letters of one fingerspelled word

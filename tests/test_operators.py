@@ -11,8 +11,8 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.skeleton import JOINT_INDEX, canonical_to_blender  # noqa: E402
-from signgen.operators import pipeline  # noqa: E402
-from signgen.operators.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.blender.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -203,7 +203,7 @@ def test_export_bvh_glb_and_pose(addon, character, skels, tmp_path):
 
 
 def test_clear_highlights_removes_markers_and_rows(addon, character, skels):
-    from signgen.signgen_addon.highlight import has_highlights
+    from signgen.app.blender.highlight import has_highlights
     bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
     bpy.ops.signgen.retarget_bake()
     assert has_highlights(character) and bpy.context.scene.timeline_markers

@@ -38,8 +38,9 @@ def built_zip(tmp_path_factory) -> Path:
 def test_zip_holds_the_extension_and_nothing_else(built_zip):
     names = zipfile.ZipFile(built_zip).namelist()
     assert "blender_manifest.toml" in names and "__init__.py" in names
-    for needed in ("operators/pipeline.py", "signgen_addon/registration.py",
-                   "rigs/default_character.py", "core/kals.py", "scripts/signgen_batch.py"):
+    for needed in ("app/take.py", "app/blender/bake.py", "app/blender/default_character.py",
+                   "planner/planner.py", "signgen_addon/registration.py", "core/kals.py",
+                   "scripts/signgen_batch.py"):
         assert needed in names
     assert any(n.startswith("rigs/presets/") and n.endswith(".json") for n in names)
     for banned in ("tests/", "bench/", ".venv/", ".git/", "build/", "runs/"):

@@ -19,8 +19,9 @@ from signgen.core import kinematics as kin  # noqa: E402
 from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
                                    R_WRIST, RIGHT_HAND)
-from signgen.operators import kals_layers, pipeline  # noqa: E402
-from signgen.rigs import actions as act  # noqa: E402
+from signgen.app import take as pipeline
+from signgen.app.blender import kals_layers  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -151,7 +152,7 @@ def baked(rig_blend, clips) -> dict:
     rig = _bake(rig_blend, clips["injected"])
     injected = _scene_rows()
     markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
-    from signgen.signgen_addon.highlight import highlighted_bones
+    from signgen.app.blender.highlight import highlighted_bones
     return {"original": original, "injected": injected, "markers": markers,
             "bones": set(highlighted_bones(rig)), "rig": rig.name}
 

@@ -11,9 +11,9 @@ import pytest
 
 from signgen.core.io.skels import read_skels
 from signgen.core.sequence import KeypointSequence
-from signgen.model import planner
-from signgen.model.lexicon import Lexicon, LexiconError
-from signgen.model.planner import PlanError, PlannedSigning, plan_and_generate
+from signgen.planner import planner
+from signgen.planner.lexicon import Lexicon, LexiconError
+from signgen.planner.planner import PlanError, PlannedSigning, plan_and_generate
 
 
 class PhoenixGenerator:
@@ -212,7 +212,8 @@ def test_without_a_generator_the_plan_says_what_to_do(lexicon: Lexicon, monkeypa
 def test_with_the_real_bundled_generator(lexicon: Lexicon):
     if importlib.util.find_spec("signgen.model.inference") is None:
         pytest.skip("model/inference.py (the MODEL engineer's Generator) has not landed yet")
-    bundled = Path(planner.__file__).resolve().parent / "assets" / "bundled.pt"
+    from signgen.model import inference
+    bundled = inference.BUNDLED
     if not bundled.is_file():
         pytest.skip(f"no bundled checkpoint at {bundled} yet")
     result = plan_and_generate("#Eva morgen gewitter", sign_language="gsg", lexicon=lexicon, seed=1)

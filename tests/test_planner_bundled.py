@@ -12,9 +12,10 @@ import pytest
 from signgen.core import kals
 from signgen.core import kinematics as kin
 from signgen.core.sequence import KeypointSequence
-from signgen.model import inference, joins, planner
-from signgen.model.lexicon import Lexicon
-from signgen.model.planner import PlannedSigning, plan_and_generate
+from signgen.model import inference
+from signgen.planner import joins, planner
+from signgen.planner.lexicon import Lexicon
+from signgen.planner.planner import PlannedSigning, plan_and_generate
 
 SENTENCES = {
     "phrase, name, four signs": ("morgen gewitter #Anna kleine kinder essen pizza", 1),

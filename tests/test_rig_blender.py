@@ -11,7 +11,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from signgen.core.io import load_keypoints  # noqa: E402
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.rigs.rig_model import RigError, axis_angle_matrix  # noqa: E402
 from signgen.rigs.solver import retarget  # noqa: E402
@@ -163,7 +163,7 @@ def test_scaled_and_turned_object(shared_rigs, sequences):
 
 
 def test_bake_module_reproduces_the_pose(shared_rigs, sequences):
-    """Baked through rigs.bake (F-curves, frame_set) the rig shows the same pose."""
+    """Baked through app.blender.bake (F-curves, frame_set) the rig shows the same pose."""
     obj = load("mpfb_mixamo.glb", shared_rigs)
     r = measure_mod.measure(obj, sequences[0], frames=12, bake=True)
     assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r

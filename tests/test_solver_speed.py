@@ -246,7 +246,7 @@ def test_closed_form_inverses_and_rotations():
 
 def _load_armature(path: Path):
     pytest.importorskip("bpy")
-    from signgen.rigs.rig_files import load_rig_scene
+    from signgen.app.blender.rig_files import load_rig_scene
     return load_rig_scene(str(path))
 
 
@@ -254,7 +254,7 @@ def _load_armature(path: Path):
 def test_real_rigs_match_the_references(phoenix, shared_rigs, rig_file, monkeypatch):
     """Real rig structures (the Rigify file has COPY_TRANSFORMS chains and COPY_ROTATION)."""
     bpy = pytest.importorskip("bpy")
-    from signgen.rigs.blender_rig import rig_from_armature
+    from signgen.app.blender.blender_rig import rig_from_armature
     from signgen.rigs.presets import detect_preset
     try:
         rig = rig_from_armature(_load_armature(shared_rigs / rig_file))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..core.sequence import KeypointSequence
-from ..core.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, canonical_to_blender
+from ...core.sequence import KeypointSequence
+from ...core.skeleton import BONES, JOINT_NAMES, NUM_JOINTS, canonical_to_blender
 
 PREVIEW_TAG = "signgen_preview"
 COLLECTION_NAME = "SignGen Preview"
@@ -48,7 +48,7 @@ def _collection(scene: bpy.types.Scene) -> bpy.types.Collection:
 def _keyframe_locations(empties: list[bpy.types.Object], points: np.ndarray,
                         frames: np.ndarray) -> bpy.types.Action:
     """One action for all joints (a slot per empty on 4.4+; one action each on 4.2)."""
-    from ..rigs import actions as act
+    from . import actions as act
     action = bpy.data.actions.new("SignGen preview")
     if act.has_slotted_actions():
         strip = action.layers.new("Layer").strips.new(type='KEYFRAME')

@@ -20,9 +20,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..core import kals
-from ..core import kinematics as kin
-from ..core.skeleton import ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START, NUM_JOINTS, SIDES
+from ...core import kals
+from ...core import kinematics as kin
+from ...core.skeleton import ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START, NUM_JOINTS, SIDES
 
 LAYERS: tuple[str, ...] = ("source", "rig")
 LIMIT_CHOICES: tuple[str, ...] = ("CALIBRATED", "ANATOMICAL")

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .rig_model import Rig, RigBone, RigError
+from ...rigs.rig_model import Rig, RigBone, RigError
 
 
 def _matrix(m: Any) -> np.ndarray:

@@ -32,8 +32,8 @@ import bmesh
 import bpy
 import numpy as np
 
-from ..core.skeleton import FPS
-from ..rigs import actions as act
+from ...core.skeleton import FPS
+from . import actions as act
 
 RECORD_KEY = "signgen_highlight"
 PROP = "signgen_kals"
@@ -64,7 +64,7 @@ def _color_path(bone: str, field: str) -> str:
 def take_timing(obj: Any, start_frame: int | None, scene_fps: float | None,
                 source_fps: float | None, action: Any = None) -> tuple[int, float, float]:
     """(start frame, scene fps, keypoint fps) of the take: arguments first, then what
-    `rigs.bake.bake_result` stored on the take's action (`action`, else the active one),
+    `app.blender.bake.bake_result` stored on the take's action (`action`, else the active one),
     then scene / 25 fps defaults."""
     if action is None:
         action = obj.animation_data.action if obj.animation_data else None
@@ -196,7 +196,7 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
     returns the report dict (also written to `report_path` as JSON when given).
 
     Frames: keypoint frame i is scene frame `start + i * scene_fps / source_fps`, with the
-    timing of the take `rigs.bake.bake_result` made unless given. The keyed highlight curves go
+    timing of the take `app.blender.bake.bake_result` made unless given. The keyed highlight curves go
     into `action` (the take, e.g. when it plays from an NLA strip) or else the rig's active
     action (a new "SignGen KALS" action when it has none). Earlier highlights on `obj` are
     cleared first."""

@@ -61,7 +61,7 @@ class PlanItem:
 def _normalise_word(word: str, spoken: str) -> str:
     """Numbers spelled out (model.text.normalize_text) where the language is supported."""
     if spoken in _NORMALISABLE:
-        from .text import normalize_text
+        from ..model.text import normalize_text
         return normalize_text(word, spoken)
     return unicodedata.normalize("NFC", word).lower()
 
@@ -105,7 +105,7 @@ def _spoken_language(lexicon: Lexicon, sign_language: str) -> str:
         for group in table.get(sign_language, {}).values():
             if group[0].spoken_language:
                 return group[0].spoken_language
-    from .text import resolve_language
+    from ..model.text import resolve_language
     return resolve_language(sign_language) if sign_language in ("gsg", "sgg", "ase") else ""
 
 
@@ -273,7 +273,7 @@ def _bundled_generator() -> Any:
     """The bundled generator, loaded once, lazily (only when a plan needs it)."""
     if "generator" not in _BUNDLED:
         try:
-            from .inference import Generator
+            from ..model.inference import Generator
         except ImportError as exc:
             raise PlanError(f"the neural generator (model/inference.py) is not available ({exc}); "
                             "mark words #word to fingerspell them") from None
@@ -290,7 +290,7 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
                       speed: float = 1.0, lexicon: Lexicon | None = None,
                       dominant_hand: str = "right") -> PlannedSigning:
     """Sign `text` in `sign_language`: lexicon signs, fingerspelling and generated phrases,
-    fitted to one signer and joined with generated in-betweens (model.joins).
+    fitted to one signer and joined with generated in-betweens (planner.joins).
 
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};

@@ -1,6 +1,6 @@
 """The steps every SignGen entry point shares (panel operators and the batch script):
 find and check the target rig, produce keypoints (generator / planner / file), retarget, bake,
-check KALS on the source keypoints and on the baked rig (operators.kals_layers) and record the
+check KALS on the source keypoints and on the baked rig (app.blender.kals_layers) and record the
 violations of both layers.
 
 Each step is a thin call into the owning area's API (core.io, model, rigs, core.kals); they are
@@ -103,8 +103,8 @@ def resolve_target(context: bpy.types.Context, explicit: bpy.types.Object | None
 
 
 def check_rig_editable(obj: bpy.types.Object) -> None:
-    """Raise SignGenError for linked rigs and rigs in Edit mode (rigs.bake's own checks)."""
-    from ..rigs.bake import BakeError, check_bakeable
+    """Raise SignGenError for linked rigs and rigs in Edit mode (app.blender.bake's own checks)."""
+    from .blender.bake import BakeError, check_bakeable
     try:
         check_bakeable(obj)
     except BakeError as exc:
@@ -122,7 +122,7 @@ def _find_preset(name: str, presets: list) -> Any:
 def match_rig(obj: bpy.types.Object, preset: str = "AUTO", default_preset: str = "AUTO"
               ) -> RigMatch:
     """Read the armature and map its bones to SignGen roles (detected, or the given preset)."""
-    from ..rigs.blender_rig import rig_from_armature
+    from .blender.blender_rig import rig_from_armature
     from ..rigs.presets import PresetError, detect_preset, load_presets
     try:
         presets = load_presets()
@@ -232,7 +232,7 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language
         raise SignGenError("The sentence is empty: type a sentence (or pick a Text datablock "
                            "that holds one)")
     try:
-        from ..model import planner
+        from ..planner import planner
     except ImportError:
         planner = None
     if checkpoint or planner is None:
@@ -330,7 +330,7 @@ def scene_fps(scene: bpy.types.Scene) -> float:
 
 
 def kals_thresholds(options: TakeOptions) -> Any:
-    from .kals_layers import thresholds
+    from .blender.kals_layers import thresholds
     try:
         return thresholds(options.kals_limits, bone_tolerance=options.bone_tolerance,
                           symmetry_tolerance=options.symmetry_tolerance,
@@ -368,7 +368,7 @@ def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointS
                src_fps: float) -> Any:
     """KALS on both layers: the source clip as given, and the baked rig evaluated through the
     depsgraph on the take's frames. Returns a kals_layers.LayeredKals."""
-    from . import kals_layers
+    from .blender import kals_layers
     source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
     rig = kals_layers.rig_check(
         context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
@@ -394,7 +394,7 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     On any failure the scene is left as it was: new actions are removed and the rig's previous
     action and NLA tracks restored.
     """
-    from ..rigs.bake import BakeError, bake_result
+    from .blender.bake import BakeError, bake_result
     from ..rigs.solver import retarget
     scene = context.scene
     check_rig_editable(obj)
@@ -456,8 +456,8 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
     """Move the freshly baked take onto its own NLA track and give the rig back the action it
     had before (bake_result parked that on a muted 'SignGen kept' track)."""
-    from ..rigs import actions as act
-    from ..rigs.bake import SIGNGEN_TRACK_PREFIX
+    from .blender import actions as act
+    from .blender.bake import SIGNGEN_TRACK_PREFIX
     anim = obj.animation_data
     slot = getattr(anim, "action_slot", None)
     kept = next((t for t in reversed(anim.nla_tracks)
@@ -478,7 +478,7 @@ def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
 def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str],
                **timing: Any) -> None:
     try:
-        from ..signgen_addon.highlight import apply_highlights
+        from .blender.highlight import apply_highlights
     except ImportError:
         return  # the highlight module is optional; the violations list still shows everything
     apply_highlights(obj, kals_result, bones, **timing)
@@ -527,7 +527,7 @@ class _AnimState:
                 highlighted: bool = False) -> None:
         if highlighted:  # highlighting is the last step: whatever of it got made goes
             try:
-                from ..signgen_addon.highlight import clear_highlights
+                from .blender.highlight import clear_highlights
                 clear_highlights(obj)
             except Exception:  # noqa: BLE001 - restoring must go on regardless
                 pass

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import bpy
 
-from .rig_model import RigError
+from ...rigs.rig_model import RigError
 
 # Names that ask for Blender's own Rigify human, generated on the spot.
 RIGIFY_SPECS = ("rigify", "blender-rigify-human")
