@@ -77,6 +77,7 @@ class TakeResult:
     frame_end: int
     scene_fps: float
     report: list[str]
+    violations: list = dataclasses.field(default_factory=list)  # core.violations rows, worst first
 
 
 # ---------------------------------------------------------------------------- the rig
@@ -425,15 +426,15 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         if options.set_frame_range:
             scene.frame_start, scene.frame_end = options.start_frame, max(last, options.start_frame)
         kals_result = check_take(context, obj, seq, match, result, options, fps, src_fps)
-        fill_violations(scene, obj, kals_result.spans, joint_bones(match.bone_map),
-                        options.start_frame, fps / src_fps)
+        rows = merged_violations(kals_result.spans, match.bone_map, options)
+        fill_violations(scene, obj, rows, options.start_frame, fps / src_fps)
         if options.highlight:
             highlighted = True
             # Into the take itself: on an NLA strip it is not the active action (which is
             # the user's own, and must not get our curves).
             _highlight(obj, kals_result, joint_bones(match.bone_map), start_frame=
                        options.start_frame, scene_fps=fps, source_fps=src_fps,
-                       spheres=options.highlight_spheres, action=action)
+                       spheres=options.highlight_spheres, action=action, violations=rows)
     except BakeError as exc:
         before.restore(obj, scene, highlighted)
         raise SignGenError(str(exc)) from exc
@@ -450,7 +451,7 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     step(1.0)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
                       frame_start=options.start_frame, frame_end=last, scene_fps=fps,
-                      report=list(getattr(result, "report", []) or []))
+                      report=list(getattr(result, "report", []) or []), violations=rows)
 
 
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
@@ -484,20 +485,32 @@ def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str],
     apply_highlights(obj, kals_result, bones, **timing)
 
 
-def fill_violations(scene: bpy.types.Scene, obj: bpy.types.Object, spans: list,
-                    bones: dict[str, str], start_frame: int, frame_scale: float) -> None:
-    """Replace the violations list with `spans` (clip frames mapped to scene frames)."""
+def merged_violations(spans: list, bone_map: dict[str, str], options: TakeOptions) -> list:
+    """The take's KALS spans as rows to act on (core.violations: merged per layer, rule and
+    bone, with severities against the take's thresholds), worst first."""
+    from ..core import violations
+    roles = {bone: role for role, bone in bone_map.items()}
+    return violations.merge(spans, joint_bones(bone_map), kals_thresholds(options),
+                            role_for_bone=roles)
+
+
+def fill_violations(scene: bpy.types.Scene, obj: bpy.types.Object, rows: list,
+                    start_frame: int, frame_scale: float) -> None:
+    """Replace the violations list with core.violations `rows` (clip frames -> scene frames)."""
+    from ..core import violations
     settings = scene.signgen
     settings.violations.clear()
-    for span in spans:
+    for row in rows:
         item = settings.violations.add()
-        item.rule, item.joint, item.detail = span.rule, span.joint, span.detail
-        item.layer = getattr(span, "layer", "")
-        item.bone = bones.get(span.joint, "")
-        item.rig = obj.name
-        item.frame_start = start_frame + int(round(span.start * frame_scale))
-        item.frame_end = start_frame + int(round(span.end * frame_scale))
-        item.peak = float(span.peak)
+        item.rule, item.joint, item.layer = row.rule, row.group, row.layer
+        item.detail = ", ".join(d.replace("_", " ") for d in row.details)[:200]
+        item.bone, item.rig, item.label = row.bone, obj.name, row.label
+        item.frame_start, item.frame_end = violations.scene_frames(row.start, row.end,
+                                                                   start_frame, frame_scale)
+        item.peak, item.severity, item.unit = row.peak, row.severity, row.unit
+        item.score, item.num_spans = row.score, row.num_spans
+        item.joints_text = ", ".join(violations.short_name(j) for j in row.joints)[:400]
+        item.tooltip = violations.describe(row, item.frame_start, item.frame_end)[:800]
     # -1: nothing selected, so filling the list does not jump the playhead.
     settings["violation_index"] = -1
 

@@ -39,7 +39,7 @@ STEP: dict[str, float] = {"bone_length": 5.0, "joint_angle": 10.0, "symmetry": 0
 RULE_LABELS: dict[str, str] = {"bone_length": "Bone length", "joint_angle": "Joint angle",
                                "symmetry": "Symmetry", "torso": "Torso"}
 RULE_SHORT: dict[str, str] = {"bone_length": "length", "joint_angle": "angle",
-                              "symmetry": "symmetry", "torso": "torso"}
+                              "symmetry": "mirror", "torso": "torso"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,7 +102,7 @@ def group_joint(rule: str, joint: str) -> str:
 
 def short_name(name: str) -> str:
     """'left_index_2' / 'left_hand_index_pip' -> 'L index 2' / 'L index pip';
-    'left_hand_wrist' -> 'L hand'; 'right_upper_arm' -> 'R upper arm'."""
+    'left_hand_wrist' -> 'L hand'; 'right_upper_arm' -> 'R arm'."""
     for side, letter in (("left_", "L "), ("right_", "R ")):
         if name.startswith(side):
             rest = name[len(side):]
@@ -110,6 +110,8 @@ def short_name(name: str) -> str:
                 rest = "hand"
             elif rest.startswith("hand_"):
                 rest = rest[len("hand_"):]
+            elif rest == "upper_arm":
+                rest = "arm"  # "L upper arm" does not fit a default-width sidebar row
             return letter + rest.replace("_", " ")
     return name.replace("_", " ")
 
@@ -195,6 +197,26 @@ def describe(v: Violation, frame_start: int | None = None, frame_end: int | None
             f"({UNIT_NAMES[v.unit]}), {where}; {v.num_spans} span(s) of {joints}")
 
 
+def scene_frames(start: int, end: int, start_frame: int, frame_scale: float) -> tuple[int, int]:
+    """Keypoint frames [start, end] -> scene frames (frame_scale = scene fps / clip fps), as the
+    violations list and the JSON reports give them."""
+    return (start_frame + int(round(start * frame_scale)),
+            start_frame + int(round(end * frame_scale)))
+
+
+def records(rows: Iterable[Violation], start_frame: int = 0, frame_scale: float = 1.0
+            ) -> list[dict]:
+    """JSON-ready rows: every field, the scene frames and the row in words."""
+    out = []
+    for row in rows:
+        first, last = scene_frames(row.start, row.end, start_frame, frame_scale)
+        entry = row.to_dict()
+        entry.update(scene_frame_start=first, scene_frame_end=last,
+                     text=describe(row, first, last))
+        out.append(entry)
+    return out
+
+
 @dataclasses.dataclass(frozen=True)
 class RuleSummary:
     rule: str
@@ -203,9 +225,17 @@ class RuleSummary:
     unit: str
     frames: int    # keypoint frames flagged by the rule on any bone (union)
 
+    def to_dict(self) -> dict:
+        return {"rule": self.rule, "rows": self.count, "worst": round(self.worst, 4),
+                "unit": self.unit, "frames": self.frames, "text": self.text()}
+
+    def parts(self) -> tuple[str, str]:
+        """('torso 9', 'max 0.14 SW'): the two halves of the panel's summary row."""
+        worst = format_severity(self.worst, self.unit)
+        return f"{RULE_SHORT[self.rule]} {self.count}", f"max {worst}"
+
     def text(self) -> str:
-        return (f"{RULE_SHORT[self.rule]} {self.count}, worst "
-                f"{format_severity(self.worst, self.unit)}")
+        return ", ".join(self.parts())
 
 
 def summarize(rows: Iterable[Violation]) -> list[RuleSummary]:

@@ -100,6 +100,16 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
     index: IntProperty(name="Index", default=-1,
                        description="Row of the violations list; -1 = the selected row")
 
+    @classmethod
+    def description(cls, context, properties) -> str:
+        """The row in words: the violations list's tooltip."""
+        settings = getattr(context.scene, "signgen", None)
+        if settings is not None:
+            index = properties.index if properties.index >= 0 else settings.violation_index
+            if 0 <= index < len(settings.violations) and settings.violations[index].tooltip:
+                return settings.violations[index].tooltip
+        return cls.__doc__
+
     def run(self, context, progress) -> set[str]:
         from ..signgen_addon.ui_lists import focus_violation
         settings = settings_of(context)
@@ -108,6 +118,7 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
             raise SignGenError(f"No violation number {index}: the list has "
                                f"{len(settings.violations)}")
         focus_violation(context, settings.violations[index])
+        settings["violation_index"] = index  # the detail box shows it (no second jump)
         return {'FINISHED'}
 
 

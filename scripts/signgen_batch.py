@@ -279,10 +279,15 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     for span in spans:
         span["scene_frame_start"] = take.frame_start + int(round(span["start"] * scale))
         span["scene_frame_end"] = take.frame_start + int(round(span["end"] * scale))
+    from signgen.core import violations as viol
+    record["kals_violations"] = len(take.violations)  # merged rows, as the panel lists them
     write_json_atomic({"id": item.id, "rig": rig.name, "preset": take.match.preset_name,
                        "kals_limits": args.kals_limits, "kvr": record["kvr"],
                        "kvr_source": record["kvr_source"], "kvr_rig": record["kvr_rig"],
-                       "spans": spans}, violations)
+                       "spans": spans,
+                       "violations": viol.records(take.violations, take.frame_start, scale),
+                       "summary": [s.to_dict() for s in viol.summarize(take.violations)]},
+                      violations)
     record["files"].append(violations.name)
 
     for fmt in filter(None, (e.strip().lower() for e in args.export.split(","))):

@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import bpy
 
+from ..core.violations import (RULE_LABELS, RULE_SHORT, UNIT_NAMES, format_frames,
+                               format_severity)
 from .properties import AUTO_PRESET
+from .ui_lists import RULE_ICONS, item_visible
+from .ui_text import wrapped_label
 
 
 class _SignGenPanel:
@@ -37,16 +41,19 @@ class SIGNGEN_PT_main(_SignGenPanel, bpy.types.Panel):
         row = col.row(align=True)
         row.operator("signgen.import_keypoints", icon='IMPORT')
         row.operator("signgen.export", icon='EXPORT')
+        # Status: long text is wrapped into rows at the sidebar's width, never cut.
         if settings.keypoints_label:
-            layout.label(text=f"Keypoints: {settings.keypoints_label}", icon='INFO')
+            wrapped_label(layout, context, f"Keypoints: {settings.keypoints_label}", 'INFO')
         if settings.plan_words:
-            layout.label(text=settings.plan_words, icon='SORTALPHA')
+            wrapped_label(layout, context, settings.plan_words, 'SORTALPHA')
         if settings.last_action:
-            kvr = f", KVR {settings.last_kvr:.0%}" if settings.last_kvr >= 0 else ""
-            layout.label(text=f"Last take: {settings.last_action}{kvr}", icon='ACTION')
-            if settings.last_kvr_source >= 0 and settings.last_kvr_rig >= 0:
-                layout.label(text=f"KVR source {settings.last_kvr_source:.0%}, "
-                                  f"rig {settings.last_kvr_rig:.0%}", icon='BONE_DATA')
+            wrapped_label(layout, context, f"Take: {settings.last_action}", 'ACTION')
+            if settings.last_kvr >= 0:
+                row = layout.row()
+                row.label(text=f"KVR {settings.last_kvr:.0%}", icon='BONE_DATA')
+                if settings.last_kvr_source >= 0 and settings.last_kvr_rig >= 0:
+                    row.label(text=f"src {settings.last_kvr_source:.0%} "
+                                   f"rig {settings.last_kvr_rig:.0%}")
 
 
 class SIGNGEN_PT_input(_SignGenPanel, bpy.types.Panel):
@@ -87,12 +94,13 @@ class SIGNGEN_PT_target(_SignGenPanel, bpy.types.Panel):
         row.operator("signgen.detect_rig", icon='VIEWZOOM')
         if settings.target_rig is not None and not settings.detected_preset \
                 and settings.detection_message:
-            layout.label(text=settings.detection_message, icon='ERROR')
+            wrapped_label(layout, context, settings.detection_message, 'ERROR')
         if settings.detected_preset:
             box = layout.box()
-            box.label(text=f"Detected: {settings.detected_preset}", icon='CHECKMARK')
+            wrapped_label(box, context, f"Detected: {settings.detected_preset}", 'CHECKMARK',
+                          inset=BOX_INSET)
             if settings.detection_message:
-                box.label(text=settings.detection_message)
+                wrapped_label(box, context, settings.detection_message, inset=BOX_INSET)
             if settings.preset != AUTO_PRESET:
                 box.label(text=f"Overridden by: {settings.preset}", icon='MODIFIER')
         layout.operator("signgen.add_default_character", icon='OUTLINER_OB_ARMATURE')
@@ -138,14 +146,60 @@ class SIGNGEN_PT_violations(_SignGenPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         settings = context.scene.signgen
         layout = self.layout
+        items = settings.violations
+        # One summary row per rule: count and worst severity (in the rule's unit).
+        if len(items):
+            col = layout.column(align=True)
+            for rule, count, worst, unit in _rule_summary(items):
+                row = col.row(align=True)  # labels get their own widths while they fit
+                row.label(text=f"{RULE_SHORT.get(rule, rule)} {count}",
+                          icon=RULE_ICONS.get(rule, 'ERROR'))
+                row.label(text=f"max {format_severity(worst, unit)}")
+        row = layout.row(align=True)
+        row.prop(settings, "violation_layer", text="")
+        row.prop(settings, "violation_rule", text="")
+        layout.prop(settings, "violation_min_score", slider=False)
         layout.template_list("SIGNGEN_UL_violations", "", settings, "violations",
-                             settings, "violation_index", rows=4)
-        if 0 <= settings.violation_index < len(settings.violations):
-            item = settings.violations[settings.violation_index]
-            layer = f"{item.layer}, " if item.layer else ""
-            layout.label(text=f"{layer}bone {item.bone or '(none)'}: {item.detail}, "
-                              f"peak {item.peak:.3g}")
+                             settings, "violation_index", rows=5)
+        shown = sum(item_visible(it, settings) for it in items)
+        if shown < len(items):
+            layout.label(text=f"{shown} of {len(items)} shown", icon='FILTER')
+        if 0 <= settings.violation_index < len(items):
+            _detail_box(layout, context, items[settings.violation_index])
         layout.operator("signgen.clear_highlights", icon='BRUSH_DATA')
+
+
+def _rule_summary(items) -> list[tuple[str, int, float, str]]:
+    """(rule, rows, worst severity, unit) per rule, worst rule first (by score)."""
+    by_rule: dict[str, list] = {}
+    for item in items:
+        by_rule.setdefault(item.rule, []).append(item)
+    out = [(rule, len(rows), max(r.severity for r in rows), rows[0].unit,
+            max(r.score for r in rows)) for rule, rows in by_rule.items()]
+    out.sort(key=lambda r: -r[4])
+    return [r[:4] for r in out]
+
+
+BOX_INSET = 12.0  # px a box's contents are narrower than the panel
+
+
+def _detail_box(layout, context, item) -> None:
+    """Everything about the selected row, wrapped to the sidebar's width."""
+    box = layout.box()
+    col = box.column(align=True)
+    col.label(text=RULE_LABELS.get(item.rule, item.rule), icon=RULE_ICONS.get(item.rule, 'ERROR'))
+    col.label(text=f"Layer: {item.layer or 'source'}")
+    wrapped_label(col, context, f"Bone: {item.bone or '(none)'}", inset=BOX_INSET)
+    frames = item.frame_end - item.frame_start + 1
+    col.label(text=f"Frames {format_frames(item.frame_start, item.frame_end)} ({frames})")
+    col.label(text=f"Severity {format_severity(item.severity, item.unit)}")
+    if item.unit in UNIT_NAMES:
+        wrapped_label(col, context, f"({UNIT_NAMES[item.unit]} past the limit)",
+                      inset=BOX_INSET)
+    if item.detail:
+        wrapped_label(col, context, item.detail, inset=BOX_INSET)
+    if item.joints_text:
+        wrapped_label(col, context, f"Joints: {item.joints_text}", inset=BOX_INSET)
 
 
 CLASSES = (SIGNGEN_PT_main, SIGNGEN_PT_input, SIGNGEN_PT_target, SIGNGEN_PT_options,

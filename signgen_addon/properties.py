@@ -104,6 +104,17 @@ class SignGenViolation(bpy.types.PropertyGroup):
     frame_start: IntProperty(name="Start", description="First scene frame of the violation")
     frame_end: IntProperty(name="End", description="Last scene frame of the violation")
     peak: FloatProperty(name="Peak", description="Largest size of the violation in the span")
+    # core.violations: one row = spans merged per (layer, rule, bone), with a severity
+    label: StringProperty(name="Bone", description="Short readable name of the bone")
+    severity: FloatProperty(name="Severity", description="How far past the rule's limit the "
+                            "worst frame went, in the rule's unit")
+    unit: StringProperty(name="Unit", description="Unit of the severity: % of the bone length, "
+                         "degrees, SW = shoulder widths")
+    score: FloatProperty(name="Score", description="Severity in steps of the rule (5 % bone "
+                         "length, 10°, 0.25 SW symmetry, 0.05 SW torso); the list's order")
+    num_spans: IntProperty(name="Spans", description="KALS spans merged into this row")
+    joints_text: StringProperty(name="Joints", description="Every joint of the row")
+    tooltip: StringProperty(name="Description", description="The row in words")
 
 
 class SignGenSettings(bpy.types.PropertyGroup):
@@ -189,6 +200,22 @@ class SignGenSettings(bpy.types.PropertyGroup):
     plan_words: StringProperty(name="Words", default="",
                                description="How the planner signed each word of the sentence")
     violations: CollectionProperty(type=SignGenViolation)
+    violation_layer: EnumProperty(
+        name="Layer", default='ALL', description="Show the violations of this KALS layer",
+        items=(('ALL', "All Layers", "Source keypoints and baked rig"),
+               ('source', "Source", "The keypoints as given"),
+               ('rig', "Rig", "The baked rig, as Blender evaluates it")))
+    violation_rule: EnumProperty(
+        name="Rule", default='ALL', description="Show the violations of this rule",
+        items=(('ALL', "All Rules", "Every KALS rule"),
+               ('bone_length', "Bone Length", "Bones stretched or shrunk"),
+               ('joint_angle', "Joint Angle", "Angles outside their limits"),
+               ('symmetry', "Symmetry", "Hands not mirrored in a symmetric sign"),
+               ('torso', "Torso", "Hands inside the torso")))
+    violation_min_score: FloatProperty(
+        name="Min Severity", default=0.0, min=0.0, soft_max=5.0, step=10,
+        description="Hide rows below this severity, in steps of the rule (5 % bone length, "
+                    "10°, 0.25 SW symmetry, 0.05 SW torso)")
     violation_index: IntProperty(name="Violation", default=-1, update=_violation_clicked)
 
 

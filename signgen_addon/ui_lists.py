@@ -1,10 +1,16 @@
-"""The violations list: one row per KALS span; clicking a row jumps to it."""
+"""The violations list: one row per merged KALS violation (core.violations), worst first;
+clicking a row jumps to it. A row shows the rule (icon), the bone's short name and the frames;
+rows of the source layer are drawn dimmed. Everything else is in the tooltip (hover the bone)
+and in the detail box under the list."""
 from __future__ import annotations
 
 import bpy
 
+from ..core.violations import format_frames
+
 RULE_ICONS = {"bone_length": 'BONE_DATA', "joint_angle": 'CON_ROTLIMIT',
               "symmetry": 'MOD_MIRROR', "torso": 'MOD_PHYSICS'}
+ROW_SPLIT = 0.6  # bone | frames
 
 
 def select_bone(obj: bpy.types.Object, bone_name: str) -> bool:
@@ -30,34 +36,55 @@ def focus_violation(context: bpy.types.Context, item: bpy.types.PropertyGroup) -
         select_bone(obj, item.bone)
 
 
+def row_texts(item: bpy.types.PropertyGroup) -> tuple[str, str]:
+    """(bone, frames) as a row shows them."""
+    label = item.label or item.joint.replace("_", " ")
+    return label, format_frames(item.frame_start, item.frame_end)
+
+
+def item_visible(item: bpy.types.PropertyGroup, settings: bpy.types.PropertyGroup,
+                 name_filter: str = "") -> bool:
+    """The layer / rule / minimum-severity filter of the panel, plus the list's name filter."""
+    if settings.violation_layer != 'ALL' and item.layer != settings.violation_layer:
+        return False
+    if settings.violation_rule != 'ALL' and item.rule != settings.violation_rule:
+        return False
+    if item.score < settings.violation_min_score - 1e-9:
+        return False
+    if name_filter:
+        hay = f"{item.layer} {item.rule} {item.joint} {item.bone} {item.label} " \
+              f"{item.joints_text}".lower()
+        return name_filter.lower() in hay
+    return True
+
+
 class SIGNGEN_UL_violations(bpy.types.UIList):
-    """Rule, joint and frames of every KALS violation of the last take."""
+    """Rule, bone and frames of every KALS violation of the last take, worst first"""
 
     bl_idname = "SIGNGEN_UL_violations"
 
     def draw_item(self, _context, layout, _data, item, _icon, _active_data, _active_prop,
-                  _index=0, _flt_flag=0) -> None:
+                  index=0, _flt_flag=0) -> None:
         icon = RULE_ICONS.get(item.rule, 'ERROR')
-        frames = (f"{item.frame_start}" if item.frame_start == item.frame_end
-                  else f"{item.frame_start}-{item.frame_end}")
         if self.layout_type in {'DEFAULT', 'COMPACT'}:
-            row = layout.row(align=True)
-            rule = item.rule.replace("_", " ")
-            row.label(text=f"{item.layer}: {rule}" if item.layer else rule, icon=icon)
-            row.label(text=item.joint.replace("_", " "))
-            row.label(text=frames)
+            label, frames = row_texts(item)
+            split = layout.split(factor=ROW_SPLIT, align=True)
+            split.active = item.layer != "source"  # the rig layer is what the animator edits
+            # An operator button only for its tooltip (the row in words); clicking it jumps.
+            op = split.operator("signgen.jump_to_violation", text=label, icon=icon, emboss=False)
+            op.index = index
+            right = split.row(align=True)
+            right.alignment = 'RIGHT'
+            right.label(text=frames)
         else:
             layout.alignment = 'CENTER'
             layout.label(text="", icon=icon)
 
     def filter_items(self, _context, data, propname):
         items = getattr(data, propname)
-        flags = [self.bitflag_filter_item] * len(items)
-        if self.filter_name:
-            needle = self.filter_name.lower()
-            flags = [self.bitflag_filter_item
-                     if needle in f"{it.layer} {it.rule} {it.joint} {it.bone}".lower() else 0 for it in items]
-        return flags, []
+        name = self.filter_name or ""
+        flags = [self.bitflag_filter_item if item_visible(it, data, name) else 0 for it in items]
+        return flags, []  # the collection is already sorted worst first
 
 
 CLASSES = (SIGNGEN_UL_violations,)

@@ -75,6 +75,16 @@ def test_sign_language_sets_a_matching_spoken_language(package):
         package.unregister()
 
 
+class _OpProps:
+    """Stands in for an operator button's properties: only real ones can be set."""
+
+    def __init__(self, rna) -> None:
+        object.__setattr__(self, "_rna", rna)
+
+    def __setattr__(self, name, value) -> None:
+        assert name in self._rna.properties, f"operator has no property {name}"
+
+
 class _Layout:
     """Stands in for UILayout and checks every call against the real RNA."""
 
@@ -98,8 +108,9 @@ class _Layout:
 
     def operator(self, idname, **_k) -> None:
         module, op = idname.split(".")
-        getattr(getattr(bpy.ops, module), op).get_rna_type()  # KeyError when not registered
+        rna = getattr(getattr(bpy.ops, module), op).get_rna_type()  # KeyError if unregistered
         self.shown.append(f"op:{idname}")
+        return _OpProps(rna)
 
     def label(self, **_k) -> None:
         self.shown.append("label")
@@ -135,13 +146,16 @@ def test_panels_draw_only_real_properties_and_operators(package):
         fake_list = type("L", (), {"layout_type": 'DEFAULT'})()
         lists.SIGNGEN_UL_violations.draw_item(fake_list, bpy.context, row, settings, v, 0,
                                               settings, "violation_index")
-        assert row.shown == ["label"] * 3  # rule, joint, frames
+        # rule icon + bone (a jump button, for its tooltip) and frames
+        assert row.shown == ["op:signgen.jump_to_violation", "label"]
         for expected in ("op:signgen.sign", "op:signgen.generate", "op:signgen.retarget_bake",
                          "op:signgen.import_keypoints", "op:signgen.export",
                          "op:signgen.clear_highlights", "prop:text", "prop:text_block",
                          "prop:target_rig", "prop:preset", "prop:start_frame", "prop:speed",
                          "prop:seed", "prop:bone_tolerance", "prop:symmetry_check",
-                         "prop:output_mode", "prop:fps_mode", "list:violations"):
+                         "prop:output_mode", "prop:fps_mode", "list:violations",
+                         "prop:violation_layer", "prop:violation_rule",
+                         "prop:violation_min_score"):
             assert expected in shown, expected
     finally:
         package.unregister()

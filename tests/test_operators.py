@@ -412,9 +412,13 @@ def test_default_character_take_is_checked_on_both_kals_layers(addon, character,
     assert {r.layer for r in rows} == {"source", "rig"}
     assert [r for r in rows if r.layer == "source" and r.rule == "bone_length"]
     assert not [r for r in rows if r.layer == "rig" and r.rule == "bone_length"]
-    markers = [m.name for m in scene.timeline_markers if m.name.startswith("KALS ")]
-    assert len(markers) == len(rows)
-    assert all(m.split()[1] in ("source", "rig") for m in markers)
+    markers = [(m.name, m.frame) for m in scene.timeline_markers if m.name.startswith("KALS ")]
+    # one marker per raw KALS span; every merged row starts on one of its spans' markers
+    assert len(markers) >= len(rows)
+    assert all(m.split()[1] in ("source", "rig") for m, _ in markers)
+    for r in rows:
+        assert any(name.startswith(f"KALS {r.layer} {r.rule} ") and frame == r.frame_start
+                   for name, frame in markers), (r.layer, r.rule, r.label, r.frame_start)
     assert 0 <= scene.signgen.last_kvr <= min(scene.signgen.last_kvr_source,
                                               scene.signgen.last_kvr_rig) <= 1
 

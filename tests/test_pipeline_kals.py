@@ -111,14 +111,19 @@ def test_injection_is_what_it_says(clips):
     np.testing.assert_allclose(injected[untouched], original[untouched], atol=1e-6)
 
 
-def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> bpy.types.Object:
+def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> tuple:
+    """Import with the operator, bake as Retarget & Bake does; returns (rig, take). The take's
+    raw KALS spans are what is measured here (the panel's list merges them into rows)."""
     rig = _open(rig_blend)
-    settings = bpy.context.scene.signgen
+    scene = bpy.context.scene
+    settings = scene.signgen
     settings.target_rig, settings.kals_limits = rig, limits
     settings.fps_mode, settings.start_frame = 'SET', START
-    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=True,
+    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=False,
                                             preview=False) == {'FINISHED'}
-    return rig
+    take = pipeline.retarget_and_bake(bpy.context, rig, pipeline.stored_sequence(scene),
+                                      pipeline.TakeOptions.from_settings(settings))
+    return rig, take
 
 
 def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
@@ -130,10 +135,11 @@ def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
     return out
 
 
-def _scene_rows() -> list[dict]:
-    return [{"layer": v.layer, "rule": v.rule, "joint": v.joint, "bone": v.bone,
-             "frame_start": v.frame_start, "frame_end": v.frame_end}
-            for v in bpy.context.scene.signgen.violations]
+def _scene_rows(take) -> list[dict]:
+    """The take's raw KALS spans in scene frames (1 scene frame per keypoint frame here)."""
+    bones = pipeline.joint_bones(take.match.bone_map)
+    return [{"layer": s.layer, "rule": s.rule, "joint": s.joint, "bone": bones.get(s.joint, ""),
+             "frame_start": START + s.start, "frame_end": START + s.end} for s in take.spans]
 
 
 def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tuple[float, float]:
@@ -147,10 +153,10 @@ def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tupl
 @pytest.fixture(scope="module")
 def baked(rig_blend, clips) -> dict:
     """Violation rows of the unmodified and the injected clip (one bake each)."""
-    _bake(rig_blend, clips["original"])
-    original = _scene_rows()
-    rig = _bake(rig_blend, clips["injected"])
-    injected = _scene_rows()
+    original = _scene_rows(_bake(rig_blend, clips["original"])[1])
+    rig, take = _bake(rig_blend, clips["injected"])
+    injected = _scene_rows(take)
+    assert len(bpy.context.scene.signgen.violations) == len(take.violations) < len(take.spans)
     markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
     from signgen.app.blender.highlight import highlighted_bones
     return {"original": original, "injected": injected, "markers": markers,

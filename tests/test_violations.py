@@ -141,7 +141,7 @@ def test_gap_merges_flickers_and_bones_group_joints():
 def test_short_names_and_texts():
     assert V.short_name("left_hand_wrist") == "L hand"
     assert V.short_name("right_hand_pinky_pip") == "R pinky pip"
-    assert V.short_name("right_upper_arm") == "R upper arm"
+    assert V.short_name("right_upper_arm") == "R arm"
     assert V.short_name("nose") == "nose"
     assert V.format_frames(5, 5) == "5" and V.format_frames(5, 9) == "5-9"
     assert V.format_severity(13.67, "°") == "13.7°"

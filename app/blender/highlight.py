@@ -9,7 +9,8 @@
   * optionally a small red sphere parented to each violating bone whose viewport and render
     visibility are keyed to the violating frames (for batch renders, where bone colours are
     not drawn);
-  * a JSON report with every span (rule, joint, bone, keypoint and scene frames, peak).
+  * a JSON report with every span (rule, joint, bone, keypoint and scene frames, peak), and,
+    when given, the merged rows of core.violations with their severities and a per-rule summary.
 `clear_highlights(obj)` restores the rig exactly: markers, custom properties, colours, F-curves,
 objects, meshes, materials, actions and the collection it created are removed or put back.
 
@@ -191,7 +192,7 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
                      start_frame: int | None = None, scene_fps: float | None = None,
                      source_fps: float | None = None, markers: bool = True,
                      spheres: bool = False, report_path: str | Path | None = None,
-                     action: Any = None) -> dict:
+                     action: Any = None, violations: list | None = None) -> dict:
     """Highlight `kals_result.spans` on armature `obj` (joint name -> bone via `bone_for_joint`);
     returns the report dict (also written to `report_path` as JSON when given).
 
@@ -199,7 +200,10 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
     timing of the take `app.blender.bake.bake_result` made unless given. The keyed highlight curves go
     into `action` (the take, e.g. when it plays from an NLA strip) or else the rig's active
     action (a new "SignGen KALS" action when it has none). Earlier highlights on `obj` are
-    cleared first."""
+    cleared first.
+
+    `violations`: core.violations rows of the same spans (merged, with severities); the report
+    then holds them as "violations" (scene frames, worst first) and a per-rule "summary"."""
     if obj is None or getattr(obj, "type", None) != "ARMATURE":
         raise HighlightError(f"{getattr(obj, 'name', obj)!r} is not an armature object")
     if obj.library is not None or obj.override_library is not None:
@@ -296,6 +300,10 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
               "kvr": float(getattr(kals_result, "kvr", float("nan"))),
               "num_spans": len(entries), "violating_bones": sorted(per_bone),
               "unmapped_joints": sorted(unmapped), "spans": entries}
+    if violations is not None:
+        from ...core import violations as viol
+        report["violations"] = viol.records(violations, start, ratio)
+        report["summary"] = [s.to_dict() for s in viol.summarize(violations)]
     if report_path is not None:
         Path(report_path).write_text(json.dumps(report, indent=2), encoding="utf-8")
     return report
