@@ -1,69 +1,20 @@
-"""Headless renders of a take: a camera that frames the signer's upper body automatically, and
-PNG frames or a movie with Workbench (default) or Cycles."""
+"""Headless renders of a take: a camera that frames the signer's upper body automatically
+(app.blender.framing), and PNG frames or a movie with Workbench (default) or Cycles."""
 from __future__ import annotations
 
 import os
 
 import bpy
-import numpy as np
-from mathutils import Vector
-
-# Roles whose bones bound the signing space: head, shoulders, arms and hands.
-_FRAMING_ROLES = ("head", "neck", "left_shoulder", "right_shoulder", "left_upper_arm",
-                  "right_upper_arm", "left_forearm", "right_forearm", "left_hand", "right_hand")
-
-
-def _bone_points(obj: bpy.types.Object, bones: list[str]) -> np.ndarray:
-    points = []
-    for name in bones:
-        pb = obj.pose.bones.get(name)
-        if pb is not None:
-            points.append(obj.matrix_world @ pb.head)
-            points.append(obj.matrix_world @ pb.tail)
-    return np.array(points, dtype=np.float64).reshape(-1, 3)
 
 
 def frame_upper_body(scene: bpy.types.Scene, obj: bpy.types.Object, bone_map: dict[str, str],
-                     frames: list[int], margin: float = 1.15) -> bpy.types.Object:
-    """Add (or reuse) an orthographic camera in front of the rig that keeps the head, arms and
-    hands of every frame in `frames` in view; makes it the scene camera."""
-    names = [bone_map[r] for r in _FRAMING_ROLES if r in bone_map]
-    if not names:
-        raise ValueError(f"rig {obj.name!r}: no head/arm bones to frame")
-    current = scene.frame_current
-    samples = []
-    for frame in frames:
-        scene.frame_set(frame)
-        samples.append(_bone_points(obj, names))
-    scene.frame_set(current)
-    points = np.concatenate(samples)
-    left = [bone_map.get("left_upper_arm"), bone_map.get("right_upper_arm")]
-    if all(left):
-        lateral = (obj.matrix_world @ obj.pose.bones[left[0]].head) - \
-                  (obj.matrix_world @ obj.pose.bones[left[1]].head)
-    else:
-        lateral = obj.matrix_world.to_3x3() @ Vector((1.0, 0.0, 0.0))
-    up = Vector((0.0, 0.0, 1.0))
-    lateral = (lateral - up * lateral.dot(up)).normalized()
-    forward = lateral.cross(up).normalized()  # the signer faces this way (left x up)
-    lat, upv, fwd = (np.array(v) for v in (lateral, up, forward))
-    u, v, w = points @ lat, points @ upv, points @ fwd
-    center = lat * (u.min() + u.max()) / 2 + upv * (v.min() + v.max()) / 2 + fwd * w.mean()
-    width, height = u.max() - u.min(), v.max() - v.min()
-    aspect = scene.render.resolution_x / scene.render.resolution_y
-    cam_data = bpy.data.cameras.new("SignGen Camera")
-    cam_data.type = 'ORTHO'
-    # Ortho scale spans the longer side of the frame (sensor fit AUTO).
-    scale = max(width, height * aspect) if aspect >= 1 else max(height, width / aspect)
-    cam_data.ortho_scale = float(scale * margin)
-    cam_data.clip_end = 100.0
-    camera = bpy.data.objects.new("SignGen Camera", cam_data)
-    scene.collection.objects.link(camera)
-    distance = 5.0 + float(w.max() - w.min())
-    camera.location = Vector(center) + forward * distance
-    camera.rotation_euler = (-forward).to_track_quat('-Z', 'Y').to_euler()
-    scene.camera = camera
-    return camera
+                     frames: list[int], margin: float = 1.08,
+                     perspective: bool = True) -> bpy.types.Object:
+    """The scene camera framing the character's upper body and hands over `frames`
+    (app.blender.framing: its evaluated skinned meshes, else its bones; perspective by
+    default)."""
+    from .framing import frame_character
+    return frame_character(scene, obj, bone_map, frames, margin=margin, perspective=perspective)
 
 
 def setup_render(scene: bpy.types.Scene, engine: str = "workbench",
