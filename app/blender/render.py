@@ -34,6 +34,9 @@ def setup_render(scene: bpy.types.Scene, engine: str = "workbench",
             scene.collection.objects.link(light)
     else:
         render.engine = 'BLENDER_WORKBENCH'
+        if scene.world is None:  # a flat light background instead of black
+            scene.world = bpy.data.worlds.new("SignGen World")
+            scene.world.color = (0.10, 0.13, 0.20)
         shading = scene.display.shading
         shading.light = 'STUDIO'
         shading.color_type = 'MATERIAL'  # shows the red violation markers
