@@ -44,8 +44,16 @@ def test_default_character_renders_frames_that_differ_at_the_hands(shared_data, 
     item = summary["items"][1]  # one .skels line a clip; clip 2 is 111 frames at 25 fps
     assert item["preset"].startswith("Rigify") and item["source_frames"] == 111
     assert item["frames"] == item["frame_end"] - item["frame_start"] + 1 > 100
-    assert item["kals_spans"] == len(json.loads((out / "dev_002_violations.json").read_text())[
-        "spans"])
+    report = json.loads((out / "dev_002_violations.json").read_text())
+    assert item["kals_spans"] == len(report["spans"])
+    # the merged rows the panel lists, worst first, each with its severity and scene frames
+    rows = report["violations"]
+    assert item["kals_violations"] == len(rows) < len(report["spans"])
+    assert sum(r["num_spans"] for r in rows) == len(report["spans"])
+    assert [r["score"] for r in rows] == sorted((r["score"] for r in rows), reverse=True)
+    assert all(r["severity"] > 0 and r["scene_frame_start"] <= r["scene_frame_end"] and r["text"]
+               for r in rows)
+    assert {s["rule"] for s in report["summary"]} == {r["rule"] for r in rows}
     frames = sorted((out / "dev_002_frames").glob("frame_*.png"))
     assert len(frames) == 2
     assert {f.name for f in frames} == {f"frame_{item['frame_start']:04d}.png",

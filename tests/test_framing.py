@@ -66,10 +66,11 @@ def _projected(camera, points) -> np.ndarray:
 def _assert_frames_upper_body(cov: dict, label: str) -> None:
     print(f"coverage {label}: {cov}")  # the figures quoted in the notes (pytest -s)
     width, height = cov["right"] - cov["left"], cov["top"] - cov["bottom"]
-    # the limiting side is filled to 1 / margin (measured 0.925 at 160 px), the others in view
-    assert max(width, height) >= 0.90, (label, cov)
+    # the limiting side is filled to 1 / margin = 0.926 (measured 0.919-0.925 at 160 px),
+    # the head and both sides in view (the legs may leave at the bottom: upper body)
+    assert 0.90 <= max(width, height) <= 0.95, (label, cov)
     assert cov["left"] > 0.0 and cov["right"] < 1.0 and cov["top"] < 1.0, (label, cov)
-    assert cov["share"] > 0.10, (label, cov)  # a body, not a dot
+    assert cov["share"] > 0.12, (label, cov)  # a body, not a dot (measured 0.14-0.23)
 
 
 def _mixamo_scaled(shared_rigs: Path) -> bpy.types.Object:
@@ -173,12 +174,19 @@ def test_signed_take_keeps_the_hands_in_view(addon, tmp_path):
     assert meshes and not [m for m in meshes if m.name.startswith("SignGen KALS")]
     camera = _frame(rig, frames)
     hands = [take.match.bone_map[r] for r in ("left_hand", "right_hand")]
-    widths = []
+    covs = []
     for frame in frames:
         scene.frame_set(frame)
         xy = _projected(camera, [rig.matrix_world @ rig.pose.bones[h].tail for h in hands])
         assert np.all((xy > 0) & (xy < 1)), (frame, xy)
         cov = coverage(tmp_path / f"take_{frame}.png")
         assert cov["left"] > 0 and cov["right"] < 1 and cov["top"] < 1, (frame, cov)
-        widths.append(max(cov["right"] - cov["left"], cov["top"] - cov["bottom"]))
-    assert max(widths) >= 0.90, widths  # the frame is filled on the widest pose
+        covs.append(cov)
+    # over the take (the framing's union): the sides are 1 / margin apart, or the top is near
+    # (1 + 1 / margin) / 2 = 0.963 with the bottom edge inside the body (legs leave the frame);
+    # measured: union width 0.462, top 0.942 (perspective: the head is farther than the hands)
+    width = max(c["right"] for c in covs) - min(c["left"] for c in covs)
+    top = max(c["top"] for c in covs)
+    print(f"coverage take: union width {width:.3f}, top {top:.3f}, "
+          f"shares {[round(c['share'], 3) for c in covs]}")
+    assert 0.90 <= width <= 0.95 or 0.92 <= top <= 0.98, (width, top)
