@@ -57,9 +57,11 @@ def _carried_by(obj: Any, rig: Any) -> bool:
 def character_meshes(scene: Any, rig: Any) -> list[Any]:
     """Mesh objects of `scene` that `rig` deforms (Armature modifier) or carries (parent)."""
     skip = _highlight_objects(rig)
+    # objects of excluded collections are not evaluated (nor rendered): the view layer's only
+    layer = bpy.context.view_layer if bpy.context.scene == scene else scene.view_layers[0]
     out = []
-    for obj in scene.objects:
-        if obj.type != 'MESH' or obj.name in skip or obj.hide_render:
+    for obj in layer.objects:
+        if obj is None or obj.type != 'MESH' or obj.name in skip or obj.hide_render:
             continue
         deformed = any(m.type == 'ARMATURE' and m.object == rig and m.show_render
                        for m in obj.modifiers)
