@@ -1,35 +1,39 @@
-"""The steps every SignGen entry point shares (panel operators and the batch script):
-find and check the target rig, produce keypoints (generator / planner / file), retarget, bake,
-check KALS on the source keypoints and on the baked rig (app.blender.kals_layers) and record the
-violations of both layers.
+"""One take, the steps every SignGen entry point shares (panel operators and the batch script):
+find and check the target rig, retarget, bake, check KALS on the source keypoints and on the
+baked rig (app.blender.kals_layers), highlight the violations. Keypoints come from
+app.keypoints.
 
-Each step is a thin call into the owning area's API (core.io, model, rigs, core.kals); they are
-imported inside the functions so the Blender layer registers even while an area is incomplete,
-and so a missing piece shows as one clear error on the button that needs it.
+UI-free: nothing here reads or writes the add-on's scene properties (`scene.signgen`); the
+take is returned as a `TakeResult` and the operators show it (operators.common.show_take).
 """
 from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from typing import Any
 
 import bpy
 import numpy as np
 
+from ..core import kals, roles
 from ..core.sequence import KeypointSequence
-from ..core.skeleton import FINGER_CHAINS, FINGERS, HAND_POINT_NAMES, JOINT_NAMES, SIDES
-
-
-class SignGenError(Exception):
-    """A user-facing problem: the message says what is wrong and what to do; nothing changed."""
+from ..rigs.presets import PresetError, detect_preset, load_presets
+from ..rigs.rig_model import RigError
+from ..rigs.solver import retarget
+from .blender import actions as act
+from .blender import kals_layers
+from .blender.bake import SIGNGEN_TRACK_PREFIX, BakeError, bake_result, check_bakeable
+from .blender.blender_rig import rig_from_armature
+from .blender.highlight import apply_highlights, clear_highlights
+from .errors import SignGenError
 
 
 # ---------------------------------------------------------------------------- options
 
 @dataclasses.dataclass
 class TakeOptions:
-    """What a take needs besides the keypoints and the rig (the panel's Options, or batch args)."""
+    """What a take needs besides the keypoints and the rig (the panel's Options, or batch args;
+    operators.common.take_options reads them from the panel)."""
 
     start_frame: int = 1
     fps_mode: str = 'KEEP'          # 'KEEP' scene fps (retime) | 'SET' scene fps to the clip's
@@ -45,16 +49,6 @@ class TakeOptions:
     highlight: bool = True
     highlight_spheres: bool = False  # red spheres on violating bones (visible in renders)
 
-    @classmethod
-    def from_settings(cls, settings: Any, default_preset: str = "AUTO") -> "TakeOptions":
-        return cls(start_frame=settings.start_frame, fps_mode=settings.fps_mode,
-                   output_mode=settings.output_mode, set_frame_range=settings.set_frame_range,
-                   preset=settings.preset, default_preset=default_preset,
-                   bone_tolerance=settings.bone_tolerance,
-                   symmetry_tolerance=settings.symmetry_tolerance,
-                   torso_margin=settings.torso_margin, symmetry_check=settings.symmetry_check,
-                   kals_limits=getattr(settings, "kals_limits", 'CALIBRATED'),
-                   highlight=settings.highlight)
 
 
 @dataclasses.dataclass
@@ -67,16 +61,44 @@ class RigMatch:
     bone_properties: dict = dataclasses.field(default_factory=dict)  # preset.set_properties
 
 
+@dataclasses.dataclass(frozen=True)
+class Violation:
+    """One KALS span of a take in scene frames, on one bone of the rig (a violations-list row)."""
+
+    layer: str
+    rule: str
+    joint: str
+    detail: str
+    bone: str                       # '' where the rig has no bone for the joint
+    rig: str                        # armature object name
+    frame_start: int
+    frame_end: int
+    peak: float
+
+
 @dataclasses.dataclass
 class TakeResult:
     action: Any
     match: RigMatch
     kals: Any                       # kals_layers.LayeredKals: .source, .rig and their union
     spans: list                     # kals_layers.LayeredSpan (with .layer), clip frames
+    violations: list[Violation]     # the same spans in scene frames, with their bones
     frame_start: int
     frame_end: int
     scene_fps: float
     report: list[str]
+
+    @property
+    def kvr(self) -> float:
+        return float(self.kals.kvr)
+
+    @property
+    def kvr_source(self) -> float:
+        return float(self.kals.source.kvr)
+
+    @property
+    def kvr_rig(self) -> float | None:
+        return float(self.kals.rig.kvr) if self.kals.rig is not None else None
 
 
 # ---------------------------------------------------------------------------- the rig
@@ -103,8 +125,7 @@ def resolve_target(context: bpy.types.Context, explicit: bpy.types.Object | None
 
 
 def check_rig_editable(obj: bpy.types.Object) -> None:
-    """Raise SignGenError for linked rigs and rigs in Edit mode (app.blender.bake's own checks)."""
-    from .blender.bake import BakeError, check_bakeable
+    """Raise SignGenError for linked rigs and rigs in Edit mode (app.blender.bake's checks)."""
     try:
         check_bakeable(obj)
     except BakeError as exc:
@@ -122,14 +143,14 @@ def _find_preset(name: str, presets: list) -> Any:
 def match_rig(obj: bpy.types.Object, preset: str = "AUTO", default_preset: str = "AUTO"
               ) -> RigMatch:
     """Read the armature and map its bones to SignGen roles (detected, or the given preset)."""
-    from .blender.blender_rig import rig_from_armature
-    from ..rigs.presets import PresetError, detect_preset, load_presets
     try:
         presets = load_presets()
         rig = rig_from_armature(obj)
         detection = detect_preset(rig, presets)
     except PresetError as exc:
         raise SignGenError(f"Rig presets are unusable: {exc}") from exc
+    except RigError as exc:
+        raise SignGenError(f"Cannot read the rig '{obj.name}': {exc}") from exc
     detected = getattr(detection.preset, "name", "") if detection.preset is not None else ""
     chosen = preset if preset not in ("", "AUTO") else ""
     if not chosen and not detected and default_preset not in ("", "AUTO"):
@@ -158,171 +179,6 @@ def match_rig(obj: bpy.types.Object, preset: str = "AUTO", default_preset: str =
                     detected_name=detected, message=str(message), bone_properties=props)
 
 
-def joint_bones(bone_map: dict[str, str]) -> dict[str, str]:
-    """Bone of the rig for every joint name of the 50-joint skeleton (where the rig has one):
-    a joint belongs to the bone that starts there (the elbow to the forearm); finger tips to the
-    last finger bone."""
-    out: dict[str, str] = {}
-
-    def put(joint: str, *roles: str) -> None:
-        for role in roles:
-            if role in bone_map:
-                out[joint] = bone_map[role]
-                return
-
-    put("nose", "head", "neck")
-    put("neck", "neck", "chest", "spine")
-    for side in SIDES:
-        put(f"{side}_shoulder", f"{side}_upper_arm", f"{side}_shoulder")
-        put(f"{side}_elbow", f"{side}_forearm")
-        put(f"{side}_wrist", f"{side}_hand")
-        put(f"{side}_hand_wrist", f"{side}_hand")
-        for finger in FINGERS:
-            for k, local in enumerate(FINGER_CHAINS[finger]):
-                joint = f"{side}_hand_{HAND_POINT_NAMES[local]}"
-                roles = [f"{side}_{finger}_{n}" for n in range(min(k + 1, 3), 0, -1)]
-                put(joint, *roles, f"{side}_hand")
-    return {j: b for j, b in out.items() if j in JOINT_NAMES}
-
-
-# ---------------------------------------------------------------------------- keypoints
-
-_GENERATORS: dict[tuple[str, str], Any] = {}
-
-
-def get_generator(checkpoint: str = "", backend: str = "auto") -> Any:
-    """The generator for a checkpoint/backend, loaded once per session."""
-    key = (checkpoint or "", backend or "auto")
-    if key in _GENERATORS:
-        return _GENERATORS[key]
-    if checkpoint and not os.path.isfile(checkpoint):
-        raise SignGenError(f"Checkpoint not found: {checkpoint} (fix the path in the add-on "
-                           "preferences, or clear it to use the bundled model)")
-    try:
-        from ..model.inference import Generator, GeneratorError
-    except ImportError as exc:
-        raise SignGenError(f"The neural generator is not available in this build ({exc})"
-                           ) from exc
-    try:
-        _GENERATORS[key] = Generator.load(path=checkpoint or None, backend=backend or "auto")
-    except GeneratorError as exc:
-        raise SignGenError(f"Cannot load the generator: {exc}") from exc
-    except FileNotFoundError as exc:
-        raise SignGenError(f"Checkpoint not found: {checkpoint or exc}") from exc
-    except Exception as exc:  # noqa: BLE001 - corrupt files raise anything; say which file
-        raise SignGenError(f"Checkpoint {checkpoint or '(bundled)'} is unusable: "
-                           f"{type(exc).__name__}: {exc}") from exc
-    return _GENERATORS[key]
-
-
-def _generator_installed() -> bool:
-    import importlib.util
-    return importlib.util.find_spec(f"{__package__.rsplit('.', 1)[0]}.model.inference") is not None
-
-
-def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language: str = "de",
-                       seed: int = 0, speed: float = 1.0, checkpoint: str = "",
-                       backend: str = "auto", lexicon_dirs: tuple[str, ...] = ()
-                       ) -> tuple[KeypointSequence, list[tuple[str, str]]]:
-    """Keypoints for `text`: the lexicon planner (lexicon signs, fingerspelling, generated
-    phrases) when it is installed, else the generator alone. Returns the sequence and the
-    planner's (word, kind) list (empty from the generator alone)."""
-    text = (text or "").strip()
-    if not text:
-        raise SignGenError("The sentence is empty: type a sentence (or pick a Text datablock "
-                           "that holds one)")
-    try:
-        from ..planner import planner
-    except ImportError:
-        planner = None
-    if checkpoint or planner is None:
-        generator = get_generator(checkpoint, backend)
-    else:
-        # The planner signs lexicon words and fingerspelling without the neural generator, and
-        # loads the bundled one itself when a phrase needs it (its error then says why).
-        try:
-            generator = get_generator("", backend) if _generator_installed() else None
-        except SignGenError:
-            generator = None
-    try:
-        if planner is not None:
-            planned = planner.plan_and_generate(
-                text, sign_language=sign_language, generator=generator,
-                lexicon_dirs=list(lexicon_dirs) or None, seed=seed, speed=speed)
-            seq, words = planned.sequence, [tuple(w) for w in planned.words]
-        else:
-            seq, words = generator.generate(text, language=spoken_language, seed=seed,
-                                            speed=speed), []
-    except SignGenError:
-        raise
-    except Exception as exc:  # noqa: BLE001 - GeneratorError, PlanError ..., shown in words
-        raise SignGenError(f"Generation failed: {exc}") from exc
-    seq.meta.setdefault("source", "generator")
-    seq.meta["sign_language"] = sign_language
-    if not seq.text:
-        seq.text = text
-    return seq, words
-
-
-def load_keypoint_file(path: str, index: int = 0) -> tuple[KeypointSequence, int]:
-    """Clip `index` of a keypoint file/folder (.pose, .skels, OpenPose folder, .npz) and the
-    number of clips the file holds."""
-    from ..core.io import load_keypoints
-    from ..core.sequence import KeypointError
-    if not path or not os.path.exists(path):
-        raise SignGenError(f"Keypoint file not found: {path or '(none given)'}")
-    if os.path.isfile(path) and path.lower().endswith(".json"):
-        path = os.path.dirname(path)  # one frame of an OpenPose clip: the clip is its folder
-    try:
-        clips = load_keypoints(path)
-    except KeypointError as exc:
-        raise SignGenError(str(exc)) from exc
-    except (OSError, ValueError) as exc:
-        raise SignGenError(f"{path}: {exc}") from exc
-    if not clips:
-        raise SignGenError(f"{path}: no keypoint sequence found")
-    if not 0 <= index < len(clips):
-        raise SignGenError(f"{path} holds {len(clips)} clips; clip {index} does not exist")
-    return clips[index], len(clips)
-
-
-# ---------------------------------------------------------------------------- the stored clip
-
-_STORE_KEY = "signgen_keypoints"
-
-
-def store_sequence(scene: bpy.types.Scene, seq: KeypointSequence, label: str) -> None:
-    """Keep the clip on the scene (an ID property: saved with the .blend and undone with it),
-    so Retarget & Bake and Export can use what Generate or Import produced."""
-    scene[_STORE_KEY] = {
-        "joints": seq.joints.astype(np.float32).ravel().tolist(),
-        "confidence": seq.confidence.astype(np.float32).ravel().tolist(),
-        "frames": seq.num_frames, "fps": float(seq.fps), "text": seq.text, "gloss": seq.gloss,
-        "source": str(seq.meta.get("source", "")), "format": str(seq.meta.get("format", "")),
-    }
-    scene.signgen.keypoints_label = label
-
-
-def stored_sequence(scene: bpy.types.Scene) -> KeypointSequence | None:
-    data = scene.get(_STORE_KEY)
-    if data is None:
-        return None
-    frames = int(data["frames"])
-    joints = np.asarray(data["joints"].to_list() if hasattr(data["joints"], "to_list")
-                        else data["joints"], dtype=np.float32).reshape(frames, -1, 3)
-    conf = np.asarray(data["confidence"].to_list() if hasattr(data["confidence"], "to_list")
-                      else data["confidence"], dtype=np.float32).reshape(frames, -1)
-    return KeypointSequence(joints=joints, confidence=conf, fps=float(data["fps"]),
-                            text=str(data.get("text", "")), gloss=str(data.get("gloss", "")),
-                            meta={"source": str(data.get("source", "")),
-                                  "format": str(data.get("format", ""))})
-
-
-def clear_stored_sequence(scene: bpy.types.Scene) -> None:
-    if _STORE_KEY in scene:
-        del scene[_STORE_KEY]
-
-
 # ---------------------------------------------------------------------------- retarget + bake
 
 def scene_fps(scene: bpy.types.Scene) -> float:
@@ -330,9 +186,8 @@ def scene_fps(scene: bpy.types.Scene) -> float:
 
 
 def kals_thresholds(options: TakeOptions) -> Any:
-    from .blender.kals_layers import thresholds
     try:
-        return thresholds(options.kals_limits, bone_tolerance=options.bone_tolerance,
+        return kals_layers.thresholds(options.kals_limits, bone_tolerance=options.bone_tolerance,
                           symmetry_tolerance=options.symmetry_tolerance,
                           torso_margin=options.torso_margin)
     except ValueError as exc:
@@ -340,7 +195,6 @@ def kals_thresholds(options: TakeOptions) -> Any:
 
 
 def is_symmetric(text: str, gloss: str, options: TakeOptions) -> bool:
-    from ..core import kals
     if options.symmetry_check == 'ON':
         return True
     if options.symmetry_check == 'OFF':
@@ -351,7 +205,6 @@ def is_symmetric(text: str, gloss: str, options: TakeOptions) -> bool:
 def run_kals(joints: np.ndarray, mask: np.ndarray | None, text: str, gloss: str,
              options: TakeOptions, reference_lengths: np.ndarray | None = None) -> Any:
     """core.kals.check with the take's thresholds and symmetry gate."""
-    from ..core import kals
     return kals.check(joints, mask=mask, reference_lengths=reference_lengths,
                       thresholds=kals_thresholds(options),
                       symmetric=is_symmetric(text, gloss, options))
@@ -368,7 +221,6 @@ def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointS
                src_fps: float) -> Any:
     """KALS on both layers: the source clip as given, and the baked rig evaluated through the
     depsgraph on the take's frames. Returns a kals_layers.LayeredKals."""
-    from .blender import kals_layers
     source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
     rig = kals_layers.rig_check(
         context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
@@ -389,13 +241,12 @@ def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
 def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointSequence,
                       options: TakeOptions, *, action_name: str | None = None,
                       progress: Any = None) -> TakeResult:
-    """Retarget `seq` onto `obj`, bake it as a new take, check KALS and fill the violations list.
+    """Retarget `seq` onto `obj`, bake it as a new take, check KALS on both layers and
+    highlight the violations (options.highlight); returns the take.
 
     On any failure the scene is left as it was: new actions are removed and the rig's previous
     action and NLA tracks restored.
     """
-    from .blender.bake import BakeError, bake_result
-    from ..rigs.solver import retarget
     scene = context.scene
     check_rig_editable(obj)
     match = match_rig(obj, options.preset, options.default_preset)
@@ -425,39 +276,31 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         if options.set_frame_range:
             scene.frame_start, scene.frame_end = options.start_frame, max(last, options.start_frame)
         kals_result = check_take(context, obj, seq, match, result, options, fps, src_fps)
-        fill_violations(scene, obj, kals_result.spans, joint_bones(match.bone_map),
-                        options.start_frame, fps / src_fps)
+        bones = roles.bone_for_joint(match.bone_map)
+        violations = violation_rows(kals_result.spans, obj, bones, options.start_frame,
+                                    fps / src_fps)
         if options.highlight:
             highlighted = True
             # Into the take itself: on an NLA strip it is not the active action (which is
             # the user's own, and must not get our curves).
-            _highlight(obj, kals_result, joint_bones(match.bone_map), start_frame=
-                       options.start_frame, scene_fps=fps, source_fps=src_fps,
-                       spheres=options.highlight_spheres, action=action)
+            apply_highlights(obj, kals_result, bones, start_frame=options.start_frame,
+                             scene_fps=fps, source_fps=src_fps,
+                             spheres=options.highlight_spheres, action=action)
     except BakeError as exc:
         before.restore(obj, scene, highlighted)
         raise SignGenError(str(exc)) from exc
     except Exception:
         before.restore(obj, scene, highlighted)
         raise
-    settings = scene.signgen
-    settings.detected_preset = match.detected_name or match.preset_name
-    settings.detection_message = match.message[:200]
-    settings.last_action = action.name
-    settings.last_kvr = float(kals_result.kvr)
-    settings.last_kvr_source = float(kals_result.source.kvr)
-    settings.last_kvr_rig = float(kals_result.rig.kvr) if kals_result.rig is not None else -1.0
     step(1.0)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
-                      frame_start=options.start_frame, frame_end=last, scene_fps=fps,
+                      violations=violations, frame_start=options.start_frame, frame_end=last, scene_fps=fps,
                       report=list(getattr(result, "report", []) or []))
 
 
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
     """Move the freshly baked take onto its own NLA track and give the rig back the action it
     had before (bake_result parked that on a muted 'SignGen kept' track)."""
-    from .blender import actions as act
-    from .blender.bake import SIGNGEN_TRACK_PREFIX
     anim = obj.animation_data
     slot = getattr(anim, "action_slot", None)
     kept = next((t for t in reversed(anim.nla_tracks)
@@ -475,31 +318,15 @@ def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
         act.assign_action(obj, prev_action, prev_slot)
 
 
-def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str],
-               **timing: Any) -> None:
-    try:
-        from .blender.highlight import apply_highlights
-    except ImportError:
-        return  # the highlight module is optional; the violations list still shows everything
-    apply_highlights(obj, kals_result, bones, **timing)
-
-
-def fill_violations(scene: bpy.types.Scene, obj: bpy.types.Object, spans: list,
-                    bones: dict[str, str], start_frame: int, frame_scale: float) -> None:
-    """Replace the violations list with `spans` (clip frames mapped to scene frames)."""
-    settings = scene.signgen
-    settings.violations.clear()
-    for span in spans:
-        item = settings.violations.add()
-        item.rule, item.joint, item.detail = span.rule, span.joint, span.detail
-        item.layer = getattr(span, "layer", "")
-        item.bone = bones.get(span.joint, "")
-        item.rig = obj.name
-        item.frame_start = start_frame + int(round(span.start * frame_scale))
-        item.frame_end = start_frame + int(round(span.end * frame_scale))
-        item.peak = float(span.peak)
-    # -1: nothing selected, so filling the list does not jump the playhead.
-    settings["violation_index"] = -1
+def violation_rows(spans: list, obj: bpy.types.Object, bones: dict[str, str],
+                   start_frame: int, frame_scale: float) -> list[Violation]:
+    """`spans` (clip frames) as violations in scene frames, on the rig's bones."""
+    return [Violation(layer=getattr(span, "layer", ""), rule=span.rule, joint=span.joint,
+                      detail=span.detail, bone=bones.get(span.joint, ""), rig=obj.name,
+                      frame_start=start_frame + int(round(span.start * frame_scale)),
+                      frame_end=start_frame + int(round(span.end * frame_scale)),
+                      peak=float(span.peak))
+            for span in spans]
 
 
 @dataclasses.dataclass
@@ -527,7 +354,6 @@ class _AnimState:
                 highlighted: bool = False) -> None:
         if highlighted:  # highlighting is the last step: whatever of it got made goes
             try:
-                from .blender.highlight import clear_highlights
                 clear_highlights(obj)
             except Exception:  # noqa: BLE001 - restoring must go on regardless
                 pass

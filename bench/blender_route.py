@@ -16,49 +16,26 @@ Also the measurement both routes share: per-bone direction error against the key
 from __future__ import annotations
 
 import math
-import re
 from typing import Any
 
 import bpy
 import mathutils
 import numpy as np
 
+from signgen.core import roles
 from signgen.core.sequence import KeypointSequence
-from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, L_SHOULDER, NECK, R_SHOULDER,
-                                   canonical_to_blender, hand_joint)
+from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, L_SHOULDER, R_SHOULDER, hand_joint
 from signgen.app.blender import actions as act
 
 
-def role_joints(role: str) -> tuple[int, int] | None:
-    """(from, to) primal joints whose direction the bone of `role` should point along."""
-    m = re.fullmatch(r"(left|right)_(shoulder|upper_arm|forearm|hand)", role)
-    if m:
-        side, part = m.groups()
-        shoulder, elbow, wrist = ARM_JOINTS[side]
-        return {"shoulder": (NECK, shoulder), "upper_arm": (shoulder, elbow),
-                "forearm": (elbow, wrist), "hand": (wrist, hand_joint(side, 9))}[part]
-    m = re.fullmatch(r"(left|right)_(thumb|index|middle|ring|pinky)_(\d)", role)
-    if m:
-        side, finger, k = m.group(1), m.group(2), int(m.group(3))
-        chain = (0,) + FINGER_CHAINS[finger]  # wrist, root .. tip (local indices)
-        if k >= len(chain) - 1:
-            return None
-        return hand_joint(side, chain[k]), hand_joint(side, chain[k + 1])
-    return None
-
-
-def rig_frame(obj: Any, bone_map: dict[str, str]) -> tuple[np.ndarray, np.ndarray, float]:
-    """(anchor, rotation, scale) placing canonical keypoints on the rig in world space: anchor
-    = mid-point of the rig's shoulder joints (upper-arm heads), rotation = canonical axes turned
-    to the rig's facing (its left shoulder along canonical +X), scale = its shoulder width."""
+def rig_frame(obj: Any, bone_map: dict[str, str]) -> roles.CanonicalFrame:
+    """The canonical frame on the rig in world space, as the solver places it
+    (core.roles.shoulder_frame): anchor = mid-point of the rig's shoulder joints (upper-arm
+    heads), +X towards its left shoulder, +Y the world up, one unit = its shoulder width."""
     world = obj.matrix_world
     left = np.array(world @ obj.data.bones[bone_map["left_upper_arm"]].head_local)
     right = np.array(world @ obj.data.bones[bone_map["right_upper_arm"]].head_local)
-    across = left - right
-    yaw = math.atan2(across[1], across[0])
-    c, s = math.cos(yaw), math.sin(yaw)
-    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return (left + right) / 2, turn, float(np.linalg.norm(across))
+    return roles.shoulder_frame(left, right, np.array([0.0, 0.0, 1.0]))
 
 
 AIM_REACH = 5.0  # aim targets this many rig shoulder widths out (about 1.7 m on a human)
@@ -143,8 +120,9 @@ def keypoints_world(seq: KeypointSequence, obj: Any, bone_map: dict[str, str]) -
     with the elbow as pole can land the elbow on the elbow empty, and no keypoint direction
     changes. A segment the rig lacks a bone for is scaled uniformly (the rig's upper-arm +
     forearm length over the signer's, or wrist -> middle-finger root for the hand)."""
-    anchor, turn, scale = rig_frame(obj, bone_map)
-    joints = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
+    frame = rig_frame(obj, bone_map)
+    anchor, scale = frame.origin, frame.scale
+    joints = seq.joints.astype(np.float64) @ frame.rotation.T
     mid = (joints[:, L_SHOULDER] + joints[:, R_SHOULDER]) / 2
     width = _median_length(joints[:, L_SHOULDER] - joints[:, R_SHOULDER])
     points = anchor + (joints - mid[:, None]) * (scale / max(width, 1e-9))
@@ -216,7 +194,7 @@ def aim_points(points: np.ndarray, bone_map: dict[str, str], reach: float) -> np
     middle-finger root along the same ray), and none is an IK target, so nothing else moves."""
     out = points.copy()
     for role in bone_map:
-        joints = role_joints(role)
+        joints = roles.role_segment(role)
         if joints is None or role.endswith(("_shoulder", "_upper_arm", "_forearm")):
             continue
         a, b = joints
@@ -268,7 +246,7 @@ def add_constraints(obj: Any, bone_map: dict[str, str], empties: list[Any]) -> l
     for role, bone in bone_map.items():
         if role.endswith(("_upper_arm", "_forearm")):
             continue
-        joints = role_joints(role)
+        joints = roles.role_segment(role)
         if joints is None or bone not in obj.pose.bones:
             continue
         track = obj.pose.bones[bone].constraints.new("DAMPED_TRACK")
@@ -304,29 +282,10 @@ def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
         if "IK_FK" in pose_bone.keys():
             pose_bone["IK_FK"] = 1.0
     points = keypoints_world(seq, obj, bone_map)
-    points = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map)[2])
+    points = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map).scale)
     empties = _make_empties(points, start_frame)
     bones = add_constraints(obj, bone_map, empties)
     return bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
-
-
-def measured_segments(bone_map: dict[str, str]) -> list[tuple[str, str | None, int, int]]:
-    """(role, next mapped role or None, joint a, joint b) of every measured bone: upper arms,
-    forearms and finger bones, as scripts/measure_retarget_accuracy.py (RIG-SOLVER) defines
-    them, so both numbers mean the same thing."""
-    segs = []
-    for side in ("left", "right"):
-        s, e, w = ARM_JOINTS[side]
-        hand = f"{side}_hand" if f"{side}_hand" in bone_map else None
-        segs.append((f"{side}_upper_arm", f"{side}_forearm", s, e))
-        segs.append((f"{side}_forearm", hand, e, w))
-        for finger, chain in FINGER_CHAINS.items():
-            points = [hand_joint(side, 0)] + [hand_joint(side, k) for k in chain]
-            roles = [f"{side}_{finger}_{k}" for k in range(5)]
-            for k in range(4):
-                nxt = next((r for r in roles[k + 1:] if r in bone_map), None)
-                segs.append((roles[k], nxt, points[k], points[k + 1]))
-    return [x for x in segs if x[0] in bone_map]
 
 
 def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, *,
@@ -339,15 +298,14 @@ def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, 
     invent tails) carried rigidly by the bone's own evaluated matrix."""
     from signgen.app.blender.blender_rig import rig_from_armature
     rig = rig_from_armature(obj)
-    segs = measured_segments(bone_map)
+    segs = roles.measured_segments(bone_map)  # as scripts/measure_retarget_accuracy.py
     ends = []
     for role, nxt, _, _ in segs:
         bone = bone_map[role]
         end_rest = rig.effective_end(bone, bone_map[nxt] if nxt else None)
         local = np.linalg.inv(rig.bones[bone].matrix) @ np.append(end_rest, 1.0)
         ends.append(mathutils.Vector(local[:3]))
-    _, turn, _ = rig_frame(obj, bone_map)
-    target = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
+    target = seq.joints.astype(np.float64) @ rig_frame(obj, bone_map).rotation.T
     mask = seq.mask
     scene = bpy.context.scene
     errors = np.full((seq.num_frames, len(segs)), np.nan)

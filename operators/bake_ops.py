@@ -5,9 +5,12 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty
 
-from .common import (SignGenOperatorMixin, quick_target_problem, settings_of, take_options,
-                     target_of)
-from ..app.take import SignGenError, match_rig, retarget_and_bake, stored_sequence
+from ..app.blender.highlight import clear_highlights
+from ..app.errors import SignGenError
+from ..app.keypoints import has_stored_sequence, stored_sequence
+from ..app.take import match_rig, retarget_and_bake
+from .common import (SignGenOperatorMixin, focus_violation, quick_target_problem, settings_of,
+                     show_match, show_take, take_options, target_of)
 
 
 class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
@@ -20,7 +23,7 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         problem = quick_target_problem(context)
-        if not problem and "signgen_keypoints" not in context.scene:
+        if not problem and not has_stored_sequence(context.scene):
             problem = "Nothing to bake yet: Generate a sentence or Import keypoints first"
         if problem:
             cls.poll_message_set(problem)
@@ -33,6 +36,7 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
                                "first")
         obj = target_of(context)
         take = retarget_and_bake(context, obj, seq, take_options(context), progress=progress)
+        show_take(settings_of(context), take)
         self.report({'INFO'}, f"Baked '{take.action.name}' onto '{obj.name}' (frames "
                     f"{take.frame_start}-{take.frame_end}, {len(take.spans)} KALS violations)")
         return {'FINISHED'}
@@ -55,9 +59,7 @@ class SIGNGEN_OT_detect_rig(SignGenOperatorMixin, bpy.types.Operator):
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)
         match = match_rig(obj, "AUTO")
-        settings = settings_of(context)
-        settings.detected_preset = match.detected_name or match.preset_name
-        settings.detection_message = match.message[:200]
+        show_match(settings_of(context), match)
         self.report({'INFO'}, f"'{obj.name}': {match.preset_name} ({len(match.bone_map)} "
                     "bones mapped)")
         return {'FINISHED'}
@@ -76,12 +78,8 @@ class SIGNGEN_OT_clear_highlights(SignGenOperatorMixin, bpy.types.Operator):
         obj = settings.target_rig or context.active_object
         rigs.add(obj)
         rigs = {r for r in rigs if r is not None and r.type == 'ARMATURE'}
-        try:
-            from ..app.blender.highlight import clear_highlights
-        except ImportError:
-            clear_highlights = None
         for rig in rigs:
-            if clear_highlights is not None and rig.library is None:
+            if rig.library is None:
                 clear_highlights(rig)
         count = len(settings.violations)
         settings.violations.clear()
@@ -101,7 +99,6 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
                        description="Row of the violations list; -1 = the selected row")
 
     def run(self, context, progress) -> set[str]:
-        from ..signgen_addon.ui_lists import focus_violation
         settings = settings_of(context)
         index = self.index if self.index >= 0 else settings.violation_index
         if not 0 <= index < len(settings.violations):

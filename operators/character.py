@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..app.blender.default_character import build_default_character
 from .common import SignGenOperatorMixin, settings_of
 
 
@@ -21,7 +22,6 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
         return True
 
     def run(self, context, progress) -> set[str]:
-        from ..app.blender.default_character import build_default_character
         rig = build_default_character(context)
         settings_of(context).target_rig = rig
         self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")

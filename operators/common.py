@@ -1,14 +1,22 @@
 """What every SignGen operator shares: one place that turns failures into a report (never a
-traceback), drives the progress bar, and reads the panel's settings and preferences."""
+traceback), drives the progress bar, reads the panel's settings and the preferences, and
+shows what the application layer (app/) returned in the panel's result fields."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 import traceback
 from typing import Any, Callable
 
 import bpy
 
-from ..app.take import SignGenError, TakeOptions
+from ..app.blender.selection import focus
+from ..app.errors import SignGenError
+from ..app.take import RigMatch, TakeOptions, TakeResult, resolve_target
+
+# The extension's root package ("signgen" in tests, "bl_ext.<repo>.signgen" in Blender): the
+# name Blender files add-on preferences under.
+ADDON_ID: str = __package__.rsplit(".", 1)[0]
 
 
 class SignGenOperatorMixin:
@@ -32,17 +40,48 @@ class SignGenOperatorMixin:
         return {'CANCELLED'}
 
 
+# ---------------------------------------------------------------------------- reading
+
+@dataclasses.dataclass(frozen=True)
+class Prefs:
+    """The preferences as plain values, defaults when the add-on is not installed through the
+    Preferences (tests register the package directly)."""
+
+    checkpoint_path: str = ""
+    backend: str = "auto"
+    default_preset: str = "AUTO"
+    lexicon_dirs: tuple[str, ...] = ()
+
+
+def get_prefs(context: bpy.types.Context | None = None) -> Prefs:
+    context = context or bpy.context
+    addon = context.preferences.addons.get(ADDON_ID)
+    if addon is None or addon.preferences is None:
+        return Prefs()
+    p = addon.preferences
+    dirs = tuple(d.strip() for d in p.lexicon_dirs.split(";") if d.strip())
+    return Prefs(checkpoint_path=bpy.path.abspath(p.checkpoint_path) if p.checkpoint_path else "",
+                 backend=p.backend, default_preset=p.default_preset, lexicon_dirs=dirs)
+
+
 def settings_of(context: bpy.types.Context) -> Any:
     return context.scene.signgen
 
 
-def prefs_of(context: bpy.types.Context) -> Any:
-    from ..signgen_addon.preferences import get_prefs
+def prefs_of(context: bpy.types.Context) -> Prefs:
     return get_prefs(context)
 
 
 def take_options(context: bpy.types.Context) -> TakeOptions:
-    return TakeOptions.from_settings(settings_of(context), prefs_of(context).default_preset)
+    """The panel's Options (and the preferences' default preset) as a take's options."""
+    settings = settings_of(context)
+    return TakeOptions(start_frame=settings.start_frame, fps_mode=settings.fps_mode,
+                       output_mode=settings.output_mode, set_frame_range=settings.set_frame_range,
+                       preset=settings.preset, default_preset=prefs_of(context).default_preset,
+                       bone_tolerance=settings.bone_tolerance,
+                       symmetry_tolerance=settings.symmetry_tolerance,
+                       torso_margin=settings.torso_margin, symmetry_check=settings.symmetry_check,
+                       kals_limits=settings.kals_limits, highlight=settings.highlight)
 
 
 def sentence_of(settings: Any) -> str:
@@ -81,5 +120,33 @@ def quick_target_problem(context: bpy.types.Context) -> str:
 
 
 def target_of(context: bpy.types.Context) -> bpy.types.Object:
-    from ..app.take import resolve_target
     return resolve_target(context, settings_of(context).target_rig)
+
+
+# ---------------------------------------------------------------------------- showing
+
+def show_match(settings: Any, match: RigMatch) -> None:
+    """The rig's detected preset in the Target Rig panel."""
+    settings.detected_preset = match.detected_name or match.preset_name
+    settings.detection_message = match.message[:200]
+
+
+def show_take(settings: Any, take: TakeResult) -> None:
+    """The take in the panel: its preset, action, KVRs and the violations list."""
+    show_match(settings, take.match)
+    settings.last_action = take.action.name
+    settings.last_kvr = take.kvr
+    settings.last_kvr_source = take.kvr_source
+    settings.last_kvr_rig = take.kvr_rig if take.kvr_rig is not None else -1.0
+    settings.violations.clear()
+    for violation in take.violations:
+        item = settings.violations.add()
+        for field in dataclasses.fields(violation):
+            setattr(item, field.name, getattr(violation, field.name))
+    # -1: nothing selected, so filling the list does not jump the playhead.
+    settings["violation_index"] = -1
+
+
+def focus_violation(context: bpy.types.Context, item: Any) -> None:
+    """Jump to the first frame of a violations-list row and select its bone."""
+    focus(context.scene, item.frame_start, item.rig, item.bone)

@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import bpy
 
+from ..app.blender.preview import build_preview, remove_preview
+from ..app.keypoints import generate_keypoints, store_sequence
+from ..app.take import match_rig, retarget_and_bake, scene_fps
 from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, sentence_of,
-                     settings_of, take_options, target_of)
-from ..app.take import generate_keypoints, retarget_and_bake, scene_fps, store_sequence
+                     settings_of, show_take, take_options, target_of)
 
 
 def _sentence_problem(context: bpy.types.Context) -> str:
@@ -27,8 +29,7 @@ def _generate(context: bpy.types.Context, progress) -> tuple:
     text = sentence_of(settings)
     progress(0.05)
     seq, words = generate_keypoints(
-        text, sign_language=settings.sign_language, spoken_language=settings.spoken_language,
-        seed=settings.seed, speed=settings.speed, checkpoint=prefs.checkpoint_path,
+        text, sign_language=settings.sign_language, seed=settings.seed, speed=settings.speed, checkpoint=prefs.checkpoint_path,
         backend=prefs.backend, lexicon_dirs=prefs.lexicon_dirs)
     label = f"'{text[:40]}' ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
     return seq, words, label
@@ -54,12 +55,12 @@ class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
         return not problem
 
     def run(self, context, progress) -> set[str]:
-        from ..app.blender.preview import build_preview
         seq, words, label = _generate(context, progress)
-        store_sequence(context.scene, seq, label)
-        settings_of(context).plan_words = _words_text(words)
-        progress(0.7)
+        store_sequence(context.scene, seq)
         settings = settings_of(context)
+        settings.keypoints_label = label
+        settings.plan_words = _words_text(words)
+        progress(0.7)
         build_preview(context.scene, seq, settings.start_frame,
                       scene_fps(context.scene) / seq.fps)
         msg = f"Generated {seq.num_frames} frames ({seq.duration_s:.1f} s)"
@@ -84,14 +85,15 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)            # check the rig before spending time generating
         options = take_options(context)
-        from ..app.take import match_rig
         match_rig(obj, options.preset, options.default_preset)
         seq, words, label = _generate(context, lambda v: progress(0.4 * v))
         take = retarget_and_bake(context, obj, seq, options,
                                  progress=lambda v: progress(0.4 + 0.6 * v))
-        store_sequence(context.scene, seq, label)  # only once the take exists
-        settings_of(context).plan_words = _words_text(words)
-        from ..app.blender.preview import remove_preview
+        settings = settings_of(context)
+        show_take(settings, take)
+        store_sequence(context.scene, seq)  # only once the take exists
+        settings.keypoints_label = label
+        settings.plan_words = _words_text(words)
         remove_preview(context.scene)  # a preview of an earlier sentence would mislead
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "

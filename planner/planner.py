@@ -24,6 +24,7 @@ from ..core import kals
 from ..core.cleaning import resample
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import FPS, HAND_START
+from ..model.inference import Generator
 from . import joins
 from .lexicon import Lexicon, LexiconEntry, LexiconError, match_key
 
@@ -272,11 +273,6 @@ _BUNDLED: dict[str, Any] = {}
 def _bundled_generator() -> Any:
     """The bundled generator, loaded once, lazily (only when a plan needs it)."""
     if "generator" not in _BUNDLED:
-        try:
-            from ..model.inference import Generator
-        except ImportError as exc:
-            raise PlanError(f"the neural generator (model/inference.py) is not available ({exc}); "
-                            "mark words #word to fingerspell them") from None
         try:
             _BUNDLED["generator"] = Generator.load()
         except Exception as exc:  # GeneratorError, a missing or damaged bundled checkpoint

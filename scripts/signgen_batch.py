@@ -170,14 +170,24 @@ def write_json_atomic(data: Any, path: Path) -> None:
 # --------------------------------------------------------------------------- Blender side
 
 def bootstrap() -> Any:
-    """Load the extension from this checkout and register it (as Blender would)."""
+    """Load the extension from this checkout. Takes need no registration (app/ is UI-free);
+    `show_in_panel` registers it only to save the panel's fields into the .blend."""
     sys.path.insert(0, str(ROOT))
     import signgen_bootstrap
-    package = signgen_bootstrap.load_package()
+    return signgen_bootstrap.load_package()
+
+
+def show_in_panel(scene: Any, take: Any, label: str) -> None:
+    """Put the take into the SignGen panel's fields (last take, KVRs, violations list), as
+    Sign does in Blender, so the saved .blend opens with them. Those fields are the add-on's
+    scene properties, which exist only while it is registered: that is the one reason the
+    batch registers the add-on (once, before the first .blend is saved)."""
     import bpy
+    from signgen.operators.common import show_take
     if not hasattr(bpy.types.Scene, "signgen"):
-        package.register()
-    return package
+        sys.modules["signgen"].register()
+    show_take(scene.signgen, take)
+    scene.signgen.keypoints_label = label
 
 
 def _pick_armature(bpy: Any, name: str) -> Any:
@@ -232,24 +242,24 @@ def _take_options(args: argparse.Namespace) -> Any:
 
 
 def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
-    from signgen.app import take as pipeline
+    from signgen.app import keypoints
     if item.keypoints:
-        seq, _count = pipeline.load_keypoint_file(item.keypoints, item.clip_index)
+        seq, _count = keypoints.load_keypoint_file(item.keypoints, item.clip_index)
         if abs(args.speed - 1.0) > 1e-6:
             seq = seq.copy(fps=seq.fps * args.speed)
         return seq, []
-    return pipeline.generate_keypoints(
-        item.text, sign_language=args.sign_language, spoken_language=item.language or
-        args.language, seed=args.seed, speed=args.speed, checkpoint=args.checkpoint,
-        backend=args.backend)
+    return keypoints.generate_keypoints(
+        item.text, sign_language=args.sign_language, seed=args.seed, speed=args.speed,
+        checkpoint=args.checkpoint, backend=args.backend)
 
 
 def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
              out: Path) -> dict:
     import bpy
+    from signgen.app import keypoints
+    from signgen.app.export import SUFFIX, export_take
+    from signgen.app.take import retarget_and_bake
     from signgen.core.kals import spans_to_json
-    from signgen.app import take as pipeline
-    from signgen.operators.io_ops import SUFFIX, export_take
     record: dict[str, Any] = {"id": item.id, "status": "failed", "error": "", "files": [],
                               "text": item.text, "keypoints": item.keypoints}
     bpy.ops.wm.open_mainfile(filepath=str(base), load_ui=False)
@@ -257,9 +267,9 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     scene = context.scene
     rig = bpy.data.objects[rig_name]
     seq, words = _keypoints(item, args)
-    pipeline.store_sequence(scene, seq, item.id)
-    take = pipeline.retarget_and_bake(context, rig, seq, _take_options(args),
-                                      action_name=f"SignGen {item.id}")
+    keypoints.store_sequence(scene, seq)  # the clip the .pose / .npz exports write
+    take = retarget_and_bake(context, rig, seq, _take_options(args),
+                             action_name=f"SignGen {item.id}")
     record.update(preset=take.match.preset_name, detected_preset=take.match.detected_name,
                   action=take.action.name, frame_start=take.frame_start,
                   frame_end=take.frame_end, frames=take.frame_end - take.frame_start + 1,
@@ -312,6 +322,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                 scene, str(out / f"{item.id}.mp4"))).name)
 
     if not args.no_blend:
+        show_in_panel(scene, take, item.id)
         final = out / f"{item.id}.blend"
         tmp = out / f".{item.id}.tmp.blend"
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
@@ -327,7 +338,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bootstrap()
     items = read_items(args)
-    from signgen.app.take import SignGenError
+    from signgen.app.errors import SignGenError
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
         started = time.perf_counter()

@@ -1,16 +1,11 @@
 """Add-on preferences: generator checkpoint, inference backend, default rig preset."""
 from __future__ import annotations
 
-import dataclasses
-
 import bpy
 from bpy.props import EnumProperty, StringProperty
 
+from ..operators.common import ADDON_ID  # the operators read these (operators.common.get_prefs)
 from .properties import preset_items
-
-# The extension's root package ("signgen" in tests, "bl_ext.<repo>.signgen" in Blender): the
-# name Blender files add-on preferences under.
-ADDON_ID: str = __package__.rsplit(".", 1)[0]
 
 BACKENDS = (("auto", "Auto", "ONNX Runtime when installed, else PyTorch"),
             ("onnx", "ONNX Runtime", "Run the exported .onnx model with onnxruntime"),
@@ -39,28 +34,6 @@ class SIGNGEN_AP_preferences(bpy.types.AddonPreferences):
         layout.prop(self, "backend")
         layout.prop(self, "default_preset")
         layout.prop(self, "lexicon_dirs")
-
-
-@dataclasses.dataclass(frozen=True)
-class Prefs:
-    """The preferences as plain values, defaults when the add-on is not installed through the
-    Preferences (tests and batch scripts register the package directly)."""
-
-    checkpoint_path: str = ""
-    backend: str = "auto"
-    default_preset: str = "AUTO"
-    lexicon_dirs: tuple[str, ...] = ()
-
-
-def get_prefs(context: bpy.types.Context | None = None) -> Prefs:
-    context = context or bpy.context
-    addon = context.preferences.addons.get(ADDON_ID)
-    if addon is None or addon.preferences is None:
-        return Prefs()
-    p = addon.preferences
-    dirs = tuple(d.strip() for d in p.lexicon_dirs.split(";") if d.strip())
-    return Prefs(checkpoint_path=bpy.path.abspath(p.checkpoint_path) if p.checkpoint_path else "",
-                 backend=p.backend, default_preset=p.default_preset, lexicon_dirs=dirs)
 
 
 CLASSES = (SIGNGEN_AP_preferences,)

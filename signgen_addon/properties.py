@@ -6,9 +6,16 @@
 """
 from __future__ import annotations
 
+import sys
+
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        IntProperty, PointerProperty, StringProperty)
+
+from ..app.errors import SignGenError
+from ..app.take import match_rig
+from ..operators.common import focus_violation, show_match
+from ..rigs.presets import PresetError, load_presets
 
 # (id, label, description). Sign languages: the ones the planner has fingerspelling/lexicon data
 # for (ISO 639-3), most used first.
@@ -51,18 +58,21 @@ _PRESET_ITEMS: list[tuple[str, str, str]] = []
 
 
 def preset_items(_self: object, _context: bpy.types.Context | None) -> list[tuple[str, str, str]]:
-    """'Auto-detect' followed by every rig preset `rigs.presets.load_presets` knows."""
+    """'Auto-detect' followed by every rig preset `rigs.presets.load_presets` knows.
+
+    Unusable preset files leave 'Auto-detect' only (a menu callback cannot raise), with the
+    reason printed once; Sign / Detect Preset then report it where the user asked for a rig."""
     if _PRESET_ITEMS:  # read the preset files once, not on every redraw
         return _PRESET_ITEMS
-    items = [(AUTO_PRESET, "Auto-detect", "Detect the rig's naming scheme from its bones")]
+    _PRESET_ITEMS.append((AUTO_PRESET, "Auto-detect",
+                          "Detect the rig's naming scheme from its bones"))
     try:
-        from ..rigs.presets import load_presets
-        for preset in load_presets():
-            items.append((preset.name, preset.name,
-                          str(getattr(preset, "description", "") or preset.name)))
-    except Exception:  # noqa: BLE001 - presets missing or broken: auto-detect only, never crash UI
-        return items
-    _PRESET_ITEMS[:] = items
+        presets = load_presets()
+    except PresetError as exc:
+        print(f"SignGen: rig presets are unusable, the menu offers Auto-detect only: {exc}",
+              file=sys.stderr)
+        return _PRESET_ITEMS
+    _PRESET_ITEMS.extend((p.name, p.name, str(p.description or p.name)) for p in presets)
     return _PRESET_ITEMS
 
 
@@ -76,18 +86,14 @@ def _target_changed(self: "SignGenSettings", _context: bpy.types.Context) -> Non
     if self.target_rig is None:
         return
     try:
-        from ..app.take import match_rig
-        match = match_rig(self.target_rig, AUTO_PRESET)
-        self.detected_preset = match.detected_name or match.preset_name
-        self.detection_message = match.message[:200]
-    except Exception as exc:  # noqa: BLE001 - shown in the panel; Sign reports it again
+        show_match(self, match_rig(self.target_rig, AUTO_PRESET))
+    except SignGenError as exc:  # shown in the panel; Sign reports it again
         self.detection_message = str(exc)[:200]
 
 
 def _violation_clicked(self: "SignGenSettings", context: bpy.types.Context) -> None:
     """Clicking a row of the violations list jumps to its first frame and selects its bone."""
     if 0 <= self.violation_index < len(self.violations):
-        from .ui_lists import focus_violation
         focus_violation(context, self.violations[self.violation_index])
 
 

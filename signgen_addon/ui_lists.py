@@ -7,29 +7,6 @@ RULE_ICONS = {"bone_length": 'BONE_DATA', "joint_angle": 'CON_ROTLIMIT',
               "symmetry": 'MOD_MIRROR', "torso": 'MOD_PHYSICS'}
 
 
-def select_bone(obj: bpy.types.Object, bone_name: str) -> bool:
-    """Make `bone_name` the only selected, active bone of `obj` (Blender 5.0 selects pose bones,
-    4.2 selects bones). Returns False when the rig has no such bone."""
-    bone = obj.data.bones.get(bone_name)
-    if bone is None:
-        return False
-    for pose_bone in obj.pose.bones:
-        if hasattr(pose_bone, "select"):
-            pose_bone.select = pose_bone.name == bone_name
-        else:
-            obj.data.bones[pose_bone.name].select = pose_bone.name == bone_name
-    obj.data.bones.active = bone
-    return True
-
-
-def focus_violation(context: bpy.types.Context, item: bpy.types.PropertyGroup) -> None:
-    """Jump to the first frame of a violation and select its bone."""
-    context.scene.frame_set(item.frame_start)
-    obj = bpy.data.objects.get(item.rig)
-    if obj is not None and obj.type == 'ARMATURE' and item.bone:
-        select_bone(obj, item.bone)
-
-
 class SIGNGEN_UL_violations(bpy.types.UIList):
     """Rule, joint and frames of every KALS violation of the last take."""
 

@@ -151,7 +151,7 @@ def test_preferences_fall_back_to_defaults_when_not_installed(package):
     package.register()
     try:
         prefs = sys.modules["signgen.signgen_addon.preferences"]
-        got = prefs.get_prefs(bpy.context)
+        got = sys.modules["signgen.operators.common"].get_prefs(bpy.context)
         assert (got.checkpoint_path, got.backend, got.default_preset) == ("", "auto", "AUTO")
         assert prefs.SIGNGEN_AP_preferences.bl_idname == "signgen"
     finally:

@@ -10,34 +10,15 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from signgen.core import kals  # noqa: E402
+from signgen.core import kals, roles  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
-from signgen.core.skeleton import FINGER_CHAINS, HAND_POINT_NAMES, SIDES  # noqa: E402
 from signgen.app.blender import actions as act  # noqa: E402
 from signgen.app.blender import bake  # noqa: E402
 from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.app.blender import highlight as hl  # noqa: E402
 
-solver = pytest.importorskip("signgen.rigs.solver")
-
-
-def _joint_bones(bone_map: dict[str, str]) -> dict[str, str]:
-    """Joint -> the bone that starts at it (elbow -> forearm; finger joints -> phalanges)."""
-    out = {}
-    for side in SIDES:
-        for joint, role in ((f"{side}_shoulder", f"{side}_upper_arm"),
-                            (f"{side}_elbow", f"{side}_forearm"),
-                            (f"{side}_wrist", f"{side}_hand"),
-                            (f"{side}_hand_wrist", f"{side}_hand")):
-            if role in bone_map:
-                out[joint] = bone_map[role]
-        for finger, chain in FINGER_CHAINS.items():
-            for k, local in enumerate(chain[:3], start=1):
-                role = f"{side}_{finger}_{k}"
-                if role in bone_map:
-                    out[f"{side}_hand_{HAND_POINT_NAMES[local]}"] = bone_map[role]
-    return out
+from signgen.rigs import solver  # noqa: E402
 
 
 @pytest.fixture
@@ -73,7 +54,7 @@ def test_solver_result_bakes_evaluates_and_highlights(mpfb, shared_data, tmp_pat
 
     # KALS on the source, highlighted on the rig, with a JSON report; then cleared.
     check = kals.check(seq.joints, seq.mask)
-    report = hl.apply_highlights(mpfb, check, _joint_bones(detection.mapped),
+    report = hl.apply_highlights(mpfb, check, roles.bone_for_joint(detection.mapped),
                                  report_path=tmp_path / "report.json")
     assert report["action"] == action.name and report["num_spans"] == len(check.spans)
     assert json.loads((tmp_path / "report.json").read_text())["num_spans"] == len(check.spans)
@@ -86,7 +67,7 @@ def test_solver_result_bakes_evaluates_and_highlights(mpfb, shared_data, tmp_pat
     assert second.name != action.name and bpy.data.actions.get(action.name) is action
     assert [t.strips[0].action for t in bake.signgen_tracks(mpfb)] == [action]
     hl.apply_highlights(mpfb, kals.check(seqs[1].joints, seqs[1].mask),
-                        _joint_bones(detection.mapped))
+                        roles.bone_for_joint(detection.mapped))
     assert not [c for c in act.action_fcurves(action) if "signgen_kals" in c.data_path
                 or ".color." in c.data_path]
     assert [c for c in act.action_fcurves(second) if "signgen_kals" in c.data_path]

@@ -13,9 +13,9 @@ bpy = pytest.importorskip("bpy")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import blender_route as route  # noqa: E402
 
+from signgen.core import roles  # noqa: E402
 from signgen.core.io.skels import read_skels  # noqa: E402
-from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS,  # noqa: E402
-                                   canonical_to_blender, hand_joint)
+from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, hand_joint  # noqa: E402
 from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 
@@ -78,8 +78,7 @@ def test_keypoints_fitted_to_the_rig_keep_their_directions(mpfb, shared_data):
     obj, bone_map = mpfb
     seq = read_skels(shared_data / "phoenix14t_pt50" / "dev.skels")[1].slice_frames(0, 20)
     points = route.keypoints_world(seq, obj, bone_map)
-    _, turn, _ = route.rig_frame(obj, bone_map)
-    source = canonical_to_blender(seq.joints.astype(np.float64)) @ turn.T
+    source = seq.joints.astype(np.float64) @ route.rig_frame(obj, bone_map).rotation.T
     world = obj.matrix_world
     for side, s in (("left", "l"), ("right", "r")):
         shoulder, elbow, wrist = ARM_JOINTS[side]
@@ -119,7 +118,7 @@ def test_keypoints_fitted_to_the_rig_keep_their_directions(mpfb, shared_data):
     # and arm (IK) targets, and joints no bone aims at, untouched
     aimed = route.aim_points(points, bone_map, reach=2.0)
     np.testing.assert_array_equal(aimed[:, :8], points[:, :8])
-    tracked = [route.role_joints(r) for r in bone_map
+    tracked = [roles.role_segment(r) for r in bone_map
                if r.endswith("_hand") or r.split("_")[1:2] in [[f] for f in FINGER_CHAINS]]
     tracked = [joints for joints in tracked if joints is not None]  # fingertips track nothing
     assert len(tracked) >= 30

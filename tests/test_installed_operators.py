@@ -89,6 +89,7 @@ _SCRIPT = textwrap.dedent('''
     out["op_module"] = bpy.types.SIGNGEN_OT_sign.__module__
     out["repo_signgen_imported"] = "signgen" in sys.modules
     pipeline = sys.modules[NAME + ".app.take"]
+    keypoints = sys.modules[NAME + ".app.keypoints"]
     highlight = sys.modules[NAME + ".app.blender.highlight"]
     # The installed package bundles its own core: the clips it stores are its own classes.
     out["pipeline_file"] = pipeline.__file__
@@ -112,7 +113,7 @@ _SCRIPT = textwrap.dedent('''
                                 export_format="POSE")
     bad["jump_empty"] = run(bpy.ops.signgen.jump_to_violation, index=3)
     bad["unchanged"] = before == (settings.detected_preset, actions(), len(bpy.data.objects))
-    bad["nothing_stored"] = pipeline.stored_sequence(scene()) is None
+    bad["nothing_stored"] = keypoints.stored_sequence(scene()) is None
     bad["no_export_file"] = not os.path.exists(os.path.join(out_dir, "nothing.pose"))
     bad["no_preview"] = "SignGen Preview" not in bpy.data.collections
     bpy.data.objects.remove(cube)
@@ -141,12 +142,12 @@ _SCRIPT = textwrap.dedent('''
     r["preview_empties"] = len(joints)
     r["preview_keys"] = min((keyed(o.animation_data.action) if o.animation_data else 0
                              for o in joints), default=0)
-    stored = pipeline.stored_sequence(scene())
+    stored = keypoints.stored_sequence(scene())
     r["generated_frames"] = 0 if stored is None else stored.num_frames
     r["plan_words"] = settings.plan_words
     # the zip has no wheels: the bundled model runs on the .venv's onnxruntime
     r["generators"] = [[gen.info["backend"], gen.info["checkpoint"]]
-                       for gen in pipeline._GENERATORS.values()]
+                       for gen in keypoints._GENERATORS.values()]
     r["onnxruntime_file"] = getattr(sys.modules.get("onnxruntime"), "__file__", "")
     r["human_take_after_generate"] = take(human, set())[0]  # generate bakes nothing
     known = set(actions())
@@ -165,7 +166,7 @@ _SCRIPT = textwrap.dedent('''
     g["skels"] = run(bpy.ops.signgen.import_keypoints,
                      filepath=os.path.join(data, "phoenix14t_pt50", "dev.skels"),
                      clip_index=1, bake=True)
-    g["skels_take"] = take(rig, known) + [pipeline.stored_sequence(scene()).num_frames]
+    g["skels_take"] = take(rig, known) + [keypoints.stored_sequence(scene()).num_frames]
     g["violations"] = len(settings.violations)
     g["markers"] = len(scene().timeline_markers)
     g["highlighted"] = highlight.has_highlights(rig)
@@ -203,14 +204,14 @@ _SCRIPT = textwrap.dedent('''
     # .pose (preview only) and an OpenPose folder (baked onto the rig)
     pose = os.path.join(data, "dgs_corpus_sample", "test", "test_10_original.pose")
     g["pose"] = run(bpy.ops.signgen.import_keypoints, filepath=pose)
-    g["pose_frames"] = pipeline.stored_sequence(scene()).num_frames
+    g["pose_frames"] = keypoints.stored_sequence(scene()).num_frames
     g["pose_label"] = settings.keypoints_label
     g["pose_format_file"] = getattr(sys.modules.get("pose_format"), "__file__", "")
     clips = os.path.join(data, "how2sign_openpose", "clips", "dev", "json")
     folder = sorted(os.path.join(clips, d) for d in os.listdir(clips)
                     if os.path.isdir(os.path.join(clips, d)))[0]
     g["openpose"] = run(bpy.ops.signgen.import_keypoints, filepath=folder)
-    g["openpose_frames"] = pipeline.stored_sequence(scene()).num_frames
+    g["openpose_frames"] = keypoints.stored_sequence(scene()).num_frames
     # Baking that clip onto the rig (known to fail today: NaN finger rotations)
     known, objects = set(actions()), len(bpy.data.objects)
     g["openpose_bake"] = run(bpy.ops.signgen.import_keypoints, filepath=folder, bake=True)
@@ -224,7 +225,7 @@ _SCRIPT = textwrap.dedent('''
                               filepath=os.path.join(data, "phoenix14t_pt50", "dev.skels"),
                               clip_index=100000, bake=True)
     g["bad_clip_unchanged"] = [set(actions()) == known,
-                               pipeline.stored_sequence(scene()).num_frames]
+                               keypoints.stored_sequence(scene()).num_frames]
     out["game_engine"] = g
 
     # ---- disable and uninstall, as a user would

@@ -11,7 +11,9 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.skeleton import JOINT_INDEX, canonical_to_blender  # noqa: E402
+from signgen.app import keypoints  # noqa: E402
 from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.errors import SignGenError  # noqa: E402
 from signgen.app.blender.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
 
 pytestmark = pytest.mark.bpy
@@ -64,7 +66,7 @@ def test_import_skels_stores_clip_and_animates_preview(addon, skels):
     scene.render.fps = 25
     bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
     expected = load_keypoints(skels)[1]
-    stored = pipeline.stored_sequence(scene)
+    stored = keypoints.stored_sequence(scene)
     assert stored.num_frames == expected.num_frames
     np.testing.assert_allclose(stored.joints, expected.joints, atol=1e-6)
     assert "2/5" in scene.signgen.keypoints_label
@@ -96,7 +98,7 @@ def test_import_pose_file_and_openpose_folder(addon, shared_data, relative):
         expected = path
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.signgen.import_keypoints(filepath=str(path))
-    stored = pipeline.stored_sequence(bpy.context.scene)
+    stored = keypoints.stored_sequence(bpy.context.scene)
     assert stored.num_frames == load_keypoints(expected)[0].num_frames > 10
 
 
@@ -289,15 +291,13 @@ def test_bad_input_reports_and_changes_nothing(addon, shared_rigs, skels, tmp_pa
 
 def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
     missing = tmp_path / "nope.pt"
-    with pytest.raises(pipeline.SignGenError, match="Checkpoint not found: .*nope.pt"):
-        pipeline.generate_keypoints("hallo welt", checkpoint=str(missing))
+    with pytest.raises(SignGenError, match="Checkpoint not found: .*nope.pt"):
+        keypoints.generate_keypoints("hallo welt", checkpoint=str(missing))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"this is not a checkpoint")
-    # Without model/inference.py the message says the generator is missing; with it, the
-    # loader's error must name the file.
-    expected = "corrupt.pt" if pipeline._generator_installed() else "generator is not available"
-    with pytest.raises(pipeline.SignGenError, match=expected):
-        pipeline.generate_keypoints("hallo welt", checkpoint=str(corrupt))
+    # The loader's error must name the file.
+    with pytest.raises(SignGenError, match="corrupt.pt"):
+        keypoints.generate_keypoints("hallo welt", checkpoint=str(corrupt))
 
 
 def test_generate_from_text_datablock_previews_the_planned_clip(addon):
@@ -308,8 +308,8 @@ def test_generate_from_text_datablock_previews_the_planned_clip(addon):
     text.write("#abc\n")
     settings.use_text_block, settings.text_block, settings.sign_language = True, text, "gsg"
     bpy.ops.signgen.generate()
-    stored = pipeline.stored_sequence(bpy.context.scene)
-    expected, words = pipeline.generate_keypoints("#abc", sign_language="gsg")
+    stored = keypoints.stored_sequence(bpy.context.scene)
+    expected, words = keypoints.generate_keypoints("#abc", sign_language="gsg")
     assert words == [("abc", "fingerspelled")]
     assert settings.plan_words == "abc [fingerspelled]"
     assert stored.num_frames == expected.num_frames > 30
@@ -375,7 +375,7 @@ def test_generate_and_sign_free_text_with_the_bundled_generator(addon, character
     settings = bpy.context.scene.signgen
     settings.sign_language, settings.text = "gsg", "am montag regnet es im norden"
     bpy.ops.signgen.generate()
-    stored = pipeline.stored_sequence(bpy.context.scene)
+    stored = keypoints.stored_sequence(bpy.context.scene)
     assert stored.num_frames > 10 and "[generated]" in settings.plan_words
     bpy.ops.signgen.sign()
     assert character.animation_data.action.name == settings.last_action

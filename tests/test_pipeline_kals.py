@@ -14,12 +14,14 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from signgen.core import kals  # noqa: E402
+from signgen.core import kals, roles  # noqa: E402
 from signgen.core import kinematics as kin  # noqa: E402
 from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
                                    R_WRIST, RIGHT_HAND)
-from signgen.app import take as pipeline
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.errors import SignGenError  # noqa: E402
+from signgen.operators.common import show_take, take_options  # noqa: E402
 from signgen.app.blender import kals_layers  # noqa: E402
 from signgen.app.blender import actions as act  # noqa: E402
 
@@ -202,8 +204,8 @@ def test_limits_choice_reaches_the_check(addon):
     settings = bpy.context.scene.signgen
     assert settings.kals_limits == 'CALIBRATED'
     settings.kals_limits = 'ANATOMICAL'
-    assert pipeline.TakeOptions.from_settings(settings).kals_limits == 'ANATOMICAL'
-    with pytest.raises(pipeline.SignGenError, match="KALS limits"):
+    assert take_options(bpy.context).kals_limits == 'ANATOMICAL'
+    with pytest.raises(SignGenError, match="KALS limits"):
         pipeline.kals_thresholds(pipeline.TakeOptions(kals_limits="bogus"))
 
 
@@ -220,7 +222,7 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     match = take.match
     fitted = retarget(seq, match.rig, match.bone_map,
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     scene.frame_set(3)
     world, mask = kals_layers.evaluate_joints(scene, rig, points,
                                               START + np.arange(seq.num_frames, dtype=float))
@@ -240,8 +242,13 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
                                atol=1e-6)
     assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
     settings = scene.signgen
+    # The application layer writes no UI state; the operators show the take (show_take).
+    assert (settings.last_action, settings.last_kvr, len(settings.violations)) == ("", -1.0, 0)
+    show_take(settings, take)
+    assert settings.last_action == take.action.name
     assert (settings.last_kvr, settings.last_kvr_source, settings.last_kvr_rig) == pytest.approx(
         (take.kals.kvr, take.kals.source.kvr, rig_layer.kvr))
+    assert len(settings.violations) == len(take.spans) > 0
     assert 0 < rig_layer.kvr <= 1 and rig_layer.frame_valid.shape == (seq.num_frames,)
 
 
@@ -301,7 +308,7 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
     match = take.match
     fitted = retarget(seq, match.rig, match.bone_map,
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
     assert frames[1] - frames[0] == pytest.approx(fps / 25)
     world, mask = kals_layers.evaluate_joints(scene, rig, points, frames)

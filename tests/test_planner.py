@@ -1,9 +1,7 @@
 """The text planner: which words become lexicon signs, fingerspelling or generated motion."""
 from __future__ import annotations
 
-import importlib.util
 import shutil
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -203,19 +201,11 @@ def test_without_a_generator_the_plan_says_what_to_do(lexicon: Lexicon, monkeypa
     missing.write_bytes(b"not a checkpoint")
     with pytest.raises(PlanError, match=r"cannot be loaded \(.*bundled\.pt"):
         plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
-    # and without model/inference.py at all
-    monkeypatch.setitem(sys.modules, "signgen.model.inference", None)
-    with pytest.raises(PlanError, match=r"model/inference\.py\) is not available.*#word"):
-        plan_and_generate("guten morgen", sign_language="gsg", lexicon=lexicon)
 
 
 def test_with_the_real_bundled_generator(lexicon: Lexicon):
-    if importlib.util.find_spec("signgen.model.inference") is None:
-        pytest.skip("model/inference.py (the MODEL engineer's Generator) has not landed yet")
     from signgen.model import inference
-    bundled = inference.BUNDLED
-    if not bundled.is_file():
-        pytest.skip(f"no bundled checkpoint at {bundled} yet")
+    assert inference.BUNDLED.is_file(), f"the bundled checkpoint {inference.BUNDLED} is missing"
     result = plan_and_generate("#Eva morgen gewitter", sign_language="gsg", lexicon=lexicon, seed=1)
     assert result.words[0] == ("Eva", "fingerspelled")
     assert {kind for _, kind in result.words[1:]} <= {"generated", "fingerspelled"}

@@ -4,8 +4,8 @@ evaluates it.
 source  `core.kals.check` on the clip's canonical joints and mask: bone lengths against the
         clip's own per-sequence median, angles, symmetry (gated by the text), torso.
 rig     after baking, the rig is evaluated through the depsgraph on the take's frames; the
-        pose-bone heads (finger tips: the tip bone's head, else the last finger bone's tail)
-        give the 50 joints, which are put into the canonical frame by the inverse of the
+        bone ends core.roles.joint_points names (finger tips: the tip bone's head, else the
+        last finger bone's tail; no neck, see core.roles) give the 50 joints, which are put into the canonical frame by the inverse of the
         solver's canonical -> world placement and checked with reference bone lengths from
         the rig's rest pose. A stretched source bone cannot show here (rig bones keep their
         length); a bend the rig copied does.
@@ -20,9 +20,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ...core import kals
+from ...core import kals, roles
 from ...core import kinematics as kin
-from ...core.skeleton import ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START, NUM_JOINTS, SIDES
+from ...core.skeleton import NUM_JOINTS
 
 LAYERS: tuple[str, ...] = ("source", "rig")
 LIMIT_CHOICES: tuple[str, ...] = ("CALIBRATED", "ANATOMICAL")
@@ -101,63 +101,24 @@ def combine(source: kals.KalsResult, rig: kals.KalsResult | None) -> LayeredKals
 
 # ---------------------------------------------------------------------------- rig joints
 
-def joint_points(bone_map: Mapping[str, str]) -> dict[int, tuple[str, str]]:
-    """Joint index -> (bone, 'head' | 'tail') giving that joint on the rig (joints the rig has
-    no bone for, such as the nose and the neck, are left out: unmeasured on the rig layer).
-    A joint is the head of the bone that starts there (the elbow: the forearm's head); a
-    finger tip is the head of the tip bone, else the tail of the last finger bone (as the
-    solver places it)."""
-    # No neck: no rig point is rigidly tied to both shoulders the way the canonical neck is
-    # (the clavicles turn about their own heads), so neck->shoulder would "stretch" on every
-    # shrug; left unmeasured, the arm, hand, torso and symmetry rules are unaffected.
-    out: dict[int, tuple[str, str]] = {}
-    for side in SIDES:
-        shoulder, elbow, wrist = ARM_JOINTS[side]
-        root = HAND_START[side]
-        for joint, role in ((shoulder, "upper_arm"), (elbow, "forearm"), (wrist, "hand"),
-                            (root, "hand")):
-            if f"{side}_{role}" in bone_map:
-                out[joint] = (bone_map[f"{side}_{role}"], "head")
-        if f"{side}_hand" not in bone_map and f"{side}_forearm" in bone_map:
-            out[wrist] = out[root] = (bone_map[f"{side}_forearm"], "tail")
-        for finger in FINGERS:
-            chain = [root + k for k in FINGER_CHAINS[finger]]
-            for k in range(3):
-                role = f"{side}_{finger}_{k + 1}"
-                if role in bone_map:
-                    out[chain[k]] = (bone_map[role], "head")
-            tip, last = f"{side}_{finger}_4", f"{side}_{finger}_3"
-            if tip in bone_map:
-                out[chain[3]] = (bone_map[tip], "head")
-            elif last in bone_map:
-                out[chain[3]] = (bone_map[last], "tail")
-    return out
-
-
 def canonical_transform(rig: Any, bone_map: Mapping[str, str], fitted: np.ndarray | None,
                         source: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(A, origin) with canonical = (world - origin) @ A: the inverse of the solver's placement
-    (rigs.solver: canonical direction -> armature by its left/up/forward axes from the rest
-    upper-arm heads and the world up, neck at their midpoint, one shoulder width = the rig's).
+    (core.roles.shoulder_frame on the rest upper-arm heads and the world up, in armature space,
+    then the armature object's world matrix).
 
     A rig without both upper arms (a hand rig): a similarity fitted once between the solver's
     fitted world joints and the canonical source joints."""
-    world = np.asarray(rig.world_matrix, dtype=np.float64)
     if "left_upper_arm" in bone_map and "right_upper_arm" in bone_map:
-        hl = rig.bones[bone_map["left_upper_arm"]].head
-        hr = rig.bones[bone_map["right_upper_arm"]].head
-        width = float(np.linalg.norm(hl - hr))
-        if width > 1e-9:
-            left = (hl - hr) / width
-            up = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
-            up = up - np.dot(up, left) * left
-            up /= max(float(np.linalg.norm(up)), 1e-12)
-            axes = np.stack([left, up, np.cross(left, up)], axis=-1)  # canonical -> armature
-            linear = world[:3, :3]
-            # world = W (centre + width * axes @ c) + t  =>  c = (world - origin) @ A
-            origin = linear @ ((hl + hr) / 2) + world[:3, 3]
-            forward = linear @ axes * width                             # canonical -> world
-            return np.linalg.inv(forward).T, origin
+        try:
+            frame = roles.shoulder_frame(rig.bones[bone_map["left_upper_arm"]].head,
+                                         rig.bones[bone_map["right_upper_arm"]].head,
+                                         rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
+        except ValueError:
+            pass  # coinciding shoulders: fit the frame as for a hand rig
+        else:
+            world = frame.transformed(rig.world_matrix)
+            return np.linalg.inv(world.linear).T, world.origin
     if fitted is None:
         raise ValueError("the rig has no upper arms and the retargeter gave no fitted joints")
     return _similarity(np.asarray(fitted, float).reshape(-1, 3),
@@ -230,7 +191,7 @@ def rig_check(scene: Any, obj: Any, rig: Any, bone_map: Mapping[str, str],
               fitted: np.ndarray | None, source: np.ndarray, frames: np.ndarray,
               limits: kals.KalsThresholds, symmetric: bool) -> kals.KalsResult:
     """KALS on the baked rig at scene `frames` (one per keypoint frame of the clip)."""
-    points = joint_points(bone_map)
+    points = roles.joint_points(bone_map)
     transform = canonical_transform(rig, bone_map, fitted, source)
     world, mask = evaluate_joints(scene, obj, points, frames)
     rest, rest_mask = rest_joints(obj, points)
