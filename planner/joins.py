@@ -30,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from ..core import kals
+from ..core.rotations import rotation_between
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FPS, HAND_START, HAND_SIZE, MIRROR_INDEX, NECK,
                              NOSE, NUM_BONES, NUM_JOINTS, PARENTS, SIDES, mirror_confidence,
@@ -149,21 +150,6 @@ def rest_pose(lengths: np.ndarray = REFERENCE_BONE_LENGTHS) -> np.ndarray:
     return from_directions(REST_DIRECTIONS[None], lengths)[0]
 
 
-def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) the smallest rotation taking unit vectors a to b (Rodrigues)."""
-    v = np.cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    s = np.linalg.norm(v, axis=-1)
-    k = v / np.maximum(s, _EPS)[..., None]
-    kx = np.zeros(a.shape[:-1] + (3, 3))
-    kx[..., 0, 1], kx[..., 0, 2] = -k[..., 2], k[..., 1]
-    kx[..., 1, 0], kx[..., 1, 2] = k[..., 2], -k[..., 0]
-    kx[..., 2, 0], kx[..., 2, 1] = -k[..., 1], k[..., 0]
-    eye = np.broadcast_to(np.eye(3), kx.shape)
-    rot = eye + s[..., None, None] * kx + (1.0 - c)[..., None, None] * (kx @ kx)
-    return np.where((s < 1e-6)[..., None, None] & (c > 0)[..., None, None], eye, rot)
-
-
 # ----- fitting a clip to the reference signer -------------------------------------------------
 def _lift(vectors: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Directions keeping each bone's x-y projection, with the depth its length needs."""
@@ -204,7 +190,7 @@ def _fill_hand_along_forearm(directions: np.ndarray, hand: np.ndarray, forearm: 
             picks = [(picks[0][0], 1.0)]
         blend = np.zeros((hand.size, 3))
         for source, weight in picks:
-            rot = _rotation_between(directions[source, forearm], directions[t, forearm])
+            rot = rotation_between(directions[source, forearm], directions[t, forearm])
             blend += weight * (directions[source, hand] @ rot.T)
         directions[t, hand] = _unit(blend)
 
@@ -235,7 +221,7 @@ def fit_to_reference(seq: KeypointSequence, lengths: np.ndarray = REFERENCE_BONE
         directions[:, LIFTED_BONES] = _lift(vectors[:, LIFTED_BONES], lengths[LIFTED_BONES])
         for side in SIDES if follow_forearm else ():  # the hand turns with its lifted forearm
             forearm = _CHILD_BONE[ARM_JOINTS[side][2]]
-            rot = _rotation_between(source[:, forearm], directions[:, forearm])
+            rot = rotation_between(source[:, forearm], directions[:, forearm])
             hand = GROUPS[f"{side}_hand"]
             directions[:, hand] = np.einsum("tij,tbj->tbi", rot, source[:, hand])
     rest = np.broadcast_to(REST_DIRECTIONS, (frames, NUM_BONES, 3)).copy()
@@ -264,7 +250,7 @@ def fit_to_reference(seq: KeypointSequence, lengths: np.ndarray = REFERENCE_BONE
     for side in SIDES:  # a rest hand hangs off the clip's own forearm, not the rest forearm
         if f"{side}_hand" in report.rest_groups and f"{side}_arm" not in report.rest_groups:
             forearm = _CHILD_BONE[ARM_JOINTS[side][2]]
-            rot = _rotation_between(REST_DIRECTIONS[forearm][None].repeat(frames, 0),
+            rot = rotation_between(REST_DIRECTIONS[forearm][None].repeat(frames, 0),
                                     directions[:, forearm])
             hand = GROUPS[f"{side}_hand"]
             directions[:, hand] = np.einsum("tij,tbj->tbi", rot, rest[:, hand])
@@ -323,7 +309,7 @@ _Z = np.array([0.0, 0.0, 1.0])
 def _frame_of(parent_dirs: np.ndarray) -> np.ndarray:
     """(..., 3, 3) minimal rotation taking +Z to each parent direction (singular only for a
     parent pointing straight back, which signing arms and hands do not)."""
-    rot = _rotation_between(np.broadcast_to(_Z, parent_dirs.shape), parent_dirs)
+    rot = rotation_between(np.broadcast_to(_Z, parent_dirs.shape), parent_dirs)
     back = np.sum(parent_dirs * _Z, axis=-1) < -1.0 + 1e-9
     return np.where(back[..., None, None], np.diag([1.0, -1.0, -1.0]), rot)
 

@@ -3,18 +3,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rig_model import axis_angle_matrix, cross, norm, rotation_between
+from ..core.rotations import (axis_angle_matrix, continuous_quaternions, cross, norm,
+                              rotation_between, unit)
 
-_EPS = 1e-9
 
 __all__ = ["unit", "frame", "rotation_between", "axis_angle_matrix", "scale_rotation",
            "matrix_to_quaternion", "quaternion_to_matrix", "continuous_quaternions",
            "two_bone_ik", "matrix_to_euler_xyz", "euler_xyz_to_matrix", "rotation_angle"]
-
-
-def unit(v: np.ndarray) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.maximum(norm(v)[..., None], _EPS)
 
 
 def frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
@@ -89,18 +84,6 @@ def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     m[..., 2, 1] = 2 * (y * z + x * w)
     m[..., 2, 2] = 1 - 2 * (x * x + y * y)
     return m
-
-
-def continuous_quaternions(q: np.ndarray) -> np.ndarray:
-    """(..., T, 4) with signs flipped so neighbouring frames are on the same hemisphere (no
-    360 degree spins when Blender interpolates keys); the first frame has w >= 0."""
-    q = np.array(q, dtype=np.float64)
-    q[..., 0, :] *= np.where(q[..., 0, :1] < 0, -1.0, 1.0)
-    # Flipping a frame flips its dot with both neighbours, so the running product of the raw
-    # neighbour signs says which frames to flip.
-    step = np.where(np.einsum("...i,...i->...", q[..., 1:, :], q[..., :-1, :]) < 0, -1.0, 1.0)
-    q[..., 1:, :] *= np.cumprod(step, axis=-1)[..., None]
-    return q
 
 
 def two_bone_ik(root: np.ndarray, target: np.ndarray, pole: np.ndarray, l1: float, l2: float,

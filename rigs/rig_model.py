@@ -17,6 +17,9 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from ..core.rotations import axis_angle_matrix, cross, norm, rotation_between  # noqa: F401 (solver)
+from ..core.rotations import unit as _unit
+
 _EPS = 1e-9
 
 
@@ -92,27 +95,6 @@ def nearest_rotations(m: np.ndarray) -> np.ndarray:
     for i in np.flatnonzero(bad):
         flat[i] = orthonormalise(np.asarray(m, dtype=np.float64).reshape(-1, 3, 3)[i])
     return flat.reshape(x.shape)
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(norm(v)[..., None], _EPS)
-
-
-# np.cross / np.linalg.norm cost ~20-40 us of argument handling per call on small arrays;
-# these do the same arithmetic on (..., 3) vectors in a few ufunc calls.
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 3) cross product of broadcastable (..., 3) arrays."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    a1, a2 = a[..., [1, 2, 0]], a[..., [2, 0, 1]]
-    b1, b2 = b[..., [1, 2, 0]], b[..., [2, 0, 1]]
-    return a1 * b2 - a2 * b1
-
-
-def norm(v: np.ndarray) -> np.ndarray:
-    """(...) Euclidean length over the last axis."""
-    v = np.asarray(v, dtype=np.float64)
-    return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
 @dataclasses.dataclass
@@ -504,72 +486,4 @@ def rest_matrix_from_head_tail(head: np.ndarray, tail: np.ndarray, roll: float =
     m = np.eye(4)
     m[:3, :3] = rot @ roll_m
     m[:3, 3] = head
-    return m
-
-
-def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) minimal rotation taking unit directions a to b (any shape (..., 3));
-    for opposite vectors it turns 180 degrees about an axis perpendicular to a."""
-    a = _unit(np.asarray(a, dtype=np.float64))
-    b = _unit(np.asarray(b, dtype=np.float64))
-    a, b = np.broadcast_arrays(a, b)
-    v = cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    # Rodrigues with sin = |v|, cos = c: R = c I + [v]x + v v^T / (1 + c), no trigonometry;
-    # near-opposite directions (1 + c small) take the axis-angle route below.
-    h = 1.0 / np.maximum(1.0 + c, 0.1)
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    hx, hy, hz = h * vx, h * vy, h * vz
-    out = np.empty(v.shape[:-1] + (3, 3))
-    out[..., 0, 0] = c + hx * vx
-    out[..., 0, 1] = hx * vy - vz
-    out[..., 0, 2] = hx * vz + vy
-    out[..., 1, 0] = hx * vy + vz
-    out[..., 1, 1] = c + hy * vy
-    out[..., 1, 2] = hy * vz - vx
-    out[..., 2, 0] = hx * vz - vy
-    out[..., 2, 1] = hy * vz + vx
-    out[..., 2, 2] = c + hz * vz
-    far = c < -0.9
-    # A zero vector (coincident keypoints: 2-D footage, detector collapse) has no direction:
-    # no turn rather than a singular matrix.
-    degenerate = (norm(a) < 0.5) | (norm(b) < 0.5)
-    far &= ~degenerate
-    if far.any():
-        out[far] = _rotation_between_axis_angle(a[far], b[far])
-    if degenerate.any():
-        out[degenerate] = np.eye(3)
-    return out
-
-
-def _rotation_between_axis_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """`rotation_between` for (N, 3) unit vectors by axis and angle (robust near opposite)."""
-    v = cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    s = norm(v)
-    # Axis: v / |v|, or any perpendicular when a ~ -b.
-    perp = cross(a, np.array([1.0, 0.0, 0.0]))
-    small = norm(perp) < 1e-6
-    perp[small] = cross(a[small], np.array([0.0, 1.0, 0.0]))
-    axis = np.where((s > 1e-9)[..., None], v / np.maximum(s, 1e-12)[..., None], _unit(perp))
-    return axis_angle_matrix(axis, np.arctan2(s, c))
-
-
-def axis_angle_matrix(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) Rodrigues rotation for unit axes (..., 3) and angles (...) in radians."""
-    axis = np.asarray(axis, dtype=np.float64)
-    angle = np.asarray(angle, dtype=np.float64)
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    c, s = np.cos(angle), np.sin(angle)
-    t = 1 - c
-    m = np.empty(axis.shape[:-1] + (3, 3))
-    m[..., 0, 0] = c + x * x * t
-    m[..., 0, 1] = x * y * t - z * s
-    m[..., 0, 2] = x * z * t + y * s
-    m[..., 1, 0] = y * x * t + z * s
-    m[..., 1, 1] = c + y * y * t
-    m[..., 1, 2] = y * z * t - x * s
-    m[..., 2, 0] = z * x * t - y * s
-    m[..., 2, 1] = z * y * t + x * s
-    m[..., 2, 2] = c + z * z * t
     return m

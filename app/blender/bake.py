@@ -19,6 +19,7 @@ import bpy
 import mathutils
 import numpy as np
 
+from ...core.rotations import continuous_quaternions
 from . import actions as act
 
 EULER_MODES = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -36,21 +37,6 @@ class RetargetLike(Protocol):
 
 
 # ---------------------------------------------------------------- pure numpy helpers
-
-def quaternion_continuity(q: np.ndarray) -> np.ndarray:
-    """Normalise (..., T, 4) quaternions and flip signs so consecutive ones lie in one
-    hemisphere (along T; leading axes, e.g. bones, are independent)."""
-    q = np.asarray(q, dtype=np.float64)
-    norms = np.linalg.norm(q, axis=-1, keepdims=True)
-    q = q / np.where(norms > 0, norms, 1.0)
-    if q.shape[-2] < 2:
-        return q
-    step = np.sign(np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1))
-    step[step == 0] = 1.0
-    ones = np.ones(q.shape[:-2] + (1,))
-    signs = np.concatenate([ones, np.cumprod(step, axis=-1)], axis=-1)
-    return q * signs[..., None]
-
 
 def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Spherical interpolation of (..., N, 4) unit quaternions at fractions (N,)."""
@@ -79,13 +65,13 @@ def resample_times(num_frames: int, src_fps: float, dst_fps: float) -> np.ndarra
 
 def resample_quaternions(q: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """(..., T, 4) -> (..., len(positions), 4): slerp at fractional source frames."""
-    q = quaternion_continuity(q)
+    q = continuous_quaternions(q)
     n = q.shape[-2]
     if positions.shape[0] == n and np.array_equal(positions, np.arange(n)):
         return q  # same rate: nothing to interpolate
     lo = np.clip(np.floor(positions).astype(int), 0, n - 1)
     hi = np.clip(lo + 1, 0, n - 1)
-    return quaternion_continuity(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
+    return continuous_quaternions(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
 
 
 def resample_linear(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
