@@ -41,9 +41,9 @@ class TakeOptions:
     set_frame_range: bool = True
     preset: str = "AUTO"
     default_preset: str = "AUTO"
-    bone_tolerance: float = 0.05
-    symmetry_tolerance: float = 0.25
-    torso_margin: float = 0.05
+    bone_tolerance: float = kals.DEFAULT_THRESHOLDS.bone_tolerance
+    symmetry_tolerance: float = kals.DEFAULT_THRESHOLDS.symmetry_tolerance
+    torso_margin: float = kals.DEFAULT_THRESHOLDS.torso_margin
     symmetry_check: str = 'AUTO'    # 'AUTO' | 'ON' | 'OFF'
     kals_limits: str = 'CALIBRATED'  # 'CALIBRATED' (training percentiles) | 'ANATOMICAL'
     highlight: bool = True

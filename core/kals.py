@@ -48,6 +48,11 @@ class KalsThresholds:
         return calibrated_limits() if self.limits is None else np.asarray(self.limits, float)
 
 
+# The default tolerances, defined once (the fields above): the take options, the panel's
+# properties and the rig-layer check read them from here.
+DEFAULT_THRESHOLDS = KalsThresholds()
+
+
 @dataclasses.dataclass(frozen=True)
 class ViolationSpan:
     rule: str

@@ -112,7 +112,7 @@ def keep_hands_out_of_torso(joints: np.ndarray, margin: float | None = None) -> 
     """
     from ..core import kals  # a sibling of kinematics; imported here to keep start-up light
 
-    margin = kals.KalsThresholds().torso_margin if margin is None else margin
+    margin = kals.DEFAULT_THRESHOLDS.torso_margin if margin is None else margin
     out = np.asarray(joints, dtype=np.float64).copy()
     frames = out.shape[0]
     left, right = out[:, ARM_JOINTS["left"][0]], out[:, ARM_JOINTS["right"][0]]

@@ -477,7 +477,7 @@ def _torso_violation(directions: np.ndarray, lengths: np.ndarray,
                      excused: np.ndarray | None = None) -> np.ndarray:
     """(n,) a hand joint is deeper in the torso box than the margin; `excused` (42,) marks the
     joints an end pose already has inside (they may stay there)."""
-    margin = kals.KalsThresholds().torso_margin or 0.0
+    margin = kals.DEFAULT_THRESHOLDS.torso_margin or 0.0
     inside = _hand_torso_depth(directions, lengths) > margin
     if excused is not None:
         inside &= ~excused[None]
@@ -492,7 +492,7 @@ def _keep_hands_out_of_torso(local: np.ndarray, a: np.ndarray, b: np.ndarray,
     clears wins; if none does, the one that leaves the fewest frames inside. (Judged per joint:
     one finger inside at an end pose no longer excuses the whole hand passing through.)"""
     out = from_local(local)
-    margin = kals.KalsThresholds().torso_margin or 0.0
+    margin = kals.DEFAULT_THRESHOLDS.torso_margin or 0.0
     excused = (_hand_torso_depth(np.stack([a, b]), lengths) > margin).any(axis=0)
     best, best_count = out, int(_torso_violation(out, lengths, excused).sum())
     if best_count == 0:

@@ -13,6 +13,7 @@ from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProp
                        IntProperty, PointerProperty, StringProperty)
 
 from ..app.errors import SignGenError
+from ..core.kals import DEFAULT_THRESHOLDS
 from ..app.take import match_rig
 from ..operators.common import focus_violation, show_match
 from ..rigs.presets import PresetError, load_presets
@@ -150,13 +151,13 @@ class SignGenSettings(bpy.types.PropertyGroup):
     set_frame_range: BoolProperty(name="Fit Frame Range", default=True,
                                   description="Set the scene's frame range to the new take")
     bone_tolerance: FloatProperty(
-        name="Bone Length", default=0.05, min=0.0, max=1.0, subtype='FACTOR',
-        description="KALS: allowed relative bone-length error")
+        name="Bone Length", default=DEFAULT_THRESHOLDS.bone_tolerance, min=0.0, max=1.0,
+        subtype='FACTOR', description="KALS: allowed relative bone-length error")
     symmetry_tolerance: FloatProperty(
-        name="Symmetry", default=0.25, min=0.0, max=5.0,
+        name="Symmetry", default=DEFAULT_THRESHOLDS.symmetry_tolerance, min=0.0, max=5.0,
         description="KALS: allowed left/right mismatch, in shoulder widths")
     torso_margin: FloatProperty(
-        name="Torso", default=0.05, min=0.0, max=1.0,
+        name="Torso", default=DEFAULT_THRESHOLDS.torso_margin, min=0.0, max=1.0,
         description="KALS: allowed hand depth inside the torso, in shoulder widths")
     symmetry_check: EnumProperty(
         name="Symmetry Check", default='AUTO',

@@ -321,3 +321,18 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
     assert close[on_key].max() < 1e-3, close[on_key].max()
     assert not (~on_key).any() or np.median(close[~on_key]) < 0.05
     assert not [s for s in take.kals.rig.spans if s.rule == "bone_length"]
+
+
+def test_default_tolerances_are_read_from_one_place(addon):
+    """The take options, the panel and the rig-layer check start from core.kals' defaults."""
+    d = kals.DEFAULT_THRESHOLDS
+    want = (d.bone_tolerance, d.symmetry_tolerance, d.torso_margin)
+    assert want == (0.05, 0.25, 0.05)
+    options = pipeline.TakeOptions()
+    assert (options.bone_tolerance, options.symmetry_tolerance, options.torso_margin) == want
+    made = kals_layers.thresholds()
+    assert (made.bone_tolerance, made.symmetry_tolerance, made.torso_margin) == want
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    assert (settings.bone_tolerance, settings.symmetry_tolerance,
+            settings.torso_margin) == pytest.approx(want)

@@ -28,8 +28,10 @@ LAYERS: tuple[str, ...] = ("source", "rig")
 LIMIT_CHOICES: tuple[str, ...] = ("CALIBRATED", "ANATOMICAL")
 
 
-def thresholds(limits: str = "CALIBRATED", *, bone_tolerance: float = 0.05,
-               symmetry_tolerance: float = 0.25, torso_margin: float | None = 0.05
+def thresholds(limits: str = "CALIBRATED", *,
+               bone_tolerance: float = kals.DEFAULT_THRESHOLDS.bone_tolerance,
+               symmetry_tolerance: float = kals.DEFAULT_THRESHOLDS.symmetry_tolerance,
+               torso_margin: float | None = kals.DEFAULT_THRESHOLDS.torso_margin
                ) -> kals.KalsThresholds:
     """The KALS thresholds of a take: 'CALIBRATED' (core.kals' default: anatomical limits
     widened to the training percentiles) or 'ANATOMICAL' (the strict textbook ranges)."""
