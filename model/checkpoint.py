@@ -15,6 +15,7 @@ BERT-base would add ~420 MB); a fine-tuned one's are, since the folder no longer
 """
 from __future__ import annotations
 
+import pickle
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -79,7 +80,7 @@ def load_checkpoint(path: str | Path) -> dict:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile,
-            __import__("pickle").UnpicklingError) as exc:
+            pickle.UnpicklingError) as exc:
         raise GeneratorError(f"{path}: not a readable SignGen checkpoint "
                              f"(corrupt, truncated or not a torch file): {exc}") from exc
     return validate_payload(payload, path)
