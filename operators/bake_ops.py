@@ -21,13 +21,11 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
+    def problem(cls, context: bpy.types.Context) -> str:
         problem = quick_target_problem(context)
         if not problem and not has_stored_sequence(context.scene):
             problem = "Nothing to bake yet: Generate a sentence or Import keypoints first"
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+        return problem
 
     def run(self, context, progress) -> set[str]:
         seq = stored_sequence(context.scene)
@@ -50,11 +48,8 @@ class SIGNGEN_OT_detect_rig(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}  # it writes the detection into the scene's settings
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        problem = quick_target_problem(context)
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+    def problem(cls, context: bpy.types.Context) -> str:
+        return quick_target_problem(context)
 
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)

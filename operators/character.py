@@ -15,11 +15,10 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
+    def problem(cls, context: bpy.types.Context) -> str:
         if context.mode not in {'OBJECT', 'POSE'}:
-            cls.poll_message_set("Switch to Object mode to add a character")
-            return False
-        return True
+            return "Switch to Object mode to add a character"
+        return ""
 
     def run(self, context, progress) -> set[str]:
         rig = build_default_character(context)

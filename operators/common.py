@@ -20,7 +20,20 @@ ADDON_ID: str = __package__.rsplit(".", 1)[0]
 
 
 class SignGenOperatorMixin:
-    """Subclasses implement `run(context, progress) -> set[str]`; `execute` wraps it."""
+    """Subclasses implement `run(context, progress) -> set[str]`; `execute` wraps it. Those that
+    cannot always run say why in `problem(context)` (poll shows it on the greyed-out button)."""
+
+    @classmethod
+    def problem(cls, context: bpy.types.Context) -> str:
+        """Why the operator cannot run now; '' when it can (cheap: poll calls it on redraw)."""
+        return ""
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        problem = cls.problem(context)
+        if problem:
+            cls.poll_message_set(problem)
+        return not problem
 
     def run(self, context: bpy.types.Context, progress: Callable[[float], None]) -> set[str]:
         raise NotImplementedError

@@ -48,11 +48,8 @@ class SIGNGEN_OT_generate(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        problem = _sentence_problem(context)
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+    def problem(cls, context: bpy.types.Context) -> str:
+        return _sentence_problem(context)
 
     def run(self, context, progress) -> set[str]:
         seq, words, label = _generate(context, progress)
@@ -76,11 +73,8 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        problem = _sentence_problem(context) or quick_target_problem(context)
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+    def problem(cls, context: bpy.types.Context) -> str:
+        return _sentence_problem(context) or quick_target_problem(context)
 
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)            # check the rig before spending time generating

@@ -156,3 +156,24 @@ def test_preferences_fall_back_to_defaults_when_not_installed(package):
         assert prefs.SIGNGEN_AP_preferences.bl_idname == "signgen"
     finally:
         package.unregister()
+
+
+def test_buttons_grey_out_until_they_can_run(package):
+    """Each operator's `problem` drives its poll: Generate needs a sentence, Sign and Retarget
+    & Bake a rig (and Retarget & Bake a stored clip); the rest can always run."""
+    package.register()
+    try:
+        settings = bpy.context.scene.signgen
+        ops = sys.modules["signgen.operators.generate"]
+        assert "Type a sentence" in ops.SIGNGEN_OT_generate.problem(bpy.context)
+        assert not bpy.ops.signgen.generate.poll() and not bpy.ops.signgen.sign.poll()
+        settings.text = "guten morgen"
+        assert bpy.ops.signgen.generate.poll() and not bpy.ops.signgen.sign.poll()
+        assert "armature" in ops.SIGNGEN_OT_sign.problem(bpy.context)
+        bpy.ops.object.armature_add()
+        assert bpy.ops.signgen.sign.poll() and not bpy.ops.signgen.retarget_bake.poll()
+        bake = sys.modules["signgen.operators.bake_ops"].SIGNGEN_OT_retarget_bake
+        assert "Nothing to bake yet" in bake.problem(bpy.context)
+        assert bpy.ops.signgen.add_default_character.poll() and bpy.ops.signgen.export.poll()
+    finally:
+        package.unregister()
