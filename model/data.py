@@ -31,6 +31,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ..core import cleaning
+from ..core.io import load_keypoints
 from ..core.sequence import KeypointError, KeypointSequence
 from ..core.skeleton import FPS, PARENTS, ZERO_LENGTH_LINKS
 from .text import normalize_text, split_phrases
@@ -47,26 +48,6 @@ Corpus = dict[str, list[KeypointSequence]]
 def default_shared_root() -> Path:
     """../shared/data next to the repository (signgen_bootstrap.SHARED / 'data')."""
     return Path(__file__).resolve().parents[2] / "shared" / "data"
-
-
-def _load_keypoints(path: Path) -> list[KeypointSequence]:
-    """core.io.load_keypoints (the IO area's dispatcher); until it exists, its readers."""
-    try:
-        from ..core.io import load_keypoints
-    except ImportError:
-        load_keypoints = None
-    if load_keypoints is not None:
-        return load_keypoints(path)
-    if path.suffix == ".skels":
-        from ..core.io.skels import read_skels
-        return read_skels(path)
-    if path.suffix == ".pose":
-        from ..core.io.posefile import read_pose
-        return read_pose(path)
-    if path.is_dir():
-        from ..core.io.openpose import read_openpose_folder  # type: ignore[import-not-found]
-        return read_openpose_folder(path)
-    raise KeypointError(f"{path}: no reader for this keypoint file")
 
 
 # ---------------------------------------------------------------- preprocessing
@@ -229,7 +210,7 @@ def load_phoenix_pt(root: str | Path, splits: Sequence[str] = SPLITS) -> Corpus:
         if not path.exists():
             continue
         found = True
-        corpus[split] = _tag(_load_keypoints(path), dataset="phoenix14t", split=split,
+        corpus[split] = _tag(load_keypoints(path), dataset="phoenix14t", split=split,
                              language="de", sign_language="gsg", is_2d=False)
     if not found:
         raise KeypointError(f"{root}: no PHOENIX14T PT split files (train.skels, dev.skels, "
@@ -267,7 +248,7 @@ def load_dgs_sample(root: str | Path, *, dev_sentences: int = 0) -> Corpus:
         for pose in sorted(folder.glob("*.pose"), key=_natural_key):
             meta_path = pose.with_name(pose.name.replace("_original.pose", "_metadata.json"))
             meta = _read_dgs_metadata(meta_path) if meta_path.exists() else None
-            for seq in _load_keypoints(pose):
+            for seq in load_keypoints(pose):
                 seq.meta.update(dataset="dgs_corpus", split=split, language="de",
                                 sign_language="gsg", is_2d=False)
                 seq.meta.setdefault("id", pose.stem)
@@ -371,7 +352,7 @@ def load_how2sign(root: str | Path, *, resplit_by_sentence: bool | None = None) 
         text = texts.get(name, "")
         if not text:
             continue  # a clip without its sentence is no text->pose sample
-        for seq in _load_keypoints(folder):
+        for seq in load_keypoints(folder):
             seq.text = text
             seq.meta.update(dataset="how2sign", language="en", sign_language="ase", is_2d=True,
                             id=name)
@@ -417,7 +398,7 @@ def load_csl_daily(root: str | Path) -> Corpus:
                 path = files.get(row["name"])
                 if path is None:
                     continue
-                for seq in _load_keypoints(path):
+                for seq in load_keypoints(path):
                     seq.text, seq.gloss = row["text"], row["gloss"]
                     seq.meta.update(dataset="csl_daily", split=split, language="zh",
                                     sign_language="csl", id=row["name"],

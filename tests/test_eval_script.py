@@ -76,7 +76,6 @@ def test_evaluate_script_writes_one_entry_per_method(shared_data: Path, tmp_path
 
 
 def test_checkpoint_rows_read_the_hlc(shared_data: Path, tmp_path: Path) -> None:
-    pytest.importorskip("signgen.model.checkpoint")  # the MODEL area's checkpoint format
     from signgen.model import data
     from signgen.model.eval.backtranslate import RetrievalBackTranslator
     from signgen.model.eval.fgd import FGD
