@@ -50,7 +50,6 @@ class TakeOptions:
     highlight_spheres: bool = False  # red spheres on violating bones (visible in renders)
 
 
-
 @dataclasses.dataclass
 class RigMatch:
     rig: Any                        # rigs.rig_model.Rig
@@ -294,8 +293,8 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         raise
     step(1.0)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
-                      violations=violations, frame_start=options.start_frame, frame_end=last, scene_fps=fps,
-                      report=list(getattr(result, "report", []) or []))
+                      violations=violations, frame_start=options.start_frame, frame_end=last,
+                      scene_fps=fps, report=list(getattr(result, "report", []) or []))
 
 
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:

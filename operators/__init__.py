@@ -1,1 +1,1 @@
-"""bpy operators (`signgen.*`): thin wrappers that turn core/model/rigs results into scene changes."""
+"""bpy operators (`signgen.*`): thin classes that read the panel, call app/ and show the result."""

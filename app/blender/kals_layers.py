@@ -5,10 +5,10 @@ source  `core.kals.check` on the clip's canonical joints and mask: bone lengths 
         clip's own per-sequence median, angles, symmetry (gated by the text), torso.
 rig     after baking, the rig is evaluated through the depsgraph on the take's frames; the
         bone ends core.roles.joint_points names (finger tips: the tip bone's head, else the
-        last finger bone's tail; no neck, see core.roles) give the 50 joints, which are put into the canonical frame by the inverse of the
-        solver's canonical -> world placement and checked with reference bone lengths from
-        the rig's rest pose. A stretched source bone cannot show here (rig bones keep their
-        length); a bend the rig copied does.
+        last finger bone's tail; no neck, see core.roles) give the 50 joints, which are put
+        into the canonical frame by the inverse of the solver's canonical -> world placement
+        and checked with reference bone lengths from the rig's rest pose. A stretched source
+        bone cannot show here (rig bones keep their length); a bend the rig copied does.
 
 `LayeredKals` is the union the highlights and the violations list show: every span carries
 its `layer`, frames are keypoint frames of the clip on both layers.
