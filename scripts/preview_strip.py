@@ -69,18 +69,17 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv if argv is None else argv)
     sys.path.insert(0, str(ROOT))
     import signgen_bootstrap
-    package = signgen_bootstrap.load_package()
+    signgen_bootstrap.load_package()  # a take needs no registration (app/ is UI-free)
     import bpy
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    if not hasattr(bpy.types.Scene, "signgen"):
-        package.register()
+    from signgen.app import keypoints
     from signgen.app import take as pipeline
     from signgen.app.blender import render
     from signgen.app.blender.default_character import build_default_character
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 25, 1.0
     rig = build_default_character(bpy.context)
-    seq, _words = pipeline.generate_keypoints(args.text)
+    seq, _words = keypoints.generate_keypoints(args.text)
     take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
         highlight_spheres=True))
     span = take.frame_end - take.frame_start

@@ -15,6 +15,7 @@ bpy = pytest.importorskip("bpy")
 from bpy_extras.object_utils import world_to_camera_view  # noqa: E402
 from mathutils import Matrix, Vector  # noqa: E402
 
+from signgen.app import keypoints  # noqa: E402
 from signgen.app import take as pipeline  # noqa: E402
 from signgen.app.blender import framing, render  # noqa: E402
 
@@ -166,7 +167,7 @@ def test_signed_take_keeps_the_hands_in_view(addon, tmp_path):
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 25, 1.0
     rig = bpy.data.objects["SignGen Character"]
-    seq, _ = pipeline.generate_keypoints("und nun die wettervorhersage für morgen. #Anna")
+    seq, _ = keypoints.generate_keypoints("und nun die wettervorhersage für morgen. #Anna")
     take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
         highlight_spheres=True))
     frames = list(range(take.frame_start, take.frame_end + 1, 16))

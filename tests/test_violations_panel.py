@@ -12,6 +12,9 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core import violations as V  # noqa: E402
 from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.keypoints import generate_keypoints  # noqa: E402
+from signgen.core.roles import bone_for_joint  # noqa: E402
+from signgen.operators.common import show_take  # noqa: E402
 from signgen.app.blender import highlight as hl  # noqa: E402
 
 pytestmark = pytest.mark.bpy
@@ -25,8 +28,9 @@ def take(addon):
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 25, 1.0
     rig = bpy.data.objects["SignGen Character"]
-    seq, _words = pipeline.generate_keypoints(SENTENCE)
+    seq, _words = generate_keypoints(SENTENCE)
     result = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions())
+    show_take(scene.signgen, result)  # the operators' step: the take into the panel
     return rig, seq, result
 
 
@@ -43,7 +47,7 @@ def test_rows_are_the_merged_spans_worst_first(take):
     assert (top.layer, top.rule) == ("rig", "torso") and top.label in ("L hand", "R hand")
     assert top.bone in rig.pose.bones and top.unit == "SW" and top.severity > 0.05
     # every raw span's scene frames lie inside its row (same layer, rule, bone)
-    bones = pipeline.joint_bones(result.match.bone_map)
+    bones = bone_for_joint(result.match.bone_map)
     for span in result.spans:
         bone = bones[V.group_joint(span.rule, span.joint)]
         first, last = V.scene_frames(span.start, span.end, 1, 1.0)
@@ -123,7 +127,7 @@ def test_tooltip_jump_and_select(take):
 
 def test_json_reports_hold_the_merged_rows(take, tmp_path):
     rig, seq, result = take
-    bones = pipeline.joint_bones(result.match.bone_map)
+    bones = bone_for_joint(result.match.bone_map)
     report = hl.apply_highlights(rig, result.kals, bones, action=result.action,
                                  report_path=tmp_path / "kals.json",
                                  violations=result.violations)
