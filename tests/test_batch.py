@@ -60,6 +60,17 @@ def test_default_character_renders_frames_that_differ_at_the_hands(shared_data, 
     bpy.ops.wm.open_mainfile(filepath=str(out / "dev_002.blend"), load_ui=False)
     scene = bpy.context.scene
     rig = bpy.data.objects["SignGen Character"]
+    # the panel's fields come saved with the take (the batch registers the add-on to save them)
+    package = sys.modules["signgen"]
+    register_here = not hasattr(bpy.types.Scene, "signgen")
+    if register_here:
+        package.register()
+    try:
+        assert scene.signgen.last_action == item["action"] and scene.signgen.last_kvr >= 0
+        assert len(scene.signgen.violations) == item["kals_spans"]
+    finally:
+        if register_here:
+            package.unregister()
     images = [_png(f) for f in frames]
     h, w = images[0].shape[:2]
     diff = np.abs(images[0] - images[1]).max(axis=2)
