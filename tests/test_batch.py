@@ -75,7 +75,10 @@ def test_default_character_renders_frames_that_differ_at_the_hands(shared_data, 
         package.register()
     try:
         assert scene.signgen.last_action == item["action"] and scene.signgen.last_kvr >= 0
-        assert len(scene.signgen.violations) == item["kals_spans"]
+        # the list holds the merged rows the JSON report has (not the raw spans)
+        assert len(scene.signgen.violations) == item["kals_violations"] == len(rows)
+        assert [(v.bone, v.frame_start, v.frame_end) for v in scene.signgen.violations] == \
+            [(r["bone"], r["scene_frame_start"], r["scene_frame_end"]) for r in rows]
     finally:
         if register_here:
             package.unregister()
