@@ -11,6 +11,7 @@ from ..cleaning import fill_gaps as _fill_gaps
 from ..cleaning import resample as _resample
 from ..sequence import KeypointError, KeypointSequence
 from .bvh import read_bvh, write_bvh
+from .mediapipe_json import looks_like_landmark_json, read_landmark_json
 from .npz import read_npz, write_npz
 from .openpose import read_openpose_folder
 from .posefile import read_pose, write_pose
@@ -18,15 +19,15 @@ from .skels import read_skels
 
 __all__ = ["load_keypoints", "save_keypoints", "detect_format", "read_skels", "read_pose",
            "write_pose", "read_openpose_folder", "read_npz", "write_npz", "read_bvh",
-           "write_bvh", "KeypointError", "READERS", "WRITERS"]
+           "write_bvh", "read_landmark_json", "KeypointError", "READERS", "WRITERS"]
 
 READERS = {"pt_skels": read_skels, "pose": read_pose, "openpose_json": read_openpose_folder,
-           "npz": read_npz, "bvh": read_bvh}
+           "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json}
 WRITERS = {".pose": write_pose, ".npz": write_npz, ".bvh": write_bvh}
 
 
 def detect_format(path: str | Path) -> str:
-    """Which reader a path needs: pt_skels, pose, openpose_json, npz or bvh."""
+    """Which reader a path needs: pt_skels, pose, openpose_json, mediapipe_json, npz or bvh."""
     path = Path(path)
     if path.is_dir():
         if any(p.suffix == ".json" for p in path.iterdir()):
@@ -41,9 +42,12 @@ def detect_format(path: str | Path) -> str:
     if suffix in by_suffix:
         return by_suffix[suffix]
     if suffix == ".json":
+        if looks_like_landmark_json(path):
+            return "mediapipe_json"
         raise KeypointError(f"{path}: one OpenPose frame; pass the folder of the clip's frames")
     raise KeypointError(f"{path}: unknown keypoint format {suffix or '(no suffix)'}; supported: "
-                        ".skels (or a PT split prefix), .pose, .npz, .bvh, an OpenPose JSON folder")
+                        ".skels (or a PT split prefix), .pose, .npz, .bvh, MediaPipe landmark "
+                        ".json, an OpenPose JSON folder")
 
 
 def _gap_meta(report) -> dict:

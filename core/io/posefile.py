@@ -134,23 +134,34 @@ def _check_body_size(data: bytes, path: Path) -> None:
                             f"the file holds {stored}")
 
 
-class _Points:
-    """Name-based access to one person's (T, N, D) points of a pose-format file."""
+class NamedPoints:
+    """Name-based access to one person's (T, N, D) points: of a pose-format file (`from_pose`)
+    or of any source laid out in named components (`core.io.mediapipe_json`, `core.io.video`)."""
 
-    def __init__(self, pose: Any, body: np.ma.MaskedArray, confidence: np.ndarray, path: Path):
+    def __init__(self, components: list[tuple[str, list[str]]], xyz: np.ndarray,
+                 conf: np.ndarray, path: Path):
         self.path = path
-        self.xyz = np.ma.getdata(body[:, 0]).astype(np.float64)
+        self.xyz = np.asarray(xyz, dtype=np.float64)
         self.dims = self.xyz.shape[-1]
-        mask = np.ma.getmaskarray(body[:, 0]).any(axis=-1)
-        self.conf = np.where(mask, 0.0, confidence[:, 0])
+        self.conf = np.asarray(conf, dtype=np.float64)
         self.index: dict[tuple[str, str], int] = {}
         self.components: dict[str, list[str]] = {}
         offset = 0
-        for component in pose.header.components:
-            self.components[component.name] = list(component.points)
-            for k, point in enumerate(component.points):
-                self.index[(component.name, point)] = offset + k
-            offset += len(component.points)
+        for name, component_points in components:
+            self.components[name] = list(component_points)
+            for k, point in enumerate(component_points):
+                self.index[(name, point)] = offset + k
+            offset += len(component_points)
+        if offset != self.xyz.shape[1] or self.conf.shape != self.xyz.shape[:2]:
+            raise KeypointError(f"{path}: {self.xyz.shape[1]} points for components of {offset}")
+
+    @classmethod
+    def from_pose(cls, pose: Any, body: np.ma.MaskedArray, confidence: np.ndarray,
+                  path: Path) -> "NamedPoints":
+        xyz = np.ma.getdata(body[:, 0]).astype(np.float64)
+        mask = np.ma.getmaskarray(body[:, 0]).any(axis=-1)
+        conf = np.where(mask, 0.0, confidence[:, 0])
+        return cls([(c.name, list(c.points)) for c in pose.header.components], xyz, conf, path)
 
     def has(self, component: str, point: str | None = None) -> bool:
         if point is None:
@@ -165,7 +176,7 @@ class _Points:
         return xyz, self.conf[:, i].copy()
 
 
-def _layout(points: _Points) -> str:
+def _layout(points: NamedPoints) -> str:
     if points.has(SG_BODY) and all(points.has(c) for c in SG_HAND.values()):
         return "signgen50"
     needed = ("LEFT_SHOULDER", "RIGHT_SHOULDER", "LEFT_ELBOW", "RIGHT_ELBOW",
@@ -178,7 +189,7 @@ def _layout(points: _Points) -> str:
                         f"SignGen's {SG_BODY}")
 
 
-def _from_signgen(points: _Points) -> tuple[np.ndarray, np.ndarray]:
+def _from_signgen(points: NamedPoints) -> tuple[np.ndarray, np.ndarray]:
     frames = points.xyz.shape[0]
     joints = np.zeros((frames, NUM_JOINTS, 3))
     conf = np.zeros((frames, NUM_JOINTS))
@@ -192,7 +203,10 @@ def _from_signgen(points: _Points) -> tuple[np.ndarray, np.ndarray]:
     return joints, conf
 
 
-def _from_mediapipe(points: _Points, width: float) -> tuple[np.ndarray, np.ndarray, dict]:
+def from_mediapipe(points: NamedPoints, width: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """MediaPipe Holistic points (x, y in pixels, z in image-width units) -> raw canonical-axis
+    (T, 50, 3) joints, (T, 50) confidence and what was done (meta). The one mapping for .pose
+    files, landmark JSON and video."""
     frames = points.xyz.shape[0]
     joints = np.zeros((frames, NUM_JOINTS, 3))
     conf = np.zeros((frames, NUM_JOINTS))
@@ -211,7 +225,7 @@ def _from_mediapipe(points: _Points, width: float) -> tuple[np.ndarray, np.ndarr
     joints[:, NECK] = 0.5 * (joints[:, L_SHOULDER] + joints[:, R_SHOULDER])
     conf[:, NECK] = np.where(both, np.minimum(conf[:, L_SHOULDER], conf[:, R_SHOULDER]), 0.0)
 
-    info: dict[str, Any] = {}
+    info: dict[str, Any] = check_handedness(points)
     if points.has(POSE, "NOSE"):
         joints[:, NOSE], conf[:, NOSE] = pose_point("NOSE")
         info["nose_from"] = "pose NOSE"
@@ -312,26 +326,89 @@ def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSeque
     reader). Raises KeypointError for unreadable files and unknown layouts."""
     path = Path(path)
     pose, body, confidence = _load(path)
-    points = _Points(pose, body, confidence, path)
+    points = NamedPoints.from_pose(pose, body, confidence, path)
+    text, gloss, extra = _sidecar(path)
+    extra["people"] = int(body.shape[1])
+    return [points_to_sequence(points, width=float(pose.header.dimensions.width or 1),
+                               fps=float(pose.body.fps), normalise=normalise, text=text,
+                               gloss=gloss, meta=extra, fmt="pose")]
+
+
+def points_to_sequence(points: NamedPoints, *, width: float, fps: float, normalise: bool,
+                       text: str = "", gloss: str = "", meta: dict[str, Any] | None = None,
+                       fmt: str = "pose") -> KeypointSequence:
+    """Named points of a known layout (SignGen's or MediaPipe Holistic) -> a checked sequence.
+    `width` is the image width in the points' x unit (MediaPipe z is in image widths)."""
+    path = points.path
     if points.dims not in (2, 3):
         raise KeypointError(f"{path}: points have {points.dims} dimensions, expected 2 or 3")
     layout = _layout(points)
-    meta: dict[str, Any] = {"layout": layout, "people": int(body.shape[1]),
-                            "is_2d": points.dims == 2}
+    out_meta: dict[str, Any] = {"layout": layout, "is_2d": points.dims == 2}
     if layout == "signgen50":
         joints, conf = _from_signgen(points)
     else:
-        width = float(pose.header.dimensions.width or 1)
-        joints, conf, info = _from_mediapipe(points, width)
-        meta.update(info)
-        meta["layout_detail"] = ", ".join(f"{n} {len(p)}" for n, p in points.components.items())
-    fps = float(pose.body.fps)
+        joints, conf, info = from_mediapipe(points, width)
+        out_meta.update(info)
+        out_meta["layout_detail"] = ", ".join(f"{n} {len(p)}" for n, p in points.components.items())
     if not (np.isfinite(fps) and fps > 0):
         raise KeypointError(f"{path}: the file's fps is {fps}")
-    text, gloss, extra = _sidecar(path)
-    meta.update(extra)
-    return [build_sequence(joints, conf, fps=round(fps, 3), source=path, fmt="pose",
-                           normalise=normalise, text=text, gloss=gloss, meta=meta)]
+    out_meta.update(meta or {})
+    return build_sequence(joints, conf, fps=round(fps, 3), source=path, fmt=fmt,
+                          normalise=normalise, text=text, gloss=gloss, meta=out_meta)
+
+
+# A hand is relabelled in a frame only when its wrist is nearer the other arm's wrist by more
+# than this many shoulder widths: hands touching or crossing (ASL "stand", "school") sit
+# near both pose wrists and are left as the detector labelled them.
+HANDEDNESS_MARGIN = 0.5
+
+
+def check_handedness(points: NamedPoints) -> dict[str, Any]:
+    """Check MediaPipe's hand labels against the body's wrists and fix them in place.
+
+    A file whose clearly placed hands are mostly (2:1) at the opposite arm has its labels mirrored (a
+    selfie-view recording, or a tool that names hands as seen): both hand components swap in
+    every frame. Otherwise single frames are relabelled where a hand is clearly at the other
+    arm (HANDEDNESS_MARGIN); its slot there must be free or relabelled too. Returns meta."""
+    if not all(points.has(MP_HAND[s], "WRIST") for s in SIDES) or not all(
+            points.has(POSE, f"{s}_WRIST") for s in ("LEFT", "RIGHT")):
+        return {}
+    ids = {s: [points.index[(MP_HAND[s], p)] for p in MP_HAND_POINTS] for s in SIDES}
+    xy = points.xyz[..., :2]
+    pose_wrist = {s: points.index[(POSE, f"{s.upper()}_WRIST")] for s in SIDES}
+    sh = [points.index[(POSE, f"{s}_SHOULDER")] for s in ("LEFT", "RIGHT")] \
+        if all(points.has(POSE, f"{s}_SHOULDER") for s in ("LEFT", "RIGHT")) else None
+    body_seen = (points.conf[:, pose_wrist["left"]] > 0) & (points.conf[:, pose_wrist["right"]] > 0)
+    width = (np.linalg.norm(xy[:, sh[0]] - xy[:, sh[1]], axis=-1) if sh is not None
+             else np.linalg.norm(xy[:, pose_wrist["left"]] - xy[:, pose_wrist["right"]], axis=-1))
+    # (T, hand side, pose side) distances from each hand's wrist to each arm's wrist
+    dist = np.stack([np.stack([np.linalg.norm(xy[:, ids[h][0]] - xy[:, pose_wrist[a]], axis=-1)
+                               for a in SIDES], axis=-1) for h in SIDES], axis=1)
+    seen = np.stack([points.conf[:, ids[h][0]] > 0 for h in SIDES], axis=1) & body_seen[:, None]
+    own = dist[:, [0, 1], [0, 1]]
+    other = dist[:, [0, 1], [1, 0]]
+    # only clear cases vote: hands apart from each other's arm (touching hands say nothing)
+    clear = seen & (np.abs(own - other) > HANDEDNESS_MARGIN * width[:, None])
+    votes_own, votes_other = int((clear & (own < other)).sum()), int((clear & (own > other)).sum())
+    swap = np.zeros(points.xyz.shape[0], dtype=bool)
+    info: dict[str, Any] = {}
+    if votes_other > 2 * votes_own:
+        swap[:] = True
+        info["hands_swapped"] = f"labels mirrored: {votes_other} of {votes_own + votes_other} "\
+                                "clear hand detections were at the other arm's wrist"
+    else:
+        wrong = clear & (own > other)
+        free_or_wrong = wrong | ~np.stack([points.conf[:, ids[h][0]] > 0 for h in SIDES], axis=1)
+        swap = (wrong[:, 0] & free_or_wrong[:, 1]) | (wrong[:, 1] & free_or_wrong[:, 0])
+    if swap.any():
+        left, right = ids["left"], ids["right"]
+        for array in (points.xyz, points.conf):
+            held = array[swap][:, left].copy()
+            rows = np.flatnonzero(swap)
+            array[np.ix_(rows, left)] = array[np.ix_(rows, right)]
+            array[np.ix_(rows, right)] = held
+        info["hands_relabelled_frames"] = int(swap.sum())
+    return info
 
 
 def _component(name: str, point_names: list[str], start: int, stop: int) -> Any:
