@@ -16,18 +16,21 @@ from .npz import read_npz, write_npz
 from .openpose import read_openpose_folder
 from .posefile import read_pose, write_pose
 from .skels import read_skels
+from .video import VIDEO_SUFFIXES, read_video
 
 __all__ = ["load_keypoints", "save_keypoints", "detect_format", "read_skels", "read_pose",
            "write_pose", "read_openpose_folder", "read_npz", "write_npz", "read_bvh",
-           "write_bvh", "read_landmark_json", "KeypointError", "READERS", "WRITERS"]
+           "write_bvh", "read_landmark_json", "read_video", "KeypointError", "READERS", "WRITERS"]
 
 READERS = {"pt_skels": read_skels, "pose": read_pose, "openpose_json": read_openpose_folder,
-           "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json}
+           "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json,
+           "video": read_video}
 WRITERS = {".pose": write_pose, ".npz": write_npz, ".bvh": write_bvh}
 
 
 def detect_format(path: str | Path) -> str:
-    """Which reader a path needs: pt_skels, pose, openpose_json, mediapipe_json, npz or bvh."""
+    """Which reader a path needs: pt_skels, pose, openpose_json, mediapipe_json, video, npz
+    or bvh."""
     path = Path(path)
     if path.is_dir():
         if any(p.suffix == ".json" for p in path.iterdir()):
@@ -41,13 +44,16 @@ def detect_format(path: str | Path) -> str:
     by_suffix = {".pose": "pose", ".npz": "npz", ".bvh": "bvh"}
     if suffix in by_suffix:
         return by_suffix[suffix]
+    if suffix in VIDEO_SUFFIXES:
+        return "video"
     if suffix == ".json":
         if looks_like_landmark_json(path):
             return "mediapipe_json"
         raise KeypointError(f"{path}: one OpenPose frame; pass the folder of the clip's frames")
     raise KeypointError(f"{path}: unknown keypoint format {suffix or '(no suffix)'}; supported: "
                         ".skels (or a PT split prefix), .pose, .npz, .bvh, MediaPipe landmark "
-                        ".json, an OpenPose JSON folder")
+                        ".json, an OpenPose JSON folder, a video ("
+                        f"{', '.join(VIDEO_SUFFIXES)})")
 
 
 def _gap_meta(report) -> dict:
