@@ -342,7 +342,11 @@ def read_pose_primal(path: Path) -> KeypointSequence:
     The body depth of MediaPipe files is in another unit (DATA.md), so joins.fit_to_reference
     uses it only as a sign; rotating by it (as core.cleaning.normalise does) would mix it into x.
     """
-    seq = read_pose(path, normalise=False)[0]
+    return image_plane_normalise(read_pose(path, normalise=False)[0], path)
+
+
+def image_plane_normalise(seq: KeypointSequence, path: Path | str) -> KeypointSequence:
+    """`read_pose_primal`'s normalisation of an unnormalised MediaPipe-derived sequence."""
     joints = seq.joints.astype(np.float64)
     mask = seq.mask
     shoulders = mask[:, L_SHOULDER] & mask[:, R_SHOULDER]

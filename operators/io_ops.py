@@ -13,7 +13,8 @@ from .pipeline import (SignGenError, load_keypoint_file, retarget_and_bake, scen
 
 
 class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
-    """Import a keypoint clip (.pose, .skels, .npz, or an OpenPose JSON folder)"""
+    """Import a keypoint clip (.pose, .skels, .npz, MediaPipe landmark .json, or an OpenPose
+    JSON folder)"""
 
     bl_idname = "signgen.import_keypoints"
     bl_label = "Import Keypoints"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import pathlib
 from typing import Any
 
 import bpy
@@ -272,7 +273,9 @@ def load_keypoint_file(path: str, index: int = 0) -> tuple[KeypointSequence, int
     if not path or not os.path.exists(path):
         raise SignGenError(f"Keypoint file not found: {path or '(none given)'}")
     if os.path.isfile(path) and path.lower().endswith(".json"):
-        path = os.path.dirname(path)  # one frame of an OpenPose clip: the clip is its folder
+        from ..core.io.mediapipe_json import looks_like_landmark_json
+        if not looks_like_landmark_json(pathlib.Path(path)):
+            path = os.path.dirname(path)  # one frame of an OpenPose clip: the clip is its folder
     try:
         clips = load_keypoints(path)
     except KeypointError as exc:

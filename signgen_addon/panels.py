@@ -36,6 +36,7 @@ class SIGNGEN_PT_main(_SignGenPanel, bpy.types.Panel):
         row.operator("signgen.retarget_bake", icon='ARMATURE_DATA')
         row = col.row(align=True)
         row.operator("signgen.import_keypoints", icon='IMPORT')
+        row.operator("signgen.import_video", icon='FILE_MOVIE')
         row.operator("signgen.export", icon='EXPORT')
         if settings.keypoints_label:
             layout.label(text=f"Keypoints: {settings.keypoints_label}", icon='INFO')

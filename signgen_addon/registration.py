@@ -17,6 +17,7 @@ _MODULE_NAMES: tuple[str, ...] = (
     "operators.generate",
     "operators.bake_ops",
     "operators.io_ops",
+    "operators.video_ops",
     "operators.character",
     "signgen_addon.panels",
 )

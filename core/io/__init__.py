@@ -62,17 +62,19 @@ def _gap_meta(report) -> dict:
 
 
 def load_keypoints(path: str | Path, *, normalise: bool = True, fill_gaps: bool = True,
-                   max_gap_frames: int = 10, fps: float | None = None) -> list[KeypointSequence]:
+                   max_gap_frames: int = 10, fps: float | None = None,
+                   **reader_options) -> list[KeypointSequence]:
     """Every sequence in a keypoint file or OpenPose folder, in the canonical frame.
 
     normalise: neck origin, shoulder width 1, facing +Z (core.cleaning.normalise).
     fill_gaps: interpolate missing runs up to `max_gap_frames`; longer ones stay missing and
                are listed in meta["gaps"]["unfilled"] as [joint, start, end, reason].
     fps:       resample to this rate (None keeps the file's).
+    reader_options: passed to the reader (video: progress, pose_out; landmark JSON: aspect).
     Raises KeypointError naming the file and the problem; never returns a partial load.
     """
     fmt = detect_format(path)
-    sequences = READERS[fmt](path, normalise=normalise)
+    sequences = READERS[fmt](path, normalise=normalise, **reader_options)
     out: list[KeypointSequence] = []
     for seq in sequences:
         if fill_gaps:

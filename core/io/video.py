@@ -66,6 +66,27 @@ def _landmarks(result: Any, count: int, width: int, height: int, visibility: boo
     return xyz, conf
 
 
+def container_codec(path: Path) -> str | None:
+    """The video codec FOURCC an AVI ('vids' stream header) or MP4/MOV ('stsd' entry) names,
+    from its first and last MiB; None when neither is found. Only for error messages."""
+    try:
+        with path.open("rb") as handle:
+            head = handle.read(1 << 20)
+            size = handle.seek(0, 2)
+            handle.seek(max(size - (1 << 20), 0))
+            tail = handle.read()
+    except OSError:
+        return None
+    for data in (head, tail):
+        k = data.find(b"vids")
+        if k >= 0 and len(data) >= k + 8:
+            return data[k + 4:k + 8].decode("latin-1").strip("\0 ") or None
+        k = data.find(b"stsd")
+        if k >= 0 and len(data) >= k + 20:
+            return data[k + 16:k + 20].decode("latin-1").strip("\0 ") or None
+    return None
+
+
 def run_holistic(path: str | Path, *, progress: Progress | None = None, max_frames: int = 0,
                  model_complexity: int = 1) -> dict[str, Any]:
     """Holistic on every frame: {"xyz": (T, 543+33, 3), "conf", "fps", "width", "height", ...}
@@ -76,8 +97,10 @@ def run_holistic(path: str | Path, *, progress: Progress | None = None, max_fram
     cv2, holistic = _modules(path)
     capture = cv2.VideoCapture(str(path))
     if not capture.isOpened():
+        codec = container_codec(path)
+        named = f"; the file names the codec {codec!r}" if codec else ""
         raise KeypointError(f"{path}: cannot open the video (corrupt, truncated, or a codec "
-                            "this OpenCV cannot decode)")
+                            f"this OpenCV cannot decode{named})")
     try:
         fps = float(capture.get(cv2.CAP_PROP_FPS) or 0.0)
         expected = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0), 0)
