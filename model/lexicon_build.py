@@ -36,8 +36,9 @@ from .lexicon import INDEX_COLUMNS, image_plane_normalise
 
 SOURCE_SUFFIXES = (".pose", ".json") + VIDEO_SUFFIXES
 # Wrist height (shoulder widths, + up, neck at 0) below which an arm is at rest: a hanging
-# arm's wrist is ~1.5 below the shoulders, a hand in the lap ~1.2; signing space starts above.
-REST_WRIST_Y = -1.0
+# arm's wrist is ~1.5 below the shoulders, a passive hand on the lap 1.2-1.4 (ASL "bad"), while
+# ASL "bad" ends its sign with the wrist at -1.02.
+REST_WRIST_Y = -1.15
 LETTERS_FOLDER = "letters"
 _SKIP_NAMES = {"metadata.json", "index.csv"}
 
