@@ -149,6 +149,12 @@ def plane_normalise(xy: np.ndarray, seen: np.ndarray) -> np.ndarray:
     return (xy - neck[:, None]) / width
 
 
+def swapped(xy: np.ndarray) -> np.ndarray:
+    """Every left joint exchanged with its right partner (a handedness mix-up)."""
+    from signgen.core.skeleton import MIRROR_INDEX
+    return xy[:, MIRROR_INDEX].copy()
+
+
 def errors(truth: np.ndarray, got: np.ndarray, seen: np.ndarray, have: np.ndarray
            ) -> dict[str, Any]:
     out: dict[str, Any] = {}
@@ -235,7 +241,10 @@ def measure(rig: str = str(DEFAULT_RIG), keypoints: str = str(DEFAULT_KEYPOINTS)
         "frames": frames, "resolution": list(RESOLUTION), "fps": recovered.fps,
         "body_found": round(float((seen[:, L_SHOULDER] & seen[:, R_SHOULDER]).mean()), 4),
         "hand_detected": recovered.meta["hand_detected"],
-        "video_vs_rig": errors(truth_n, got_n, seen & have, have)}
+        "video_vs_rig": errors(truth_n, got_n, seen & have, have),
+        # control: the same comparison against the truth with left and right swapped (the
+        # likeliest bug of this route) must be far worse, or the metric could not tell
+        "control_swapped_sides": errors(swapped(truth_n), got_n, seen & have, have)}
     # the whole route: the recovered skeleton retargeted onto the same rig, posed, projected
     back = posed.retarget(canonical)
     again = np.zeros_like(truth)

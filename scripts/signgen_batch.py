@@ -4,9 +4,13 @@ violation reports) out.
     blender -b --factory-startup --python scripts/signgen_batch.py -- --text "Hallo" --out out/
     python scripts/signgen_batch.py --input sentences.csv --rig char.glb --export bvh,glb --out out/
     python scripts/signgen_batch.py --keypoints clip.pose openpose_dir/ --render frames --out out/
+    python scripts/signgen_batch.py --video signer.mp4 --out out/
+    python scripts/signgen_batch.py --text "hello mother" --sign-language ase --lexicon asl/ --out out/
 
 Per item (id) in --out: ID.blend (the baked take), ID.bvh / ID.glb / ID.pose (--export),
-ID_frames/frame_NNNN.png or ID.mp4 (--render), ID_violations.json; plus one summary.json.
+ID_frames/frame_NNNN.png or ID.mp4 (--render), ID_violations.json, ID_holistic.pose (--video:
+the MediaPipe Holistic landmarks); plus one summary.json (per text item: each word's kind and
+the lexicon file or letters it came from).
 Every file is written to a temporary name and renamed, so a crash never leaves half a file.
 A failing item is recorded in summary.json and the others go on; the exit code is 0 only when
 every item succeeded (1 otherwise, 2 for bad arguments).
@@ -37,6 +41,7 @@ class Item:
     language: str = ""
     keypoints: str = ""
     clip_index: int = 0
+    video: str = ""
 
 
 def script_args(argv: list[str]) -> list[str]:
@@ -50,7 +55,12 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--text", action="append", default=[], help="a sentence (repeatable)")
     src.add_argument("--input", help="file: one sentence a line, or CSV id,text[,language]")
     src.add_argument("--keypoints", nargs="+", default=[],
-                     help=".pose / .skels / .npz files or OpenPose JSON folders")
+                     help=".pose / .skels / .npz / landmark .json files or OpenPose JSON folders")
+    src.add_argument("--video", nargs="+", default=[],
+                     help="videos of a signer (MediaPipe Holistic; needs mediapipe==0.10.21)")
+    p.add_argument("--lexicon", action="append", default=[],
+                   help="extra lexicon folder (index.csv + .pose, e.g. from "
+                   "scripts/build_lexicon.py), searched first (repeatable)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--rig", default="", help=".blend/.glb/.fbx/.vrm file, or 'rigify' "
                    "(default: SignGen's default character)")
@@ -87,8 +97,11 @@ def build_parser() -> argparse.ArgumentParser:
 def parse(argv: list[str]) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(script_args(argv))
-    if not (args.text or args.input or args.keypoints):
-        parser.error("give --text, --input or --keypoints")
+    if not (args.text or args.input or args.keypoints or args.video):
+        parser.error("give --text, --input, --keypoints or --video")
+    missing = [d for d in args.lexicon if not os.path.isfile(os.path.join(d, "index.csv"))]
+    if missing:
+        parser.error(f"--lexicon {missing[0]}: no index.csv in that folder")
     bad = [e for e in filter(None, args.export.split(",")) if e.strip().lower() not in EXPORTS]
     if bad:
         parser.error(f"--export: unknown format(s) {bad}; choose from {sorted(EXPORTS)}")
@@ -151,6 +164,7 @@ def read_items(args: argparse.Namespace) -> list[Item]:
                       for k in range(clips)]
         else:
             items.append(Item(id=stem, keypoints=kp))
+    items += [Item(id=_safe_id(Path(v).stem), video=v) for v in args.video]
     seen: dict[str, int] = {}
     for item in items:  # ids become file names: make them unique
         if item.id in seen:
@@ -231,8 +245,14 @@ def _take_options(args: argparse.Namespace) -> Any:
                        highlight_spheres=args.mark_violations)
 
 
-def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
+def _keypoints(item: Item, args: argparse.Namespace, out: Path) -> tuple[Any, list]:
     from signgen.operators import pipeline
+    if item.video:
+        from signgen.operators.video_ops import import_video_file
+        seq = import_video_file(item.video, out / f"{item.id}_holistic.pose")
+        if abs(args.speed - 1.0) > 1e-6:
+            seq = seq.copy(fps=seq.fps * args.speed)
+        return seq, []
     if item.keypoints:
         seq, _count = pipeline.load_keypoint_file(item.keypoints, item.clip_index)
         if abs(args.speed - 1.0) > 1e-6:
@@ -241,7 +261,22 @@ def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
     return pipeline.generate_keypoints(
         item.text, sign_language=args.sign_language, spoken_language=item.language or
         args.language, seed=args.seed, speed=args.speed, checkpoint=args.checkpoint,
-        backend=args.backend)
+        backend=args.backend, lexicon_dirs=tuple(args.lexicon))
+
+
+def word_sources(seq: Any) -> list[dict]:
+    """Per planned word: its kind and where its signing came from (the lexicon file, the
+    letters' files, or the generator), from the planner's meta["plan"]."""
+    out = []
+    for item in seq.meta.get("plan", []):
+        entry = {"text": item["text"], "words": item["words"], "kind": item["kind"]}
+        if item["kind"] == "fingerspelled":
+            entry["letters"] = [{"letter": l["letter"], "source": l["source"]}
+                                for l in item.get("letters", [])]
+        else:
+            entry["source"] = item.get("source", "generator")
+        out.append(entry)
+    return out
 
 
 def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
@@ -251,12 +286,12 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     from signgen.operators import pipeline
     from signgen.operators.io_ops import SUFFIX, export_take
     record: dict[str, Any] = {"id": item.id, "status": "failed", "error": "", "files": [],
-                              "text": item.text, "keypoints": item.keypoints}
+                              "text": item.text, "keypoints": item.keypoints or item.video}
     bpy.ops.wm.open_mainfile(filepath=str(base), load_ui=False)
     context = bpy.context
     scene = context.scene
     rig = bpy.data.objects[rig_name]
-    seq, words = _keypoints(item, args)
+    seq, words = _keypoints(item, args, out)
     pipeline.store_sequence(scene, seq, item.id)
     take = pipeline.retarget_and_bake(context, rig, seq, _take_options(args),
                                       action_name=f"SignGen {item.id}")
@@ -272,6 +307,10 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
         record[f"kvr_{layer}"] = round(float(result.kvr), 4) if result is not None else None
     if words:
         record["words"] = [{"word": w, "kind": k} for w, k in words]
+        record["plan"] = word_sources(seq)
+    if item.video:
+        record["hand_detected"] = seq.meta.get("hand_detected", {})
+        record["files"].append(f"{item.id}_holistic.pose")
 
     violations = out / f"{item.id}_violations.json"
     scale = take.scene_fps / seq.fps
