@@ -43,17 +43,21 @@ def test_recovered_skeleton_matches_the_rendered_rig(rendered) -> None:
     assert report["body_found"] == 1.0
     assert report["hand_detected"]["left"] >= 0.8 and report["hand_detected"]["right"] >= 0.8
     got = report["video_vs_rig"]
-    # measured on these 6 frames: body 0.10, wrists 0.15, fingertips 0.17 shoulder widths
-    assert got["body"]["median"] < 0.16
-    assert got["wrists"]["median"] < 0.22
-    assert got["fingertips"]["median"] < 0.24
+    # measured on these 6 frames: body 0.074, wrists 0.150, fingertips 0.159 shoulder widths
+    assert got["body"]["median"] < 0.11
+    assert got["wrists"]["median"] < 0.2
+    assert got["fingertips"]["median"] < 0.2
+    # most of it is a constant per-joint offset (where MediaPipe puts a joint vs the bone
+    # head): without it 0.013, 0.029, 0.036
+    steady = report["video_vs_rig_offset_removed"]
+    assert steady["body"]["median"] < 0.03 and steady["fingertips"]["median"] < 0.06
     control = report["control_swapped_sides"]
     for group in ("body", "wrists", "fingertips"):
         assert control[group]["median"] > 2.5 * got[group]["median"], group
     back = report["retargeted_vs_rig"]  # the whole route: video -> skeleton -> the same rig
-    assert back["body"]["median"] < 0.1 and back["wrists"]["median"] < 0.16
-    assert back["fingertips"]["median"] < 0.22
-
+    # measured: body 0.016, wrists 0.073, fingertips 0.117
+    assert back["body"]["median"] < 0.04 and back["wrists"]["median"] < 0.11
+    assert back["fingertips"]["median"] < 0.16
 
 def test_pose_file_is_holistic_and_reads_back_the_same(rendered) -> None:
     _, folder = rendered
@@ -126,7 +130,8 @@ def test_missing_mediapipe_says_what_to_install(rendered, monkeypatch) -> None:
         read_video(folder / "render.mp4")
 
 
-def test_operator_imports_and_a_bad_video_leaves_the_scene_alone(rendered, addon, tmp_path):
+def test_operator_imports_and_a_bad_video_leaves_the_scene_alone(rendered, addon, tmp_path,
+                                                                 shared_data):
     import bpy
     _, folder = rendered
     scene = bpy.context.scene
@@ -143,6 +148,10 @@ def test_operator_imports_and_a_bad_video_leaves_the_scene_alone(rendered, addon
     assert (tmp_path / "render_holistic.pose").is_file()
     assert scene["signgen_keypoints"]["frames"] == FRAMES
     assert scene.signgen.keypoints_label.startswith("render.mp4 (6 frames")
+    # landmark JSON goes through Import Keypoints (not mistaken for one OpenPose frame)
+    hello = shared_data / "asl_signs_mediapipe" / "signs" / "hello.json"
+    assert bpy.ops.signgen.import_keypoints(filepath=str(hello)) == {'FINISHED'}
+    assert scene["signgen_keypoints"]["frames"] == 51
 
 
 def test_batch_videos_and_a_lexicon_sentence(rendered, shared_data: Path, tmp_path: Path):
