@@ -149,6 +149,15 @@ def plane_normalise(xy: np.ndarray, seen: np.ndarray) -> np.ndarray:
     return (xy - neck[:, None]) / width
 
 
+def offsets(truth: np.ndarray, got: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """(50, 2) median truth - got per joint over the frames where it was seen."""
+    out = np.zeros(truth.shape[1:])
+    for j in range(truth.shape[1]):
+        if seen[:, j].any():
+            out[j] = np.median(truth[seen[:, j], j] - got[seen[:, j], j], axis=0)
+    return out
+
+
 def swapped(xy: np.ndarray) -> np.ndarray:
     """Every left joint exchanged with its right partner (a handedness mix-up)."""
     from signgen.core.skeleton import MIRROR_INDEX
@@ -242,6 +251,10 @@ def measure(rig: str = str(DEFAULT_RIG), keypoints: str = str(DEFAULT_KEYPOINTS)
         "body_found": round(float((seen[:, L_SHOULDER] & seen[:, R_SHOULDER]).mean()), 4),
         "hand_detected": recovered.meta["hand_detected"],
         "video_vs_rig": errors(truth_n, got_n, seen & have, have),
+        # the same with each joint's constant offset removed (median over the frames): what is
+        # left is noise; the difference is where MediaPipe puts a joint vs the rig's bone head
+        "video_vs_rig_offset_removed": errors(truth_n, got_n + offsets(truth_n, got_n, seen),
+                                              seen & have, have),
         # control: the same comparison against the truth with left and right swapped (the
         # likeliest bug of this route) must be far worse, or the metric could not tell
         "control_swapped_sides": errors(swapped(truth_n), got_n, seen & have, have)}
