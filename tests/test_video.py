@@ -182,3 +182,21 @@ def test_batch_videos_and_a_lexicon_sentence(rendered, shared_data: Path, tmp_pa
                      "i": ("generated", "generator"), "need": ("lexicon", "need.pose"),
                      "water": ("lexicon", "water.pose"), "now": ("lexicon", "now.pose"),
                      "please": ("lexicon", "please.pose")}
+
+
+def test_lexicon_from_a_video(rendered, tmp_path: Path) -> None:
+    import shutil
+    from signgen.model.lexicon import Lexicon
+    from signgen.model.lexicon_build import build_lexicon
+    _, folder = rendered
+    source = tmp_path / "videos"
+    source.mkdir()
+    shutil.copy(folder / "render.mp4", source / "wetter_morgen.mp4")
+    summary = build_lexicon(source, tmp_path / "lex", "gsg", spoken_language="de")
+    word = summary["per_word"][0]
+    assert word["word"] == "wetter morgen" and word["status"] == "ok"
+    assert word["frames"] == FRAMES and word["both_hands"] >= 0.8
+    assert (tmp_path / "lex" / "holistic" / "wetter_morgen_holistic.pose").is_file()
+    lexicon = Lexicon([tmp_path / "lex"])
+    entry, used = lexicon.find_word("gsg", ["wetter", "morgen"])
+    assert used == 2 and lexicon.clip(entry).num_frames == word["kept"][1] - word["kept"][0]
