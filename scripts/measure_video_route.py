@@ -107,7 +107,8 @@ class Posed:
             if bone is None:
                 return None
             rest = self.rig.bones[bone].matrix
-            local = np.linalg.inv(rest) @ np.append(self.rig.effective_end(bone, m.get(nxt) if nxt else None), 1.0)
+            tail = self.rig.effective_end(bone, m.get(nxt) if nxt else None)
+            local = np.linalg.inv(rest) @ np.append(tail, 1.0)
             return (world @ np.array(self.obj.pose.bones[bone].matrix) @ local)[:3]
 
         for side in SIDES:

@@ -113,7 +113,8 @@ def read_landmark_json(path: str | Path, *, normalise: bool = True,
         raise KeypointError(f"{path}: no frames")
     meta_file = _metadata(path)
     sign = str(doc.get("sign", path.stem))
-    info = meta_file.get("signs", {}).get(sign, {}) if isinstance(meta_file.get("signs"), dict) else {}
+    signs = meta_file.get("signs")
+    info = signs.get(sign, {}) if isinstance(signs, dict) else {}
 
     face_names = _face_names(frames, meta_file, path)
     face_size = len(face_names)

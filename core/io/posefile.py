@@ -366,10 +366,11 @@ HANDEDNESS_MARGIN = 0.5
 def check_handedness(points: NamedPoints) -> dict[str, Any]:
     """Check MediaPipe's hand labels against the body's wrists and fix them in place.
 
-    A file whose clearly placed hands are mostly (2:1) at the opposite arm has its labels mirrored (a
-    selfie-view recording, or a tool that names hands as seen): both hand components swap in
-    every frame. Otherwise single frames are relabelled where a hand is clearly at the other
-    arm (HANDEDNESS_MARGIN); its slot there must be free or relabelled too. Returns meta."""
+    A file whose clearly placed hands are mostly (2:1) at the opposite arm has its labels
+    mirrored (a selfie-view recording, or a tool that names hands as seen): both hand
+    components swap in every frame. Otherwise single frames are relabelled where a hand is
+    clearly at the other arm (HANDEDNESS_MARGIN); its slot there must be free or relabelled
+    too. Returns meta."""
     if not all(points.has(MP_HAND[s], "WRIST") for s in SIDES) or not all(
             points.has(POSE, f"{s}_WRIST") for s in ("LEFT", "RIGHT")):
         return {}
@@ -379,6 +380,8 @@ def check_handedness(points: NamedPoints) -> dict[str, Any]:
     sh = [points.index[(POSE, f"{s}_SHOULDER")] for s in ("LEFT", "RIGHT")] \
         if all(points.has(POSE, f"{s}_SHOULDER") for s in ("LEFT", "RIGHT")) else None
     body_seen = (points.conf[:, pose_wrist["left"]] > 0) & (points.conf[:, pose_wrist["right"]] > 0)
+    if sh is not None:  # the margin is in shoulder widths: both shoulders must be seen
+        body_seen &= (points.conf[:, sh[0]] > 0) & (points.conf[:, sh[1]] > 0)
     width = (np.linalg.norm(xy[:, sh[0]] - xy[:, sh[1]], axis=-1) if sh is not None
              else np.linalg.norm(xy[:, pose_wrist["left"]] - xy[:, pose_wrist["right"]], axis=-1))
     # (T, hand side, pose side) distances from each hand's wrist to each arm's wrist

@@ -106,7 +106,8 @@ def run_holistic(path: str | Path, *, progress: Progress | None = None, max_fram
         expected = max(int(capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0), 0)
         width = int(capture.get(cv2.CAP_PROP_FRAME_WIDTH) or 0)
         height = int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT) or 0)
-        total = min(expected, max_frames) if max_frames > 0 and expected else (max_frames or expected)
+        total = min(expected, max_frames) if max_frames > 0 and expected else (
+            max_frames or expected)
         rows: list[tuple[np.ndarray, np.ndarray]] = []
         with holistic.Holistic(static_image_mode=False, model_complexity=model_complexity,
                                smooth_landmarks=True, refine_face_landmarks=False) as model:
