@@ -44,6 +44,8 @@ def main(argv: list[str] | None = None) -> int:
     except LexiconBuildError as exc:
         print(f"build_lexicon: {exc}", file=sys.stderr)
         return 2
+    print("use it: batch " + " ".join(f"--lexicon {f}" for f in summary["folders"])
+          + "; add-on preferences, Extra Lexicon Folders: " + ";".join(summary["folders"]))
     short = {k: v for k, v in summary.items() if k != "per_word"}
     short["both_hands"] = {r["word"]: r["both_hands"] for r in summary["per_word"]
                            if r["status"] == "ok"}
