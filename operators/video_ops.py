@@ -1,55 +1,20 @@
-"""Import a video: MediaPipe Holistic -> keypoints (+ a holistic `.pose` beside the outputs),
-then preview and optionally retarget + bake like any keypoint file.
-
-`import_video_file` is the one UI-free entry (the batch's `--video` uses it too); the operator
-only reads its options, drives the progress bar and reports.
-"""
+"""Import a video: the operator reads its options, drives the progress bar, writes the panel's
+fields and reports; the work (MediaPipe Holistic -> keypoints + a holistic `.pose`) is
+`app.video_import`, which the batch's `--video` uses too."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
-from typing import Any, Callable
 
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from .common import SignGenOperatorMixin, settings_of, take_options, target_of
-from .pipeline import SignGenError, retarget_and_bake, scene_fps, store_sequence
+from ..app.blender.preview import build_preview
+from ..app.keypoints import store_sequence
+from ..app.take import retarget_and_bake, scene_fps
+from ..app.video_import import hands_summary, holistic_pose_path, import_video_file
+from .common import SignGenOperatorMixin, settings_of, show_take, take_options, target_of
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.wmv"
-
-
-def holistic_pose_path(video: str, folder: str = "") -> Path:
-    """Where the Holistic landmarks are kept: `<folder>/<video stem>_holistic.pose`."""
-    return Path(folder or os.path.dirname(os.path.abspath(video))) / \
-        f"{Path(video).stem}_holistic.pose"
-
-
-def import_video_file(path: str, pose_out: str | Path | None,
-                      progress: Callable[[float], None] | None = None) -> Any:
-    """The video's KeypointSequence (gaps up to 10 frames filled, longer ones left masked for the
-    retarget's missing-data policy). KeypointError -> SignGenError naming the file."""
-    from ..core.io import load_keypoints
-    from ..core.sequence import KeypointError
-    if not path or not os.path.isfile(path):
-        raise SignGenError(f"Video file not found: {path or '(none given)'}")
-
-    def frames_done(done: int, total: int) -> None:
-        if progress is not None and total:
-            progress(min(done / total, 1.0))
-
-    try:
-        return load_keypoints(path, progress=frames_done, pose_out=pose_out)[0]
-    except KeypointError as exc:
-        raise SignGenError(str(exc)) from exc
-
-
-def hands_summary(seq: Any) -> str:
-    share = seq.meta.get("hand_detected", {})
-    if not share:
-        return ""
-    return (f"hands found in {share['left']:.0%} (left) / {share['right']:.0%} (right) of the "
-            f"frames; missing hands follow the retarget's gap policy")
 
 
 class SIGNGEN_OT_import_video(SignGenOperatorMixin, bpy.types.Operator):
@@ -81,22 +46,22 @@ class SIGNGEN_OT_import_video(SignGenOperatorMixin, bpy.types.Operator):
             os.path.dirname(bpy.data.filepath) if bpy.data.filepath else "")
         pose_out = holistic_pose_path(path, folder) if path else None
         seq = import_video_file(path, pose_out, progress=lambda v: progress(0.7 * v))
-        speed = settings_of(context).speed
-        if abs(speed - 1.0) > 1e-6:
-            seq = seq.copy(fps=seq.fps * speed)
+        settings = settings_of(context)
+        if abs(settings.speed - 1.0) > 1e-6:  # a faster clip is the same frames at a higher rate
+            seq = seq.copy(fps=seq.fps * settings.speed)
         name = os.path.basename(path)
-        store_sequence(context.scene, seq,
-                       f"{name} ({seq.num_frames} frames, {seq.duration_s:.1f} s)")
-        settings_of(context).plan_words = ""
+        store_sequence(context.scene, seq)
+        settings.keypoints_label = f"{name} ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
+        settings.plan_words = ""
         if self.preview:
-            from .preview import build_preview
-            build_preview(context.scene, seq, settings_of(context).start_frame,
+            build_preview(context.scene, seq, settings.start_frame,
                           scene_fps(context.scene) / seq.fps)
         msg = (f"Imported {name}: {seq.num_frames} frames at {seq.fps:g} fps, "
                f"{hands_summary(seq)}; landmarks in {pose_out}")
         if obj is not None:
             take = retarget_and_bake(context, obj, seq, take_options(context),
                                      progress=lambda v: progress(0.7 + 0.3 * v))
+            show_take(settings, take)
             msg += f", baked as '{take.action.name}'"
         self.report({'INFO'}, msg)
         return {'FINISHED'}

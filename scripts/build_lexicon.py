@@ -24,7 +24,7 @@ import signgen_bootstrap  # noqa: E402
 
 signgen_bootstrap.load_package()
 
-from signgen.model.lexicon_build import LexiconBuildError, build_lexicon  # noqa: E402
+from signgen.planner.lexicon_build import LexiconBuildError, build_lexicon  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -39,15 +39,15 @@ signgen_bootstrap.load_package()
 
 import bpy  # noqa: E402
 
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.render import frame_upper_body, setup_render  # noqa: E402
+from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.io.video import read_video  # noqa: E402
 from signgen.core.sequence import KeypointSequence  # noqa: E402
 from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START,  # noqa: E402
                                    L_SHOULDER, NUM_JOINTS, R_SHOULDER, SIDES)
-from signgen.operators.render import frame_upper_body, setup_render  # noqa: E402
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
-from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
 from signgen.rigs.solver import retarget  # noqa: E402
 
 DATA = signgen_bootstrap.SHARED / "data"

@@ -184,14 +184,24 @@ def write_json_atomic(data: Any, path: Path) -> None:
 # --------------------------------------------------------------------------- Blender side
 
 def bootstrap() -> Any:
-    """Load the extension from this checkout and register it (as Blender would)."""
+    """Load the extension from this checkout. Takes need no registration (app/ is UI-free);
+    `show_in_panel` registers it only to save the panel's fields into the .blend."""
     sys.path.insert(0, str(ROOT))
     import signgen_bootstrap
-    package = signgen_bootstrap.load_package()
+    return signgen_bootstrap.load_package()
+
+
+def show_in_panel(scene: Any, take: Any, label: str) -> None:
+    """Put the take into the SignGen panel's fields (last take, KVRs, violations list), as
+    Sign does in Blender, so the saved .blend opens with them. Those fields are the add-on's
+    scene properties, which exist only while it is registered: that is the one reason the
+    batch registers the add-on (once, before the first .blend is saved)."""
     import bpy
+    from signgen.operators.common import show_take
     if not hasattr(bpy.types.Scene, "signgen"):
-        package.register()
-    return package
+        sys.modules["signgen"].register()
+    show_take(scene.signgen, take)
+    scene.signgen.keypoints_label = label
 
 
 def _pick_armature(bpy: Any, name: str) -> Any:
@@ -216,7 +226,7 @@ def prepare_base_scene(args: argparse.Namespace, workdir: Path) -> tuple[Path, s
     else:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         if not rig_path or rig_path == "rigify":
-            from signgen.rigs.default_character import build_default_character
+            from signgen.app.blender.default_character import build_default_character
             build_default_character(bpy.context, with_body=not rig_path)
         elif rig_path.lower().endswith((".glb", ".gltf", ".vrm")):
             bpy.ops.import_scene.gltf(filepath=os.path.abspath(rig_path))
@@ -237,7 +247,7 @@ def prepare_base_scene(args: argparse.Namespace, workdir: Path) -> tuple[Path, s
 
 
 def _take_options(args: argparse.Namespace) -> Any:
-    from signgen.operators.pipeline import TakeOptions
+    from signgen.app.take import TakeOptions
     return TakeOptions(start_frame=args.start_frame, fps_mode='KEEP',
                        output_mode='NLA' if args.nla else 'ACTION', preset=args.preset,
                        symmetry_check=args.symmetry, kals_limits=args.kals_limits.upper(),
@@ -246,22 +256,21 @@ def _take_options(args: argparse.Namespace) -> Any:
 
 
 def _keypoints(item: Item, args: argparse.Namespace, out: Path) -> tuple[Any, list]:
-    from signgen.operators import pipeline
+    from signgen.app import keypoints
     if item.video:
-        from signgen.operators.video_ops import import_video_file
+        from signgen.app.video_import import import_video_file
         seq = import_video_file(item.video, out / f"{item.id}_holistic.pose")
         if abs(args.speed - 1.0) > 1e-6:
             seq = seq.copy(fps=seq.fps * args.speed)
         return seq, []
     if item.keypoints:
-        seq, _count = pipeline.load_keypoint_file(item.keypoints, item.clip_index)
+        seq, _count = keypoints.load_keypoint_file(item.keypoints, item.clip_index)
         if abs(args.speed - 1.0) > 1e-6:
             seq = seq.copy(fps=seq.fps * args.speed)
         return seq, []
-    return pipeline.generate_keypoints(
-        item.text, sign_language=args.sign_language, spoken_language=item.language or
-        args.language, seed=args.seed, speed=args.speed, checkpoint=args.checkpoint,
-        backend=args.backend, lexicon_dirs=tuple(args.lexicon))
+    return keypoints.generate_keypoints(
+        item.text, sign_language=args.sign_language, seed=args.seed, speed=args.speed,
+        checkpoint=args.checkpoint, backend=args.backend, lexicon_dirs=tuple(args.lexicon))
 
 
 def word_sources(seq: Any) -> list[dict]:
@@ -282,9 +291,10 @@ def word_sources(seq: Any) -> list[dict]:
 def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
              out: Path) -> dict:
     import bpy
+    from signgen.app import keypoints
+    from signgen.app.export import SUFFIX, export_take
+    from signgen.app.take import retarget_and_bake
     from signgen.core.kals import spans_to_json
-    from signgen.operators import pipeline
-    from signgen.operators.io_ops import SUFFIX, export_take
     record: dict[str, Any] = {"id": item.id, "status": "failed", "error": "", "files": [],
                               "text": item.text, "keypoints": item.keypoints or item.video}
     bpy.ops.wm.open_mainfile(filepath=str(base), load_ui=False)
@@ -292,9 +302,9 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     scene = context.scene
     rig = bpy.data.objects[rig_name]
     seq, words = _keypoints(item, args, out)
-    pipeline.store_sequence(scene, seq, item.id)
-    take = pipeline.retarget_and_bake(context, rig, seq, _take_options(args),
-                                      action_name=f"SignGen {item.id}")
+    keypoints.store_sequence(scene, seq)  # the clip the .pose / .npz exports write
+    take = retarget_and_bake(context, rig, seq, _take_options(args),
+                             action_name=f"SignGen {item.id}")
     record.update(preset=take.match.preset_name, detected_preset=take.match.detected_name,
                   action=take.action.name, frame_start=take.frame_start,
                   frame_end=take.frame_end, frames=take.frame_end - take.frame_start + 1,
@@ -332,7 +342,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
         record["files"].append(final.name)
 
     if args.render:
-        from signgen.operators import render
+        from signgen.app.blender import render
         frames = list(range(take.frame_start, take.frame_end + 1, max(args.frame_step, 1)))
         if args.max_frames > 0 and len(frames) > args.max_frames:
             picks = [round(i * (len(frames) - 1) / max(args.max_frames - 1, 1))
@@ -351,6 +361,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                 scene, str(out / f"{item.id}.mp4"))).name)
 
     if not args.no_blend:
+        show_in_panel(scene, take, item.id)
         final = out / f"{item.id}.blend"
         tmp = out / f".{item.id}.tmp.blend"
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
@@ -366,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bootstrap()
     items = read_items(args)
-    from signgen.operators.pipeline import SignGenError
+    from signgen.app.errors import SignGenError
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
         started = time.perf_counter()

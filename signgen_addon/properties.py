@@ -6,9 +6,17 @@
 """
 from __future__ import annotations
 
+import sys
+
 import bpy
 from bpy.props import (BoolProperty, CollectionProperty, EnumProperty, FloatProperty,
                        IntProperty, PointerProperty, StringProperty)
+
+from ..app.errors import SignGenError
+from ..core.kals import DEFAULT_THRESHOLDS
+from ..app.take import match_rig
+from ..operators.common import focus_violation, show_match
+from ..rigs.presets import PresetError, load_presets
 
 # (id, label, description). Sign languages: the ones the planner has fingerspelling/lexicon data
 # for (ISO 639-3), most used first.
@@ -51,18 +59,21 @@ _PRESET_ITEMS: list[tuple[str, str, str]] = []
 
 
 def preset_items(_self: object, _context: bpy.types.Context | None) -> list[tuple[str, str, str]]:
-    """'Auto-detect' followed by every rig preset `rigs.presets.load_presets` knows."""
+    """'Auto-detect' followed by every rig preset `rigs.presets.load_presets` knows.
+
+    Unusable preset files leave 'Auto-detect' only (a menu callback cannot raise), with the
+    reason printed once; Sign / Detect Preset then report it where the user asked for a rig."""
     if _PRESET_ITEMS:  # read the preset files once, not on every redraw
         return _PRESET_ITEMS
-    items = [(AUTO_PRESET, "Auto-detect", "Detect the rig's naming scheme from its bones")]
+    _PRESET_ITEMS.append((AUTO_PRESET, "Auto-detect",
+                          "Detect the rig's naming scheme from its bones"))
     try:
-        from ..rigs.presets import load_presets
-        for preset in load_presets():
-            items.append((preset.name, preset.name,
-                          str(getattr(preset, "description", "") or preset.name)))
-    except Exception:  # noqa: BLE001 - presets missing or broken: auto-detect only, never crash UI
-        return items
-    _PRESET_ITEMS[:] = items
+        presets = load_presets()
+    except PresetError as exc:
+        print(f"SignGen: rig presets are unusable, the menu offers Auto-detect only: {exc}",
+              file=sys.stderr)
+        return _PRESET_ITEMS
+    _PRESET_ITEMS.extend((p.name, p.name, str(p.description or p.name)) for p in presets)
     return _PRESET_ITEMS
 
 
@@ -76,18 +87,14 @@ def _target_changed(self: "SignGenSettings", _context: bpy.types.Context) -> Non
     if self.target_rig is None:
         return
     try:
-        from ..operators.pipeline import match_rig
-        match = match_rig(self.target_rig, AUTO_PRESET)
-        self.detected_preset = match.detected_name or match.preset_name
-        self.detection_message = match.message[:200]
-    except Exception as exc:  # noqa: BLE001 - shown in the panel; Sign reports it again
+        show_match(self, match_rig(self.target_rig, AUTO_PRESET))
+    except SignGenError as exc:  # shown in the panel; Sign reports it again
         self.detection_message = str(exc)[:200]
 
 
 def _violation_clicked(self: "SignGenSettings", context: bpy.types.Context) -> None:
     """Clicking a row of the violations list jumps to its first frame and selects its bone."""
     if 0 <= self.violation_index < len(self.violations):
-        from .ui_lists import focus_violation
         focus_violation(context, self.violations[self.violation_index])
 
 
@@ -144,13 +151,13 @@ class SignGenSettings(bpy.types.PropertyGroup):
     set_frame_range: BoolProperty(name="Fit Frame Range", default=True,
                                   description="Set the scene's frame range to the new take")
     bone_tolerance: FloatProperty(
-        name="Bone Length", default=0.05, min=0.0, max=1.0, subtype='FACTOR',
-        description="KALS: allowed relative bone-length error")
+        name="Bone Length", default=DEFAULT_THRESHOLDS.bone_tolerance, min=0.0, max=1.0,
+        subtype='FACTOR', description="KALS: allowed relative bone-length error")
     symmetry_tolerance: FloatProperty(
-        name="Symmetry", default=0.25, min=0.0, max=5.0,
+        name="Symmetry", default=DEFAULT_THRESHOLDS.symmetry_tolerance, min=0.0, max=5.0,
         description="KALS: allowed left/right mismatch, in shoulder widths")
     torso_margin: FloatProperty(
-        name="Torso", default=0.05, min=0.0, max=1.0,
+        name="Torso", default=DEFAULT_THRESHOLDS.torso_margin, min=0.0, max=1.0,
         description="KALS: allowed hand depth inside the torso, in shoulder widths")
     symmetry_check: EnumProperty(
         name="Symmetry Check", default='AUTO',

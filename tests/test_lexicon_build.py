@@ -13,10 +13,10 @@ import pytest
 
 from signgen.core.io import load_keypoints
 from signgen.core.skeleton import BONES
-from signgen.model import joins
-from signgen.model.lexicon import Lexicon, read_index
-from signgen.model.lexicon_build import LexiconBuildError, build_lexicon, collect_sources
-from signgen.model.planner import plan_and_generate
+from signgen.planner import joins
+from signgen.planner.lexicon import Lexicon, read_index
+from signgen.planner.lexicon_build import LexiconBuildError, build_lexicon, collect_sources
+from signgen.planner.planner import plan_and_generate
 
 ROOT = Path(__file__).resolve().parents[1]
 ASL = "asl_signs_mediapipe/signs"

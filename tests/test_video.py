@@ -155,7 +155,7 @@ def test_operator_imports_and_a_bad_video_leaves_the_scene_alone(rendered, addon
 
 
 def test_batch_videos_and_a_lexicon_sentence(rendered, shared_data: Path, tmp_path: Path):
-    from signgen.model.lexicon_build import build_lexicon
+    from signgen.planner.lexicon_build import build_lexicon
     _, folder = rendered
     lexicon = tmp_path / "asl"
     build_lexicon(shared_data / "asl_signs_mediapipe" / "signs", lexicon, "ase")
@@ -186,8 +186,8 @@ def test_batch_videos_and_a_lexicon_sentence(rendered, shared_data: Path, tmp_pa
 
 def test_lexicon_from_a_video(rendered, tmp_path: Path) -> None:
     import shutil
-    from signgen.model.lexicon import Lexicon
-    from signgen.model.lexicon_build import build_lexicon
+    from signgen.planner.lexicon import Lexicon
+    from signgen.planner.lexicon_build import build_lexicon
     _, folder = rendered
     source = tmp_path / "videos"
     source.mkdir()

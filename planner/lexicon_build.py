@@ -1,6 +1,6 @@
 """Lexicon folders from recordings: videos, `.pose` or MediaPipe landmark JSON named by word.
 
-`build_lexicon(source, out, sign_language)` writes the folder format `model.lexicon` reads
+`build_lexicon(source, out, sign_language)` writes the folder format `planner.lexicon` reads
 (index.csv + one `.pose` per sign, docs/lexicon.md). Each recording is
   1. read without normalisation (core.io: video through MediaPipe Holistic, .pose, landmark
      JSON) and normalised in the image plane as the lexicon reader does (neck origin, x-y
