@@ -3,12 +3,14 @@ and the clip kept on the scene so later steps (Retarget & Bake, Export) can use 
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 import bpy
 import numpy as np
 
 from ..core.io import load_keypoints
+from ..core.io.mediapipe_json import looks_like_landmark_json
 from ..core.sequence import KeypointError, KeypointSequence
 from ..model.inference import Generator, GeneratorError
 from ..planner import planner
@@ -76,12 +78,13 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", seed: int = 0,
 
 
 def load_keypoint_file(path: str, index: int = 0) -> tuple[KeypointSequence, int]:
-    """Clip `index` of a keypoint file/folder (.pose, .skels, OpenPose folder, .npz) and the
-    number of clips the file holds."""
+    """Clip `index` of a keypoint file/folder (.pose, .skels, OpenPose folder, .npz, MediaPipe
+    landmark .json, a video) and the number of clips the file holds."""
     if not path or not os.path.exists(path):
         raise SignGenError(f"Keypoint file not found: {path or '(none given)'}")
     if os.path.isfile(path) and path.lower().endswith(".json"):
-        path = os.path.dirname(path)  # one frame of an OpenPose clip: the clip is its folder
+        if not looks_like_landmark_json(Path(path)):  # a landmark .json is a clip of its own
+            path = os.path.dirname(path)  # one frame of an OpenPose clip: the clip is its folder
     try:
         clips = load_keypoints(path)
     except KeypointError as exc:

@@ -1,5 +1,5 @@
-"""Import keypoints (.pose, .skels, OpenPose JSON folder, .npz) and export the take
-(app.export: BVH / glTF through Blender's exporters, .pose / .npz keypoints)."""
+"""Import keypoints (.pose, .skels, OpenPose JSON folder, .npz, MediaPipe landmark .json) and
+export the take (app.export: BVH / glTF through Blender's exporters, .pose / .npz keypoints)."""
 from __future__ import annotations
 
 import os
@@ -16,7 +16,8 @@ from .common import SignGenOperatorMixin, settings_of, show_take, take_options, 
 
 
 class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
-    """Import a keypoint clip (.pose, .skels, .npz, or an OpenPose JSON folder)"""
+    """Import a keypoint clip (.pose, .skels, .npz, MediaPipe landmark .json, or an OpenPose
+    JSON folder)"""
 
     bl_idname = "signgen.import_keypoints"
     bl_label = "Import Keypoints"

@@ -40,6 +40,7 @@ class SIGNGEN_PT_main(_SignGenPanel, bpy.types.Panel):
         row.operator("signgen.retarget_bake", icon='ARMATURE_DATA')
         row = col.row(align=True)
         row.operator("signgen.import_keypoints", icon='IMPORT')
+        row.operator("signgen.import_video", icon='FILE_MOVIE')
         row.operator("signgen.export", icon='EXPORT')
         # Status: long text is wrapped into rows at the sidebar's width, never cut.
         if settings.keypoints_label:

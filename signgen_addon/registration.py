@@ -4,13 +4,14 @@ from __future__ import annotations
 import bpy
 
 from ..app import keypoints
-from ..operators import bake_ops, character, generate, io_ops
+from ..operators import bake_ops, character, generate, io_ops, video_ops
 from . import overlay, panels, preferences, properties, ui_lists
 
 # Modules that each expose `CLASSES` (a tuple of bpy classes) and optionally
 # `register_extra()` / `unregister_extra()` for properties and handlers. Order matters:
 # property groups before the properties that point at them, UI lists before panels.
-_MODULES = (properties, preferences, ui_lists, generate, bake_ops, io_ops, character, panels)
+_MODULES = (properties, preferences, ui_lists, generate, bake_ops, io_ops, video_ops, character,
+            panels)
 
 _registered: list = []   # classes, in registration order, so unregister undoes exactly that
 _extras: list = []       # modules whose register_extra ran
