@@ -6,7 +6,8 @@
 1. SignGen's own CC0 character (default ../shared/rigs/mpfb_game_engine.glb) is retargeted
    onto real keypoints (default: PHOENIX14T dev sentence 0) and posed frame by frame.
 2. Each frame is rendered with Workbench at 640x480 through an orthographic camera that frames
-   the upper body; the PNG frames are encoded to an .mp4 with cv2.VideoWriter (mp4v).
+   the head, arm and hand bones (`measurement_camera`) on black; the PNG frames are encoded to
+   an .mp4 with cv2.VideoWriter (mp4v).
 3. The video importer (core.io.video.read_video, MediaPipe Holistic) reads the .mp4 back.
 4. Ground truth = the rig's own posed joints (shoulder/elbow = arm bone heads, wrist = hand
    bone head, finger joints = finger bone heads, tips = the last bone's end) projected by the
@@ -40,7 +41,7 @@ signgen_bootstrap.load_package()
 import bpy  # noqa: E402
 
 from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
-from signgen.app.blender.render import frame_upper_body, setup_render  # noqa: E402
+from signgen.app.blender.render import setup_render  # noqa: E402
 from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.io.video import read_video  # noqa: E402
@@ -135,6 +136,58 @@ class Posed:
         return out, have
 
 
+# Roles whose bones bound the signing space the measurement camera frames.
+_FRAMING_ROLES = ("head", "neck", "left_shoulder", "right_shoulder", "left_upper_arm",
+                  "right_upper_arm", "left_forearm", "right_forearm", "left_hand", "right_hand")
+
+
+def measurement_camera(scene: Any, obj: Any, bone_map: dict[str, str],
+                       margin: float = 1.15) -> Any:
+    """An orthographic camera in front of the rig around its head, arm and hand bones (the
+    batch's framing when these figures were measured). Kept here, not the preview camera
+    (app.blender.framing, which frames the skinned meshes tighter): `project` is the
+    orthographic image plane, and in the preview camera's tighter frames MediaPipe found both
+    hands in 4 of 6 frames instead of 6 of 6 (tests/test_video.py's 6 frames)."""
+    from mathutils import Vector
+    names = [bone_map[r] for r in _FRAMING_ROLES if r in bone_map]
+    if not names:
+        raise ValueError(f"rig {obj.name!r}: no head/arm bones to frame")
+    scene.frame_set(scene.frame_current)  # pose bone heads and tails of the pose just applied
+    world = obj.matrix_world
+    points = np.array([world @ p for n in names if n in obj.pose.bones
+                       for p in (obj.pose.bones[n].head, obj.pose.bones[n].tail)],
+                      dtype=np.float64).reshape(-1, 3)
+    arms = [bone_map.get("left_upper_arm"), bone_map.get("right_upper_arm")]
+    if all(arms):
+        lateral = (world @ obj.pose.bones[arms[0]].head) - (world @ obj.pose.bones[arms[1]].head)
+    else:
+        lateral = world.to_3x3() @ Vector((1.0, 0.0, 0.0))
+    up = Vector((0.0, 0.0, 1.0))
+    lateral = (lateral - up * lateral.dot(up)).normalized()
+    forward = lateral.cross(up).normalized()  # the signer faces this way (left x up)
+    lat, upv, fwd = (np.array(v) for v in (lateral, up, forward))
+    u, v, w = points @ lat, points @ upv, points @ fwd
+    center = lat * (u.min() + u.max()) / 2 + upv * (v.min() + v.max()) / 2 + fwd * w.mean()
+    width, height = u.max() - u.min(), v.max() - v.min()
+    aspect = scene.render.resolution_x / scene.render.resolution_y
+    data = bpy.data.cameras.new("Measure Camera")
+    data.type = 'ORTHO'
+    # ortho scale spans the longer side of the frame (sensor fit AUTO)
+    scale = max(width, height * aspect) if aspect >= 1 else max(height, width / aspect)
+    data.ortho_scale = float(scale * margin)
+    data.clip_end = 100.0
+    camera = bpy.data.objects.new("Measure Camera", data)
+    scene.collection.objects.link(camera)
+    camera.location = Vector(center) + forward * (5.0 + float(w.max() - w.min()))
+    camera.rotation_euler = (-forward).to_track_quat('-Z', 'Y').to_euler()
+    # No view-layer update here, as in the batch's old framing the figures were measured with:
+    # the widening in render_video then projects through a not yet evaluated (identity)
+    # matrix_world, i.e. it widens to 2.5x the joints' largest world |x|, |y|. Evaluating the
+    # camera first frames tighter and MediaPipe lost hands (both hands 4 of 6 frames).
+    scene.camera = camera
+    return camera
+
+
 def project(points: np.ndarray, camera: Any) -> np.ndarray:
     """World points -> (x right, y up) in the orthographic camera's image plane (metres)."""
     inv = np.array(camera.matrix_world.inverted())
@@ -194,8 +247,12 @@ def render_video(posed: Posed, result: Any, frames: int, folder: Path) -> tuple[
     for t in samples:
         posed.apply(result, t)
         points.append(posed.joints_world()[0])
-    camera = frame_upper_body(scene, posed.obj, posed.mapped, [scene.frame_current])
-    # frame_upper_body saw only the current pose: widen it to all sampled poses
+    # The figures in docs/io.md and tests/test_video.py were measured on a black background
+    # (setup_render now gives world-less scenes a dark blue one, for the README strip).
+    if scene.world is not None and scene.world.name.startswith("SignGen"):
+        scene.world = None
+    camera = measurement_camera(scene, posed.obj, posed.mapped)
+    # the camera saw only the current pose: widen it to all sampled poses
     xy = project(np.concatenate(points), camera)
     camera.data.ortho_scale = float(max(camera.data.ortho_scale,
                                         1.25 * 2 * np.abs(xy).max()))
