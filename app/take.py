@@ -413,12 +413,13 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         if options.fps_mode == 'SET':
             scene.render.fps, scene.render.fps_base = int(round(seq.fps)), 1.0
         fps = scene_fps(scene)
+        had_action = obj.animation_data is not None and obj.animation_data.action is not None
         action = bake_result(obj, result, action_name=action_name or take_name(obj, seq),
                              start_frame=options.start_frame, scene_fps=fps)
         action.use_fake_user = True  # a take survives even when no rig uses it any more
         action["signgen_text"] = seq.text
         if options.output_mode == 'NLA':
-            _as_nla_strip(obj, action, options.start_frame)
+            _as_nla_strip(obj, action, options.start_frame, had_action)
         step(0.8)
         src_fps = float(getattr(result, "fps", seq.fps) or seq.fps)
         last = options.start_frame + int(math.floor((seq.num_frames - 1) * fps / src_fps + 1e-6))
@@ -453,26 +454,31 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
                       report=list(getattr(result, "report", []) or []))
 
 
-def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int) -> None:
-    """Move the freshly baked take onto its own NLA track and give the rig back the action it
-    had before (bake_result parked that on a muted 'SignGen kept' track)."""
+def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int, had_action: bool) -> None:
+    """Move the freshly baked take onto its own NLA track, above the user's action.
+
+    bake_result parked the rig's previous action on a muted 'SignGen kept' track (the last
+    track). An active action evaluates ON TOP of every NLA track, so giving it back as the
+    active action would override the take (issue 15). Instead it stays on its own track below
+    the take, unmuted: channels the take keys play the take (its strip replaces them), channels
+    only the user keyed (legs, say) keep playing. The action itself is untouched; docs/baking.md
+    says how to make it active again.
+    """
     from .blender import actions as act
     from .blender.bake import SIGNGEN_TRACK_PREFIX
     anim = obj.animation_data
     slot = getattr(anim, "action_slot", None)
-    kept = next((t for t in reversed(anim.nla_tracks)
-                 if t.name.startswith(SIGNGEN_TRACK_PREFIX)), None)
-    track = anim.nla_tracks.new()
+    kept = anim.nla_tracks[len(anim.nla_tracks) - 1] if had_action and len(anim.nla_tracks) \
+        else None
+    if kept is not None and kept.name.startswith(SIGNGEN_TRACK_PREFIX):
+        kept.mute = False  # below the take: it plays where the take does not key
+    track = anim.nla_tracks.new()  # new tracks go on top
     track.name = act._truncate_utf8(f"SignGen take: {action.name}", 60)
     strip = track.strips.new(action.name, int(start), action)
     if slot is not None and hasattr(strip, "action_slot"):
         strip.action_slot = slot
+    strip.blend_type = 'REPLACE'
     anim.action = None
-    if kept is not None and len(kept.strips) == 1:
-        previous = kept.strips[0]
-        prev_action, prev_slot = previous.action, getattr(previous, "action_slot", None)
-        anim.nla_tracks.remove(kept)
-        act.assign_action(obj, prev_action, prev_slot)
 
 
 def _highlight(obj: bpy.types.Object, kals_result: Any, bones: dict[str, str],

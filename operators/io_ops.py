@@ -8,8 +8,8 @@ import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
 from .common import SignGenOperatorMixin, settings_of, take_options, target_of
-from ..app.take import (SignGenError, load_keypoint_file, retarget_and_bake, scene_fps,
-                       store_sequence, stored_sequence)
+from ..app.take import (SignGenError, load_keypoint_file, match_rig, retarget_and_bake,
+                        scene_fps, store_sequence, stored_sequence)
 
 
 class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
@@ -40,6 +40,9 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             path = bpy.path.abspath(self.directory) if self.directory else path
         path = path.rstrip("/\\") or path
         obj = target_of(context) if self.bake else None  # check the rig before any change
+        options = take_options(context)
+        if obj is not None:  # a rig SignGen cannot drive is refused before anything changes
+            match_rig(obj, options.preset, options.default_preset)
         seq, count = load_keypoint_file(path, self.clip_index)
         progress(0.3)
         speed = settings_of(context).speed
@@ -47,6 +50,13 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             seq = seq.copy(fps=seq.fps * speed)
         name = os.path.basename(path.rstrip("/\\"))
         clip = f" clip {self.clip_index + 1}/{count}" if count > 1 else ""
+        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
+        if obj is not None:
+            # Bake first: it undoes itself when it fails, so the clip and preview are only
+            # replaced once the take exists.
+            take = retarget_and_bake(context, obj, seq, options,
+                                     progress=lambda v: progress(0.3 + 0.6 * v))
+            msg += f", baked as '{take.action.name}'"
         store_sequence(context.scene, seq,
                        f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)")
         settings_of(context).plan_words = ""
@@ -54,11 +64,6 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             from ..app.blender.preview import build_preview
             build_preview(context.scene, seq, settings_of(context).start_frame,
                           scene_fps(context.scene) / seq.fps)
-        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
-        if obj is not None:
-            take = retarget_and_bake(context, obj, seq, take_options(context),
-                                     progress=lambda v: progress(0.3 + 0.7 * v))
-            msg += f", baked as '{take.action.name}'"
         self.report({'INFO'}, msg)
         return {'FINISHED'}
 

@@ -8,6 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # test helpers (scene_snapshot)
 import signgen_bootstrap  # noqa: E402
 
 signgen_bootstrap.load_package()

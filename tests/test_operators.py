@@ -160,16 +160,20 @@ def test_sign_twice_keeps_both_takes_and_the_users_action(addon, character):
     assert bpy.data.actions[first].use_fake_user and bpy.data.actions[second].use_fake_user
 
 
-def test_sign_as_nla_strip_leaves_users_action_active(addon, character):
+def test_sign_as_nla_strip_puts_the_users_action_on_a_track_below(addon, character):
     settings = bpy.context.scene.signgen
     user = _user_action(character)
     settings.sign_language, settings.text, settings.output_mode = "sgg", "#ab", 'NLA'
     bpy.ops.signgen.sign()
     anim = character.animation_data
-    assert anim.action.name == user
+    assert anim.action is None  # an active action would evaluate on top of the take (issue 15)
+    names = [t.name for t in anim.nla_tracks]
     take = [t for t in anim.nla_tracks if t.name.startswith("SignGen take")]
     assert len(take) == 1 and take[0].strips[0].action.name == settings.last_action
     assert not take[0].mute
+    kept = anim.nla_tracks[names.index(f"SignGen kept: {user}")]
+    assert kept.strips[0].action.name == user and not kept.mute
+    assert names.index(kept.name) < names.index(take[0].name)
 
 
 def test_undo_restores_the_scene_after_sign(addon, character):
