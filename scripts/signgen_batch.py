@@ -9,7 +9,11 @@ Per item (id) in --out: ID.blend (the baked take), ID.bvh / ID.glb / ID.pose (--
 ID_frames/frame_NNNN.png or ID.mp4 (--render), ID_violations.json; plus one summary.json.
 Every file is written to a temporary name and renamed, so a crash never leaves half a file.
 A failing item is recorded in summary.json and the others go on; the exit code is 0 only when
-every item succeeded (1 otherwise, 2 for bad arguments).
+every item succeeded (1 otherwise, 2 for bad arguments: one line on stderr, nothing created).
+Ctrl-C (SIGINT) stops the batch at once, whichever step it lands in (planning, baking, an
+exporter, the renderer): the interrupted item's files are removed, summary.json lists the
+items that finished plus `interrupted` (item, step, removed files), and the exit code is 130.
+Each step prints `signgen_batch: ID: STEP` on stdout (flushed) as it starts.
 """
 from __future__ import annotations
 
@@ -18,6 +22,8 @@ import csv
 import dataclasses
 import json
 import os
+import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -30,6 +36,9 @@ RIG_SUFFIXES = (".blend", ".glb", ".gltf", ".fbx", ".vrm")
 EXPORTS = {"bvh": 'BVH', "glb": 'GLB', "pose": 'POSE', "npz": 'NPZ'}
 
 
+EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+
+
 @dataclasses.dataclass
 class Item:
     id: str
@@ -37,6 +46,14 @@ class Item:
     language: str = ""
     keypoints: str = ""
     clip_index: int = 0
+    error: str = ""     # an input row that cannot become an item: it fails, the others go on
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with ONE line for a bad argument (not the usage block), exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (--help for usage)\n")
 
 
 def script_args(argv: list[str]) -> list[str]:
@@ -45,7 +62,7 @@ def script_args(argv: list[str]) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="signgen_batch", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="signgen_batch", description=__doc__.split("\n\n")[0])
     src = p.add_argument_group("input (at least one)")
     src.add_argument("--text", action="append", default=[], help="a sentence (repeatable)")
     src.add_argument("--input", help="file: one sentence a line, or CSV id,text[,language]")
@@ -89,6 +106,24 @@ def parse(argv: list[str]) -> argparse.Namespace:
     args = parser.parse_args(script_args(argv))
     if not (args.text or args.input or args.keypoints):
         parser.error("give --text, --input or --keypoints")
+    # Everything below is checked before anything is created (the --out folder included).
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        parser.error(f"--out {args.out}: is a file, not a folder; name a folder (it is created "
+                     "when missing)")
+    if args.input and not os.path.isfile(args.input):
+        parser.error(f"--input {args.input}: file not found")
+    missing = [k for k in args.keypoints if not os.path.exists(k)]
+    if missing:
+        parser.error(f"--keypoints {missing[0]}: file or folder not found")
+    if args.checkpoint and not os.path.isfile(args.checkpoint):
+        parser.error(f"--checkpoint {args.checkpoint}: file not found")
+    for flag, value, low in (("--speed", args.speed, 0.0), ("--fps", args.fps, -1e-9)):
+        if not (value > low and value < 1e4):  # also catches nan
+            parser.error(f"{flag} {value:g}: must be a positive number")
+    if args.frame_step < 1:
+        parser.error(f"--frame-step {args.frame_step}: must be 1 or more")
+    if args.max_frames < 0:
+        parser.error(f"--max-frames {args.max_frames}: must be 0 (all) or more")
     bad = [e for e in filter(None, args.export.split(",")) if e.strip().lower() not in EXPORTS]
     if bad:
         parser.error(f"--export: unknown format(s) {bad}; choose from {sorted(EXPORTS)}")
@@ -99,6 +134,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
             parser.error(f"--rig {args.rig}: file not found")
     try:
         w, h = (int(v) for v in args.resolution.lower().split("x"))
+        if not (0 < w <= 16384 and 0 < h <= 16384):
+            raise ValueError
         args.resolution = (w, h)
     except ValueError:
         parser.error(f"--resolution {args.resolution}: expected WxH, e.g. 480x360")
@@ -126,23 +163,7 @@ def read_items(args: argparse.Namespace) -> list[Item]:
     """Every item to produce, with unique ids, in input order."""
     items: list[Item] = [Item(id=f"text_{k + 1:03d}", text=t) for k, t in enumerate(args.text)]
     if args.input:
-        path = Path(args.input)
-        if not path.is_file():
-            raise SystemExit(f"signgen_batch: --input {path}: file not found")
-        lines = path.read_text(encoding="utf-8-sig").splitlines()
-        if path.suffix.lower() == ".csv":
-            rows = [r for r in csv.reader(lines) if r and any(c.strip() for c in r)]
-            if rows and [c.strip().lower() for c in rows[0][:2]] == ["id", "text"]:
-                rows = rows[1:]
-            for n, row in enumerate(rows, 1):
-                if len(row) < 2:
-                    raise SystemExit(f"signgen_batch: {path} row {n}: expected id,text[,language]")
-                items.append(Item(id=_safe_id(row[0]), text=row[1].strip(),
-                                  language=row[2].strip() if len(row) > 2 else ""))
-        else:
-            for n, line in enumerate(lines, 1):
-                if line.strip():
-                    items.append(Item(id=f"{path.stem}_{n:03d}", text=line.strip()))
+        items += _input_items(Path(args.input))
     for kp in args.keypoints:
         stem = _safe_id(Path(kp.rstrip("/\\")).stem)
         clips = _clip_count(kp)
@@ -159,6 +180,45 @@ def read_items(args: argparse.Namespace) -> list[Item]:
         else:
             seen[item.id] = 1
     return items
+
+
+def _input_items(path: Path) -> list[Item]:
+    """Items of an --input file: one sentence a line, or (.csv) id,text[,language] rows.
+    A row that is not id,text becomes a failing item naming the file's line."""
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"--input {path}: cannot read it as UTF-8 text ({exc})") from exc
+    items: list[Item] = []
+    if path.suffix.lower() != ".csv":
+        for n, line in enumerate(text.splitlines(), 1):
+            if line.strip():
+                items.append(Item(id=f"{path.stem}_{n:03d}", text=line.strip()))
+        return items
+    reader = csv.reader(text.splitlines())
+    first, line = True, 0
+    for row in reader:
+        start, line = line + 1, reader.line_num  # the file's line (a quoted row may span more)
+        if not row or not any(c.strip() for c in row):
+            continue
+        if first and [c.strip().lower() for c in row[:2]] == ["id", "text"]:
+            first = False
+            continue
+        first = False
+        if len(row) < 2 or not row[0].strip():
+            items.append(Item(id=_safe_id(row[0]) if row[0].strip() else
+                              f"{path.stem}_line_{start}",
+                              error=f"{path.name} line {start}: expected id,text[,language], got "
+                              f"{len(row)} column{'s' if len(row) != 1 else ''}"
+                              f"{'' if row[0].strip() else ' with no id'}"))
+            continue
+        items.append(Item(id=_safe_id(row[0]), text=row[1].strip(),
+                          language=row[2].strip() if len(row) > 2 else ""))
+    return items
+
+
+class UsageError(Exception):
+    """A bad argument found after parsing (exit code 2, one line, nothing created)."""
 
 
 def write_json_atomic(data: Any, path: Path) -> None:
@@ -245,18 +305,25 @@ def _keypoints(item: Item, args: argparse.Namespace) -> tuple[Any, list]:
 
 
 def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
-             out: Path) -> dict:
+             out: Path, step: Any = None) -> dict:
+    """Produce one item's files in `out`; `step(name)` is called as each step starts."""
+    step = step or (lambda _name: None)
+    if item.error:
+        raise ItemError(item.error)
     import bpy
     from signgen.core.kals import spans_to_json
     from signgen.app import take as pipeline
     from signgen.operators.io_ops import SUFFIX, export_take
     record: dict[str, Any] = {"id": item.id, "status": "failed", "error": "", "files": [],
                               "text": item.text, "keypoints": item.keypoints}
+    step("opening the rig")
     bpy.ops.wm.open_mainfile(filepath=str(base), load_ui=False)
     context = bpy.context
     scene = context.scene
     rig = bpy.data.objects[rig_name]
+    step("reading keypoints" if item.keypoints else "planning")
     seq, words = _keypoints(item, args)
+    step("baking")
     pipeline.store_sequence(scene, seq, item.id)
     take = pipeline.retarget_and_bake(context, rig, seq, _take_options(args),
                                       action_name=f"SignGen {item.id}")
@@ -288,6 +355,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     for fmt in filter(None, (e.strip().lower() for e in args.export.split(","))):
         final = out / f"{item.id}{SUFFIX[EXPORTS[fmt]]}"
         tmp = out / f".{item.id}.tmp{SUFFIX[EXPORTS[fmt]]}"
+        step(f"exporting {fmt}")
         export_take(context, EXPORTS[fmt], str(tmp), rig)
         os.replace(tmp, final)
         record["files"].append(final.name)
@@ -299,6 +367,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
             picks = [round(i * (len(frames) - 1) / max(args.max_frames - 1, 1))
                      for i in range(args.max_frames)]
             frames = [frames[i] for i in sorted(set(picks))]
+        step("rendering")
         render.setup_render(scene, args.engine, args.resolution)
         render.frame_upper_body(scene, rig, take.match.bone_map,
                                 frames[:: max(1, len(frames) // 12)] or frames)
@@ -314,6 +383,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     if not args.no_blend:
         final = out / f"{item.id}.blend"
         tmp = out / f".{item.id}.tmp.blend"
+        step("saving")
         bpy.ops.wm.save_as_mainfile(filepath=str(tmp), copy=True, compress=True)
         os.replace(tmp, final)
         record["files"].append(final.name)
@@ -321,46 +391,160 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     return record
 
 
+class ItemError(Exception):
+    """An item that cannot be produced (bad input row): recorded as failed, the batch goes on."""
+
+
+class Interrupted:
+    """Ctrl-C: the handler sets `hit` and raises KeyboardInterrupt where Python runs next. Blender's
+    exporters catch that and bpy.ops hands it back as RuntimeError (or a CANCELLED result), so
+    whatever an item raises while `hit` is set counts as the interrupt, not as a failed item."""
+
+    hit = False
+
+    @classmethod
+    def handler(cls, _signum: int, _frame: Any) -> None:
+        cls.hit = True
+        raise KeyboardInterrupt
+
+    @classmethod
+    def check(cls) -> None:
+        if cls.hit:  # a step swallowed the KeyboardInterrupt: stop anyway
+            raise KeyboardInterrupt
+
+
+class _signals_held:
+    """Hold SIGINT back (delivered on exit) while the summary and `current` change together."""
+
+    def __enter__(self) -> None:
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+    def __exit__(self, *_exc: Any) -> None:
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _item_entries(out: Path, item_id: str) -> list[Path]:
+    """Top-level entries of `out` an item writes: ID.ext, ID_*, .ID.tmp.ext."""
+    return [p for p in out.iterdir() if p.name.startswith(f".{item_id}.") or (
+        p.name.startswith(item_id) and p.name[len(item_id):len(item_id) + 1] in (".", "_"))]
+
+
+def remove_item_files(out: Path, item_id: str, since: float, existed: set[str]) -> list[str]:
+    """Delete what an unfinished item wrote: entries new since it started, and entries of a
+    re-used folder (ID_frames) written since `since`. Returns the names removed."""
+    removed: list[str] = []
+    for entry in _item_entries(out, item_id):
+        new = entry.name not in existed
+        if entry.is_dir() and not entry.is_symlink():
+            if new:
+                shutil.rmtree(entry, ignore_errors=True)
+                removed.append(entry.name + "/")
+                continue
+            for f in entry.rglob("*"):
+                if f.is_file() and f.stat().st_mtime >= since:
+                    f.unlink()
+                    removed.append(str(f.relative_to(out)))
+        elif new or entry.lstat().st_mtime >= since:
+            entry.unlink()
+            removed.append(entry.name)
+    return sorted(removed)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse(sys.argv if argv is None else argv)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    bootstrap()
-    items = read_items(args)
-    from signgen.app.take import SignGenError
+    sys.path.insert(0, str(ROOT))
+    import signgen_bootstrap
+    signgen_bootstrap.load_package()  # the readers, for reading items (no bpy yet)
+    try:
+        items = read_items(args)
+    except UsageError as exc:
+        print(f"signgen_batch: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"signgen_batch: error: --out {out}: cannot create the folder ({exc.strerror})",
+              file=sys.stderr)
+        return EXIT_USAGE
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
+    current = {"id": None, "step": "starting Blender", "t0": time.time(), "existed": set()}
+
+    def step(name: str) -> None:
+        Interrupted.check()
+        current["step"] = name
+        print(f"signgen_batch: {current['id'] or '-'}: {name}", flush=True)
+
+    previous = signal.signal(signal.SIGINT, Interrupted.handler)
+    try:
+        return _run(args, items, out, summary, current, step)
+    except KeyboardInterrupt:
+        removed = []
+        if current["id"] is not None:
+            removed = remove_item_files(out, current["id"], current["t0"], current["existed"])
+        summary["interrupted"] = {"id": current["id"], "step": current["step"],
+                                  "removed": removed}
+        write_json_atomic(summary, out / "summary.json")
+        print(f"signgen_batch: interrupted (Ctrl-C) while {current['step']}"
+              f"{' of ' + current['id'] if current['id'] else ''}; "
+              f"{len(removed)} unfinished file(s) removed; summary.json lists the "
+              f"{len(summary['items'])} item(s) that finished", file=sys.stderr, flush=True)
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _run(args: argparse.Namespace, items: list[Item], out: Path, summary: dict, current: dict,
+         step: Any) -> int:
+    step("preparing the rig")
+    bootstrap()
+    from signgen.app.take import SignGenError
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
         started = time.perf_counter()
         try:
             base, rig_name = prepare_base_scene(args, Path(workdir))
+            Interrupted.check()
         except Exception as exc:  # noqa: BLE001 - no rig: every item fails for the same reason
+            Interrupted.check()
             reason = f"cannot prepare the rig {args.rig or 'default character'}: {exc}"
             print(f"signgen_batch: {reason}", file=sys.stderr)
             summary["items"] = [{"id": i.id, "status": "failed", "error": reason, "files": []}
                                 for i in items]
             summary["failed"] = len(items)
             write_json_atomic(summary, out / "summary.json")
-            return 1
+            return EXIT_FAILED
         summary["rig_object"] = rig_name
         summary["setup_s"] = round(time.perf_counter() - started, 3)
         for item in items:
             t0 = time.perf_counter()
+            current.update(id=item.id, t0=time.time() - 1e-3,
+                           existed={p.name for p in _item_entries(out, item.id)})
             try:
-                record = run_item(item, args, base, rig_name, out)
-            except SignGenError as exc:
-                record = {"id": item.id, "status": "failed", "error": str(exc), "files": []}
+                record = run_item(item, args, base, rig_name, out, step)
+                Interrupted.check()
             except Exception as exc:  # noqa: BLE001 - report, keep going with the next item
-                traceback.print_exc()
-                record = {"id": item.id, "status": "failed",
-                          "error": f"{type(exc).__name__}: {exc}", "files": []}
+                Interrupted.check()   # an exporter turned Ctrl-C into a RuntimeError
+                if isinstance(exc, (SignGenError, ItemError)):
+                    error = str(exc)
+                else:
+                    traceback.print_exc()
+                    error = f"{type(exc).__name__}: {exc}"
+                removed = remove_item_files(out, item.id, current["t0"], current["existed"])
+                record = {"id": item.id, "status": "failed", "error": error, "files": []}
+                if removed:
+                    record["removed"] = removed
             record["seconds"] = round(time.perf_counter() - t0, 3)
-            summary["items"].append(record)
-            summary["ok" if record["status"] == "ok" else "failed"] += 1
+            with _signals_held():  # finished: listed and no longer 'current', in one go
+                summary["items"].append(record)
+                summary["ok" if record["status"] == "ok" else "failed"] += 1
+                current["id"] = None
+                write_json_atomic(summary, out / "summary.json")
             print(f"signgen_batch: {item.id}: {record['status']}"
                   f"{' - ' + record['error'] if record.get('error') else ''}", flush=True)
-            write_json_atomic(summary, out / "summary.json")
     write_json_atomic(summary, out / "summary.json")
-    return 0 if summary["failed"] == 0 else 1
+    return 0 if summary["failed"] == 0 else EXIT_FAILED
 
 
 if __name__ == "__main__":
