@@ -78,6 +78,15 @@ class TakeResult:
     scene_fps: float
     report: list[str]
 
+    @property
+    def warnings(self) -> list[str]:
+        """Report lines the user must see (shown as warnings by the operators and the batch)."""
+        return [line for line in self.report if line.startswith(WARNING_PREFIXES)]
+
+
+# Solver report lines that mean "the take may not be what you expect".
+WARNING_PREFIXES = ("rig is not upright",)
+
 
 # ---------------------------------------------------------------------------- the rig
 

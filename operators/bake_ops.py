@@ -5,8 +5,8 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty
 
-from .common import (SignGenOperatorMixin, quick_target_problem, settings_of, take_options,
-                     target_of)
+from .common import (SignGenOperatorMixin, quick_target_problem, report_warnings, settings_of,
+                     take_options, target_of)
 from ..app.take import SignGenError, match_rig, retarget_and_bake, stored_sequence
 
 
@@ -33,6 +33,7 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
                                "first")
         obj = target_of(context)
         take = retarget_and_bake(context, obj, seq, take_options(context), progress=progress)
+        report_warnings(self, take)
         self.report({'INFO'}, f"Baked '{take.action.name}' onto '{obj.name}' (frames "
                     f"{take.frame_start}-{take.frame_end}, {len(take.spans)} KALS violations)")
         return {'FINISHED'}

@@ -32,6 +32,12 @@ class SignGenOperatorMixin:
         return {'CANCELLED'}
 
 
+def report_warnings(operator: Any, take: Any) -> None:
+    """The take's warnings (e.g. a rig that is not upright) as WARNING reports."""
+    for line in getattr(take, "warnings", ()):
+        operator.report({'WARNING'}, line)
+
+
 def settings_of(context: bpy.types.Context) -> Any:
     return context.scene.signgen
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import bpy
 
-from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, sentence_of,
-                     settings_of, take_options, target_of)
+from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, report_warnings,
+                     sentence_of, settings_of, take_options, target_of)
 from ..app.take import generate_keypoints, retarget_and_bake, scene_fps, store_sequence
 
 
@@ -93,6 +93,7 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         settings_of(context).plan_words = _words_text(words)
         from ..app.blender.preview import remove_preview
         remove_preview(context.scene)  # a preview of an earlier sentence would mislead
+        report_warnings(self, take)
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "
                     f"{len(take.spans)} KALS violations)")

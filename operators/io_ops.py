@@ -7,7 +7,8 @@ import os
 import bpy
 from bpy.props import BoolProperty, EnumProperty, IntProperty, StringProperty
 
-from .common import SignGenOperatorMixin, settings_of, take_options, target_of
+from .common import (SignGenOperatorMixin, report_warnings, settings_of, take_options,
+                     target_of)
 from ..app.take import (SignGenError, load_keypoint_file, match_rig, retarget_and_bake,
                         scene_fps, store_sequence, stored_sequence)
 
@@ -56,6 +57,7 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             # replaced once the take exists.
             take = retarget_and_bake(context, obj, seq, options,
                                      progress=lambda v: progress(0.3 + 0.6 * v))
+            report_warnings(self, take)
             msg += f", baked as '{take.action.name}'"
         store_sequence(context.scene, seq,
                        f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)")

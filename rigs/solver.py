@@ -4,7 +4,9 @@ Fit first, then solve: bone DIRECTIONS come from the keypoints, bone LENGTHS fro
 the fitted skeleton has the rig's proportions exactly; the signer's shoulders sit on the rig's
 shoulders. Canonical directions map into armature space through the rig's own left/up/forward
 axes (taken from its shoulders and the world up of the armature object), so object scale,
-rotation and which way the rig faces do not matter.
+rotation and which way the rig faces do not matter. A rig whose spine lies more than 45 deg off
+world up (the armature object turned, e.g. a Z-up/Y-up mistake) is posed in its own frame and
+the report says it is not upright.
 
 Per bone we build a target orientation in armature space and convert it into what Blender calls
 `matrix_basis` (rest-relative, in the parent's posed frame) with a small FK model of the rig
@@ -191,9 +193,37 @@ class _Solver:
         return bad
 
     # ---- fitting frame ----
+    def _body_up(self, up_world: np.ndarray) -> np.ndarray:
+        """Up for the fitting frame: the world's, unless the rig's own spine (hips/spine head
+        -> shoulders) points more than 45 deg away from it, i.e. the armature OBJECT is turned
+        (a Z-up/Y-up export mistake, a character lying down). Then the rig is posed in its own
+        frame: up is the armature axis nearest its spine (exactly what world up would be for
+        the same armature standing), so the pose relative to the body is right; the report
+        says the rig is not upright."""
+        rig, m = self.rig, self.map
+        low = next((m[r] for r in ("hips", "spine") if r in m), None)
+        if low is None or not ("left_upper_arm" in m and "right_upper_arm" in m):
+            return up_world
+        top = (rig.bones[m["left_upper_arm"]].head + rig.bones[m["right_upper_arm"]].head) / 2
+        spine = top - rig.bones[low].head
+        if np.linalg.norm(spine) < 1e-9:
+            return up_world
+        spine = spine / np.linalg.norm(spine)
+        tilt = float(np.degrees(np.arccos(np.clip(np.dot(spine, up_world), -1.0, 1.0))))
+        if tilt <= 45.0:
+            return up_world
+        axis = int(np.argmax(np.abs(spine)))
+        own = np.zeros(3)
+        own[axis] = np.sign(spine[axis])
+        self.report.append(f"rig is not upright: its spine points {tilt:.0f} deg away from world "
+                           "up (the armature object is rotated); posed in the rig's own frame. "
+                           "Clear the armature object's rotation (Object > Clear > Rotation) if "
+                           "the character should stand")
+        return own
+
     def _axes(self) -> None:
         rig, m = self.rig, self.map
-        up_world = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
+        up_world = self._body_up(rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
         sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
         data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
         if "left_upper_arm" in m and "right_upper_arm" in m:

@@ -333,6 +333,8 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                   source_frames=seq.num_frames, scene_fps=take.scene_fps,
                   kals_spans=len(take.spans), kvr=round(float(take.kals.kvr), 4),
                   kals_limits=args.kals_limits)
+    if take.warnings:
+        record["warnings"] = take.warnings
     for layer in ("source", "rig"):  # both KALS layers: the keypoints and the baked rig
         result = take.kals.layer(layer)
         record[f"kals_spans_{layer}"] = len(take.kals.layer_spans(layer))

@@ -107,3 +107,46 @@ def test_import_and_bake_onto_a_non_humanoid_rig_changes_nothing(addon, shared_d
     with pytest.raises(RuntimeError, match="does not look like a humanoid rig"):
         bpy.ops.signgen.import_keypoints(filepath=str(clip), clip_index=2, bake=True)
     assert_unchanged(before)  # no preview objects, no preview action, the clip as it was
+
+
+def _armature_pose(rig, frames) -> dict[str, np.ndarray]:
+    """Every pose bone's armature-space matrix at `frames`: the pose relative to the body."""
+    scene = bpy.context.scene
+    out = {}
+    for frame in frames:
+        scene.frame_set(frame)
+        for b in rig.pose.bones:
+            out[(frame, b.name)] = np.array(b.matrix)
+    return out
+
+
+def test_a_rig_turned_90_deg_about_x_is_posed_in_its_own_frame(addon, shared_rigs, shared_data):
+    from signgen.app import take as pipeline
+    clip = shared_data / "phoenix14t_pt50" / "dev.skels"
+    seq, _ = pipeline.load_keypoint_file(str(clip), 1)
+    rig = _mpfb(shared_rigs)
+    upright = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
+        highlight=False))
+    assert upright.warnings == []
+    frames = (1, 30, 60, 100)
+    want = _armature_pose(rig, frames)
+
+    rig = _mpfb(shared_rigs)
+    rig.rotation_mode = 'XYZ'
+    rig.rotation_euler = (np.pi / 2, 0.0, 0.0)  # lying on its back, as a Y-up/Z-up mistake does
+    bpy.context.view_layer.update()
+    lying = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
+        highlight=False))
+    # MPFB's spine leans 1 deg forward at rest: 90 + 1
+    assert len(lying.warnings) == 1 and lying.warnings[0].startswith(
+        "rig is not upright: its spine points 91 deg away from world up"), lying.warnings
+    got = _armature_pose(rig, frames)
+    # Same pose relative to the body as the upright rig (before: arms posed to world up).
+    worst = max(float(np.abs(got[k][:3, 3] - want[k][:3, 3]).max()) for k in want)
+    assert worst < 1e-4, worst
+    # ... and the warning reaches the user through the operator's report.
+    settings = bpy.context.scene.signgen
+    settings.sign_language, settings.text = "sgg", "pizza"
+    bpy.context.view_layer.objects.active = rig
+    bpy.ops.signgen.sign()
+    assert bpy.context.scene.signgen.last_action
