@@ -15,6 +15,7 @@ BERT-base would add ~420 MB); a fine-tuned one's are, since the folder no longer
 """
 from __future__ import annotations
 
+import re
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -70,19 +71,43 @@ def save_checkpoint(path: str | Path, payload: dict) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path) -> dict:
-    """Read and validate a checkpoint; any problem -> GeneratorError naming the file."""
+def read_weights_only(path: str | Path, map_location: Any = "cpu") -> Any:
+    """`torch.load(weights_only=True)` with errors in SignGen's words: GeneratorError naming the
+    file. torch's own message for a file holding pickled objects advises re-running with
+    `weights_only=False`; never pass that on (it would run whatever code the file holds)."""
+    import pickle
     import torch
     path = Path(path)
     if not path.is_file():
         raise GeneratorError(f"{path}: checkpoint file not found")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = re.search(r"GLOBAL ([\w.]+)", str(exc))
+        if found is None:  # not a pickle of anything: garbage or a foreign format
+            raise GeneratorError(f"{path}: not a readable SignGen checkpoint (corrupt, truncated "
+                                 "or not a torch file)") from None
+        raise GeneratorError(
+            f"{path}: refused: the file holds a pickled Python object ({found.group(1)}), not "
+            "only weights. SignGen never unpickles code from a checkpoint file; use one written "
+            "by scripts/train.py") from None
     except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile,
-            __import__("pickle").UnpicklingError) as exc:
-        raise GeneratorError(f"{path}: not a readable SignGen checkpoint "
-                             f"(corrupt, truncated or not a torch file): {exc}") from exc
-    return validate_payload(payload, path)
+            AttributeError, TypeError, KeyError) as exc:
+        raise GeneratorError(f"{path}: not a readable SignGen checkpoint (corrupt, truncated or "
+                             f"not a torch file): {_first_safe_line(exc)}") from None
+
+
+def _first_safe_line(exc: BaseException) -> str:
+    """The gist of a torch error: its first line, never torch's 'weights_only=False' advice."""
+    text = str(exc).split("\n", 1)[0].strip()
+    if "weights_only" in text or "Re-running" in text or "trust" in text:
+        return type(exc).__name__
+    return text[:160] or type(exc).__name__
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """Read and validate a checkpoint; any problem -> GeneratorError naming the file."""
+    return validate_payload(read_weights_only(path), Path(path))
 
 
 def validate_payload(payload: Any, path: str | Path = "<checkpoint>") -> dict:

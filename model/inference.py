@@ -47,6 +47,16 @@ class _Backend(Protocol):
             ) -> tuple[np.ndarray, float, np.ndarray]: ...
 
 
+def _check_torch_file(pt: Path) -> None:
+    """Cheap (no torch) check that `pt` can be a torch checkpoint: it exists and is a zip."""
+    import zipfile
+    if not pt.is_file():
+        raise GeneratorError(f"{pt}: checkpoint file not found")
+    if not zipfile.is_zipfile(pt):
+        raise GeneratorError(f"{pt}: not a readable SignGen checkpoint (corrupt, truncated or "
+                             "not a torch file)")
+
+
 class OnnxBackend:
     name = "onnx"
 
@@ -151,6 +161,7 @@ class Generator:
         is no longer where training recorded it (torch backend only)."""
         if backend not in ("auto", "onnx", "torch"):
             raise GeneratorError(f"unknown backend {backend!r}; use 'auto', 'onnx' or 'torch'")
+        chosen_pt = path is not None and Path(path).suffix.lower() == ".pt"
         path = Path(path) if path is not None else BUNDLED
         pt = path.with_suffix(".pt")
         onnx = path.with_suffix(".onnx")
@@ -160,6 +171,20 @@ class Generator:
                 has_ort = True
             except ImportError:
                 has_ort = False
+            if chosen_pt:
+                # The user chose the .pt: an .onnx beside it stands in only for a sound .pt it
+                # was exported from (not older than it), and any error names the .pt.
+                _check_torch_file(pt)
+                use_onnx = has_ort and onnx.is_file() and \
+                    onnx.stat().st_mtime >= pt.stat().st_mtime
+                if use_onnx:
+                    try:
+                        ort_backend = OnnxBackend(onnx)
+                    except GeneratorError:
+                        use_onnx = False  # a broken export: the chosen .pt still works
+                if use_onnx and not (ort_backend.meta.get("config") or {}).get("hf_text_encoder"):
+                    return cls(ort_backend, onnx)
+                return cls(TorchBackend(pt, text_encoder_dir), pt)
             backend = "onnx" if (has_ort and onnx.is_file()) else "torch"
             if backend == "onnx":
                 ort_backend = OnnxBackend(onnx)

@@ -383,7 +383,8 @@ class Trainer:
     def load_resume(self) -> bool:
         if not self.resume_path.is_file():
             return False
-        state = torch.load(self.resume_path, map_location=self.device, weights_only=True)
+        from .checkpoint import read_weights_only  # errors named, never torch's advice
+        state = read_weights_only(self.resume_path, map_location=self.device)
         self.model.load_state_dict(state["model"])
         self.ema.shadow = {k: v.to(self.device) for k, v in state["ema"].items()}
         self.opt.load_state_dict(state["optimizer"])

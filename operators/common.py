@@ -82,7 +82,8 @@ def quick_target_problem(context: bpy.types.Context) -> str:
     if obj.mode == 'EDIT':
         return f"'{obj.name}' is in Edit mode: switch to Object or Pose mode"
     if obj.library is not None:
-        return f"'{obj.name}' is linked from a library: make it local first"
+        return (f"'{obj.name}' is linked from a library: make it local (Object > Relations > "
+                "Make Local > Selected Objects and Data)")
     return ""
 
 

@@ -124,15 +124,18 @@ def check_bakeable(obj: Any) -> None:
     if obj is None or getattr(obj, "type", None) != "ARMATURE":
         raise BakeError(f"{getattr(obj, 'name', obj)!r} is not an armature object: select the "
                         "character's armature to bake onto")
+    # What works for both linked rigs and library overrides (whose armature data stays linked):
+    # Make Local of the object AND its data (tested in tests/test_safety_messages.py).
+    make_local = ("select it and use Object > Relations > Make Local > Selected Objects and "
+                  "Data (a library override is not enough: its armature stays linked)")
     if obj.library is not None or obj.data.library is not None:
         lib = (obj.library or obj.data.library).filepath
-        raise BakeError(f"rig {obj.name!r} is linked from {lib}: linked data cannot take new "
-                        "animation; make it local (Object > Relations > Make Local) or create a "
-                        "library override and make it editable")
+        what = "is" if obj.library is not None else "has its armature data"
+        raise BakeError(f"rig {obj.name!r} {what} linked from {lib}: linked data cannot take new "
+                        f"animation; {make_local}")
     if obj.override_library is not None:
         raise BakeError(f"rig {obj.name!r} is a library override: its armature and actions come "
-                        "from the library file; make the rig local (Object > Relations > Make "
-                        "Local) before baking a take onto it")
+                        f"from the library file; {make_local}")
     anim = obj.animation_data
     if anim is not None and getattr(anim, "use_tweak_mode", False):
         raise BakeError(f"rig {obj.name!r} is in NLA tweak mode (editing a strip's action): "
