@@ -17,7 +17,7 @@ from typing import Any
 import bpy
 import numpy as np
 
-from ..core.sequence import KeypointSequence
+from ..core.sequence import KeypointError, KeypointSequence
 from ..core.skeleton import FINGER_CHAINS, FINGERS, HAND_POINT_NAMES, JOINT_NAMES, SIDES
 
 
@@ -316,15 +316,19 @@ def stored_sequence(scene: bpy.types.Scene) -> KeypointSequence | None:
     data = scene.get(_STORE_KEY)
     if data is None:
         return None
-    frames = int(data["frames"])
-    joints = np.asarray(data["joints"].to_list() if hasattr(data["joints"], "to_list")
-                        else data["joints"], dtype=np.float32).reshape(frames, -1, 3)
-    conf = np.asarray(data["confidence"].to_list() if hasattr(data["confidence"], "to_list")
-                      else data["confidence"], dtype=np.float32).reshape(frames, -1)
-    return KeypointSequence(joints=joints, confidence=conf, fps=float(data["fps"]),
-                            text=str(data.get("text", "")), gloss=str(data.get("gloss", "")),
-                            meta={"source": str(data.get("source", "")),
-                                  "format": str(data.get("format", ""))})
+    try:  # an ID property anyone (a script, an old file) may have edited: check it
+        frames = int(data["frames"])
+        joints = np.asarray(data["joints"].to_list() if hasattr(data["joints"], "to_list")
+                            else data["joints"], dtype=np.float32).reshape(frames, -1, 3)
+        conf = np.asarray(data["confidence"].to_list() if hasattr(data["confidence"], "to_list")
+                          else data["confidence"], dtype=np.float32).reshape(frames, -1)
+        return KeypointSequence(joints=joints, confidence=conf, fps=float(data["fps"]),
+                                text=str(data.get("text", "")), gloss=str(data.get("gloss", "")),
+                                meta={"source": str(data.get("source", "")),
+                                      "format": str(data.get("format", ""))})
+    except (KeyError, TypeError, ValueError, KeypointError) as exc:
+        raise SignGenError(f"The stored keypoint clip is damaged ({exc}): Generate or Import "
+                           "keypoints again") from exc
 
 
 def clear_stored_sequence(scene: bpy.types.Scene) -> None:

@@ -119,7 +119,11 @@ def export_take(context: bpy.types.Context, fmt: str, path: str,
     """Write the current take/keypoints as `fmt` to `path` (suffix added); returns the path."""
     if not path.lower().endswith(SUFFIX[fmt]):
         path += SUFFIX[fmt]
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    folder = os.path.dirname(os.path.abspath(path))
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:  # a file where a folder should be, no permission ...
+        raise SignGenError(f"Cannot export to {path}: {exc.strerror or exc} ({folder})") from exc
     if fmt in ('POSE', 'NPZ'):
         seq = stored_sequence(context.scene)
         if seq is None:
