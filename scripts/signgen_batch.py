@@ -465,14 +465,9 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"signgen_batch: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"signgen_batch: error: --out {out}: cannot create the folder ({exc.strerror})",
-              file=sys.stderr)
-        return EXIT_USAGE
     summary: dict[str, Any] = {"items": [], "ok": 0, "failed": 0, "rig": args.rig or "default"}
-    current = {"id": None, "step": "starting Blender", "t0": time.time(), "existed": set()}
+    current = {"id": None, "step": "starting Blender", "t0": time.time(), "existed": set(),
+               "out_ready": False}
 
     def step(name: str) -> None:
         Interrupted.check()
@@ -482,13 +477,17 @@ def main(argv: list[str] | None = None) -> int:
     previous = signal.signal(signal.SIGINT, Interrupted.handler)
     try:
         return _run(args, items, out, summary, current, step)
+    except UsageError as exc:
+        print(f"signgen_batch: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         removed = []
         if current["id"] is not None:
             removed = remove_item_files(out, current["id"], current["t0"], current["existed"])
         summary["interrupted"] = {"id": current["id"], "step": current["step"],
                                   "removed": removed}
-        write_json_atomic(summary, out / "summary.json")
+        if current["out_ready"]:  # stopped before --out was made: nothing is created
+            write_json_atomic(summary, out / "summary.json")
         print(f"signgen_batch: interrupted (Ctrl-C) while {current['step']}"
               f"{' of ' + current['id'] if current['id'] else ''}; "
               f"{len(removed)} unfinished file(s) removed; summary.json lists the "
@@ -505,18 +504,20 @@ def _run(args: argparse.Namespace, items: list[Item], out: Path, summary: dict, 
     from signgen.app.take import SignGenError
     with tempfile.TemporaryDirectory(prefix="signgen_batch_") as workdir:
         started = time.perf_counter()
-        try:
+        try:  # before --out exists: a rig that cannot be used is a bad argument, nothing made
             base, rig_name = prepare_base_scene(args, Path(workdir))
+        except Exception as exc:  # noqa: BLE001 - importers raise anything; one line of it
             Interrupted.check()
-        except Exception as exc:  # noqa: BLE001 - no rig: every item fails for the same reason
-            Interrupted.check()
-            reason = f"cannot prepare the rig {args.rig or 'default character'}: {exc}"
-            print(f"signgen_batch: {reason}", file=sys.stderr)
-            summary["items"] = [{"id": i.id, "status": "failed", "error": reason, "files": []}
-                                for i in items]
-            summary["failed"] = len(items)
-            write_json_atomic(summary, out / "summary.json")
-            return EXIT_FAILED
+            first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:300]
+            raise UsageError(f"--rig {args.rig or 'default character'}: cannot prepare the rig: "
+                             f"{first}") from None
+        Interrupted.check()
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"--out {out}: cannot create the folder ({exc.strerror or exc})"
+                             ) from None
+        current["out_ready"] = True
         summary["rig_object"] = rig_name
         summary["setup_s"] = round(time.perf_counter() - started, 3)
         for item in items:

@@ -72,6 +72,29 @@ def test_bad_arguments_exit_2_with_one_line_and_create_nothing(tmp_path, case, m
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # --out not created
 
 
+@pytest.mark.bpy
+@pytest.mark.slow
+@pytest.mark.parametrize("case, message", [
+    ("no_such_rig_object", "--rig .*mpfb_game_engine.glb: cannot prepare the rig: the rig file "
+                           "has no armature object 'Nope'"),
+    ("corrupt_rig_file", "--rig .*broken.glb: cannot prepare the rig: "),
+])
+def test_a_rig_that_cannot_be_used_is_exit_2_and_creates_nothing(shared_rigs, tmp_path, case,
+                                                                  message):
+    import re
+    out = tmp_path / "out"
+    broken = tmp_path / "broken.glb"
+    broken.write_bytes(b"glTF but not really")
+    rig = ["--rig", str(shared_rigs / "mpfb_game_engine.glb"), "--rig-object", "Nope"] \
+        if case == "no_such_rig_object" else ["--rig", str(broken)]
+    proc = run_batch("--text", "pizza", *rig, "--out", str(out))
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("signgen_batch: error: ") and re.search(message, last), last
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
 def _listed(summary: dict) -> set[str]:
     return {"summary.json"} | {f.split("/")[0] for i in summary["items"] for f in i["files"]}
 
