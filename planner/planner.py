@@ -86,6 +86,13 @@ def _check_language(lexicon: Lexicon, sign_language: str) -> str:
         ) from None
 
 
+def check_sign_language(sign_language: str,
+                        lexicon_dirs: Sequence[str | os.PathLike] | None = None) -> str:
+    """The normalised code when SignGen can sign `sign_language` (a lexicon folder or the
+    generator), else LexiconError listing the available ones. For checking arguments early."""
+    return _check_language(_cached_lexicon(lexicon_dirs), sign_language)
+
+
 def _spell(lexicon: Lexicon, lang: str, word: str) -> list[LexiconEntry]:
     if not lexicon.folders:
         raise PlanError(f"cannot fingerspell {word!r}: no lexicon folders were found; name your "

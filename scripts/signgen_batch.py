@@ -217,6 +217,23 @@ def _input_items(path: Path) -> list[Item]:
     return items
 
 
+def check_names(args: argparse.Namespace, items: list[Item]) -> None:
+    """--preset and (for sentence items) --sign-language must name something SignGen knows:
+    else every item would fail for the same reason."""
+    if args.preset not in ("", "AUTO"):
+        from signgen.rigs.presets import load_presets
+        names = [p.name for p in load_presets()]
+        if args.preset not in names:
+            raise UsageError(f"--preset {args.preset!r}: unknown; choose from "
+                             f"{', '.join(repr(n) for n in names)} (or leave it out to detect)")
+    if any(item.text for item in items):
+        from signgen.planner.planner import check_sign_language
+        try:
+            check_sign_language(args.sign_language)
+        except Exception as exc:  # noqa: BLE001 - LexiconError: its message lists the codes
+            raise UsageError(f"--sign-language: {exc}") from None
+
+
 class UsageError(Exception):
     """A bad argument found after parsing (exit code 2, one line, nothing created)."""
 
@@ -462,6 +479,7 @@ def main(argv: list[str] | None = None) -> int:
     signgen_bootstrap.load_package()  # the readers, for reading items (no bpy yet)
     try:
         items = read_items(args)
+        check_names(args, items)
     except UsageError as exc:
         print(f"signgen_batch: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
