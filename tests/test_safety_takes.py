@@ -150,3 +150,35 @@ def test_a_rig_turned_90_deg_about_x_is_posed_in_its_own_frame(addon, shared_rig
     bpy.context.view_layer.objects.active = rig
     bpy.ops.signgen.sign()
     assert bpy.context.scene.signgen.last_action
+
+
+def test_a_y_up_armature_standing_through_its_object_rotation_is_not_warned(
+        addon, shared_rigs, shared_data):
+    """The common FBX case: armature data lying (Y-up), the object turned so it stands. The
+    rig IS upright in the world: no warning, and the same world pose as the plain rig."""
+    from signgen.app import take as pipeline
+    seq, _ = pipeline.load_keypoint_file(str(shared_data / "phoenix14t_pt50" / "dev.skels"), 1)
+    rig = _mpfb(shared_rigs)
+    pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(highlight=False))
+    frames = (1, 60)
+    want = {k: np.array(rig.matrix_world) @ v for k, v in _armature_pose(rig, frames).items()}
+
+    rig = _mpfb(shared_rigs)
+    for o in bpy.context.selected_objects:
+        o.select_set(False)
+    rig.select_set(True)
+    rig.rotation_mode = 'XYZ'
+    rig.rotation_euler = (-np.pi / 2, 0.0, 0.0)
+    bpy.ops.object.transform_apply(location=False, rotation=True, scale=False)
+    bones = rig.data.bones
+    spine = np.array(bones["upperarm_l"].head_local + bones["upperarm_r"].head_local) / 2 - \
+        np.array(bones["pelvis"].head_local)
+    assert abs(spine[1]) > 0.99 * np.linalg.norm(spine)  # the armature data now lies along Y
+    rig.rotation_euler = (np.pi / 2, 0.0, 0.0)  # standing again, through the object
+    bpy.context.view_layer.update()
+    take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
+        highlight=False))
+    assert take.warnings == []
+    got = {k: np.array(rig.matrix_world) @ v for k, v in _armature_pose(rig, frames).items()}
+    worst = max(float(np.abs(got[k][:3, 3] - want[k][:3, 3]).max()) for k in want)
+    assert worst < 1e-4, worst
