@@ -120,6 +120,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     for flag, value, low in (("--speed", args.speed, 0.0), ("--fps", args.fps, -1e-9)):
         if not (value > low and value < 1e4):  # also catches nan
             parser.error(f"{flag} {value:g}: must be a positive number")
+    if abs(args.start_frame) > 1048574:  # Blender's frame limit (MAXFRAME)
+        parser.error(f"--start-frame {args.start_frame}: must lie within +-1048574")
     if args.frame_step < 1:
         parser.error(f"--frame-step {args.frame_step}: must be 1 or more")
     if args.max_frames < 0:

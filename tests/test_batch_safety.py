@@ -38,6 +38,7 @@ def run_batch(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
     ("bad_resolution", "--resolution 0x10"),
     ("unknown_flag", "unrecognized arguments: --colour"),
     ("not_utf8_input", "--input .*latin1.txt: cannot read it as UTF-8"),
+    ("huge_start_frame", "--start-frame 2000000: must lie within"),
     ("unknown_preset", "--preset 'Mixamoo': unknown; choose from .*'Mixamo'"),
     ("unknown_sign_language", "--sign-language: unknown sign language 'xyz'; available: .*sgg"),
 ])
@@ -63,6 +64,7 @@ def test_bad_arguments_exit_2_with_one_line_and_create_nothing(tmp_path, case, m
         "bad_resolution": ["--text", "x", "--resolution", "0x10", "--out", str(out)],
         "unknown_flag": ["--text", "x", "--colour", "red", "--out", str(out)],
         "not_utf8_input": ["--input", str(latin1), "--out", str(out)],
+        "huge_start_frame": ["--text", "x", "--start-frame", "2000000", "--out", str(out)],
         "unknown_preset": ["--text", "x", "--preset", "Mixamoo", "--out", str(out)],
         "unknown_sign_language": ["--text", "x", "--sign-language", "xyz", "--out", str(out)],
     }[case]
