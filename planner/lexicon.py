@@ -53,9 +53,12 @@ class LexiconEntry:
     glosses: str
     priority: int
     row: int              # 1-based data row number in index.csv (header = row 0)
+    line: int = 0         # the row's line in the file, as an editor shows it (0: unknown)
 
     @property
     def where(self) -> str:
+        if self.line:
+            return f"{self.folder / 'index.csv'} line {self.line}"
         return f"{self.folder / 'index.csv'} row {self.row}"
 
 
@@ -115,12 +118,16 @@ def read_index(folder: str | os.PathLike, kind: str = "auto") -> LexiconFolder:
             if missing:
                 raise LexiconError(f"{index}: missing column(s) {', '.join(missing)}; expected "
                                    f"{','.join(INDEX_COLUMNS)}, found {','.join(header) or 'none'}")
-            rows = list(reader)
+            rows, lines = [], []
+            for row in reader:  # the row's first line in the file (blank lines count too)
+                rows.append(row)
+                inner = sum(v.count("\n") for v in row.values() if isinstance(v, str))
+                lines.append(reader.line_num - inner)
         except (csv.Error, UnicodeDecodeError) as exc:
             raise LexiconError(f"{index}: not a readable UTF-8 CSV file ({exc})") from None
     entries: list[LexiconEntry] = []
-    for number, row in enumerate(rows, start=1):
-        where = f"{index} row {number}"
+    for number, (row, line) in enumerate(zip(rows, lines), start=1):
+        where = f"{index} line {line}"
         if None in row or any(row.get(c) is None for c in INDEX_COLUMNS):
             raise LexiconError(f"{where}: wrong number of fields")
         relative = row["path"].strip()
@@ -150,7 +157,7 @@ def read_index(folder: str | os.PathLike, kind: str = "auto") -> LexiconFolder:
             folder=root, path=path, spoken_language=row["spoken_language"].strip().lower(),
             signed_language=signed, start_ms=start, end_ms=end, words=words,
             glosses=row["glosses"].strip(), priority=_parse_int(row["priority"], "priority", where),
-            row=number))
+            row=number, line=line))
     if not entries:
         raise LexiconError(f"{index}: the index has no entries")
     return LexiconFolder(root=root, kind=_guess_kind(entries) if kind == "auto" else kind,

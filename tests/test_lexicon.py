@@ -70,7 +70,8 @@ def test_clip_is_on_the_primal_skeleton_at_25_fps(shared_lexicon: Lexicon):
     assert abs(np.median(width) - 1.0) < 0.02
     assert clip.joints[0, L_SHOULDER, 0] > 0 > clip.joints[0, R_SHOULDER, 0]  # +X = signer's left
     assert clip.mask[:, RIGHT_HAND_START].all() and not clip.mask[:, RIGHT_HAND_START - 21].any()
-    assert clip.meta["lexicon_row"].endswith("index.csv row %d" % entry.row)
+    assert clip.meta["lexicon_row"].endswith("index.csv line %d" % entry.line)
+    assert entry.line == entry.row + 1  # the header is line 1 (no blank or multi-line rows)
 
 
 def _user_folder(tmp_path: Path, shared_data: Path, rows: list[str], name: str = "mine") -> Path:
@@ -100,14 +101,16 @@ def test_start_end_trim_in_milliseconds(tmp_path: Path, shared_data: Path):
 
 @pytest.mark.parametrize("rows, message", [
     (["signs/pizza.pose,de,gsg,0,0,pizza,PIZZA"], "wrong number of fields"),
-    (["../outside.pose,de,gsg,0,0,x,X,0"], "row 1: path '../outside.pose' points outside"),
-    (["/etc/passwd.pose,de,gsg,0,0,x,X,0"], "row 1: path '/etc/passwd.pose' must be relative"),
+    (["../outside.pose,de,gsg,0,0,x,X,0"], "line 2: path '../outside.pose' points outside"),
+    (["/etc/passwd.pose,de,gsg,0,0,x,X,0"], "line 2: path '/etc/passwd.pose' must be relative"),
     (["signs/pizza.pose,de,gsg,0,0,pizza,P,0", "signs/none.pose,de,gsg,0,0,x,X,0"],
-     "row 2: pose file 'signs/none.pose' does not exist"),
-    (["signs/pizza.pose,de,gsg,zero,0,x,X,0"], "row 1: column 'start' must be an integer"),
-    (["signs/pizza.pose,de,gsg,500,100,x,X,0"], "row 1: start/end must be ms"),
-    (["signs/pizza.pose,de,gsg,0,0,,X,0"], "row 1: empty 'words'"),
-    (["signs/pizza.pose,de,,0,0,x,X,0"], "row 1: empty 'signed_language'"),
+     "line 3: pose file 'signs/none.pose' does not exist"),
+    (["signs/pizza.pose,de,gsg,0,0,pizza,P,0", "", "signs/none.pose,de,gsg,0,0,x,X,0"],
+     "line 4: pose file 'signs/none.pose' does not exist"),  # the file's line, blank included
+    (["signs/pizza.pose,de,gsg,zero,0,x,X,0"], "line 2: column 'start' must be an integer"),
+    (["signs/pizza.pose,de,gsg,500,100,x,X,0"], "line 2: start/end must be ms"),
+    (["signs/pizza.pose,de,gsg,0,0,,X,0"], "line 2: empty 'words'"),
+    (["signs/pizza.pose,de,,0,0,x,X,0"], "line 2: empty 'signed_language'"),
     (["index.csv,de,gsg,0,0,x,X,0"], "is not a .pose file"),
     ([], "the index has no entries"),
 ])
@@ -135,7 +138,7 @@ def test_damaged_pose_file_names_the_row(tmp_path: Path, shared_data: Path):
     folder = _user_folder(tmp_path, shared_data, ["signs/pizza.pose,de,gsg,0,0,pizza,P,0"])
     (folder / "signs" / "pizza.pose").write_bytes(b"not a pose file at all")
     lexicon = Lexicon([folder])
-    with pytest.raises(LexiconError, match=r"index.csv row 1: .*pizza.pose"):
+    with pytest.raises(LexiconError, match=r"index.csv line 2: .*pizza.pose"):
         lexicon.clip(lexicon.words["gsg"]["pizza"][0])
 
 
