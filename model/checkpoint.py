@@ -15,6 +15,7 @@ BERT-base would add ~420 MB); a fine-tuned one's are, since the folder no longer
 """
 from __future__ import annotations
 
+import pickle
 import re
 import zipfile
 from pathlib import Path
@@ -75,7 +76,6 @@ def read_weights_only(path: str | Path, map_location: Any = "cpu") -> Any:
     """`torch.load(weights_only=True)` with errors in SignGen's words: GeneratorError naming the
     file. torch's own message for a file holding pickled objects advises re-running with
     `weights_only=False`; never pass that on (it would run whatever code the file holds)."""
-    import pickle
     import torch
     path = Path(path)
     if not path.is_file():

@@ -121,9 +121,9 @@ def _armature_pose(rig, frames) -> dict[str, np.ndarray]:
 
 
 def test_a_rig_turned_90_deg_about_x_is_posed_in_its_own_frame(addon, shared_rigs, shared_data):
-    from signgen.app import take as pipeline
+    from signgen.app import keypoints, take as pipeline
     clip = shared_data / "phoenix14t_pt50" / "dev.skels"
-    seq, _ = pipeline.load_keypoint_file(str(clip), 1)
+    seq, _ = keypoints.load_keypoint_file(str(clip), 1)
     rig = _mpfb(shared_rigs)
     upright = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
         highlight=False))
@@ -156,8 +156,8 @@ def test_a_y_up_armature_standing_through_its_object_rotation_is_not_warned(
         addon, shared_rigs, shared_data):
     """The common FBX case: armature data lying (Y-up), the object turned so it stands. The
     rig IS upright in the world: no warning, and the same world pose as the plain rig."""
-    from signgen.app import take as pipeline
-    seq, _ = pipeline.load_keypoint_file(str(shared_data / "phoenix14t_pt50" / "dev.skels"), 1)
+    from signgen.app import keypoints, take as pipeline
+    seq, _ = keypoints.load_keypoint_file(str(shared_data / "phoenix14t_pt50" / "dev.skels"), 1)
     rig = _mpfb(shared_rigs)
     pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(highlight=False))
     frames = (1, 60)
