@@ -128,7 +128,8 @@ def quick_target_problem(context: bpy.types.Context) -> str:
     if obj.mode == 'EDIT':
         return f"'{obj.name}' is in Edit mode: switch to Object or Pose mode"
     if obj.library is not None:
-        return f"'{obj.name}' is linked from a library: make it local first"
+        return (f"'{obj.name}' is linked from a library: make it local (Object > Relations > "
+                "Make Local > Selected Objects and Data)")
     return ""
 
 
@@ -163,3 +164,9 @@ def show_take(settings: Any, take: TakeResult) -> None:
 def focus_violation(context: bpy.types.Context, item: Any) -> None:
     """Jump to the first frame of a violations-list row and select its bone."""
     focus(context.scene, item.frame_start, item.rig, item.bone)
+
+
+def report_warnings(operator: Any, take: TakeResult) -> None:
+    """The take's warnings (e.g. a rig that is not upright) as WARNING reports."""
+    for line in take.warnings:
+        operator.report({'WARNING'}, line)

@@ -6,8 +6,8 @@ import bpy
 from ..app.blender.preview import build_preview, remove_preview
 from ..app.keypoints import generate_keypoints, store_sequence
 from ..app.take import match_rig, retarget_and_bake, scene_fps
-from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, sentence_of,
-                     settings_of, show_take, take_options, target_of)
+from .common import (SignGenOperatorMixin, prefs_of, quick_target_problem, report_warnings,
+                     sentence_of, settings_of, show_take, take_options, target_of)
 
 
 def _sentence_problem(context: bpy.types.Context) -> str:
@@ -89,6 +89,7 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         settings.keypoints_label = label
         settings.plan_words = _words_text(words)
         remove_preview(context.scene)  # a preview of an earlier sentence would mislead
+        report_warnings(self, take)
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "
                     f"{len(take.spans)} KALS violations)")
