@@ -30,7 +30,7 @@ def run_batch(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
     ("missing_keypoints", "--keypoints .*none.pose: file or folder not found"),
     ("missing_checkpoint", "--checkpoint .*none.pt: file not found"),
     ("missing_rig", "--rig .*none.glb: file not found"),
-    ("no_input", "give --text, --input or --keypoints"),
+    ("no_input", "give --text, --input, --keypoints or --video"),
     ("bad_export", "unknown format"),
     ("zero_speed", "--speed 0: must be a positive number"),
     ("zero_step", "--frame-step 0: must be 1 or more"),
