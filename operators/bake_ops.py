@@ -9,8 +9,8 @@ from ..app.blender.highlight import clear_highlights
 from ..app.errors import SignGenError
 from ..app.keypoints import has_stored_sequence, stored_sequence
 from ..app.take import match_rig, retarget_and_bake
-from .common import (SignGenOperatorMixin, focus_violation, quick_target_problem, settings_of,
-                     show_match, show_take, take_options, target_of)
+from .common import (SignGenOperatorMixin, focus_violation, quick_target_problem,
+                     report_warnings, settings_of, show_match, show_take, take_options, target_of)
 
 
 class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
@@ -35,6 +35,7 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
         obj = target_of(context)
         take = retarget_and_bake(context, obj, seq, take_options(context), progress=progress)
         show_take(settings_of(context), take)
+        report_warnings(self, take)
         self.report({'INFO'}, f"Baked '{take.action.name}' onto '{obj.name}' (frames "
                     f"{take.frame_start}-{take.frame_end}, {len(take.violations)} violations "
                     f"from {len(take.spans)} KALS spans)")

@@ -11,8 +11,9 @@ from ..app.blender.preview import build_preview
 from ..app.errors import SignGenError
 from ..app.export import RIG_FORMATS, SUFFIX, export_take
 from ..app.keypoints import load_keypoint_file, store_sequence
-from ..app.take import retarget_and_bake, scene_fps
-from .common import SignGenOperatorMixin, settings_of, show_take, take_options, target_of
+from ..app.take import match_rig, retarget_and_bake, scene_fps
+from .common import (SignGenOperatorMixin, report_warnings, settings_of, show_take, take_options,
+                     target_of)
 
 
 class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
@@ -44,6 +45,9 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             path = bpy.path.abspath(self.directory) if self.directory else path
         path = path.rstrip("/\\") or path
         obj = target_of(context) if self.bake else None  # check the rig before any change
+        options = take_options(context)
+        if obj is not None:  # a rig SignGen cannot drive is refused before anything changes
+            match_rig(obj, options.preset, options.default_preset)
         seq, count = load_keypoint_file(path, self.clip_index)
         progress(0.3)
         speed = settings_of(context).speed
@@ -51,19 +55,22 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             seq = seq.copy(fps=seq.fps * speed)
         name = os.path.basename(path.rstrip("/\\"))
         clip = f" clip {self.clip_index + 1}/{count}" if count > 1 else ""
-        store_sequence(context.scene, seq)
+        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
         settings = settings_of(context)
+        if obj is not None:
+            # Bake first: it undoes itself when it fails, so the clip and preview are only
+            # replaced once the take exists.
+            take = retarget_and_bake(context, obj, seq, options,
+                                     progress=lambda v: progress(0.3 + 0.6 * v))
+            show_take(settings, take)
+            report_warnings(self, take)
+            msg += f", baked as '{take.action.name}'"
+        store_sequence(context.scene, seq)
         settings.keypoints_label = f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
         settings.plan_words = ""
         if self.preview:
             build_preview(context.scene, seq, settings_of(context).start_frame,
                           scene_fps(context.scene) / seq.fps)
-        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
-        if obj is not None:
-            take = retarget_and_bake(context, obj, seq, take_options(context),
-                                     progress=lambda v: progress(0.3 + 0.7 * v))
-            show_take(settings, take)
-            msg += f", baked as '{take.action.name}'"
         self.report({'INFO'}, msg)
         return {'FINISHED'}
 
