@@ -3,7 +3,9 @@ evaluates it.
 
 source  `core.kals.check` on the clip's canonical joints and mask: bone lengths against the
         clip's own per-sequence median, angles, symmetry (gated by the text), torso.
-rig     after baking, the rig is evaluated through the depsgraph on the take's frames; the
+rig     after baking, the rig is evaluated on the take's frames (forward kinematics from the
+        baked channels, checked against the depsgraph on one frame; the depsgraph on every
+        frame where the FK model cannot follow the rig, see `rig_joints`); the
         pose-bone heads (finger tips: the tip bone's head, else the last finger bone's tail)
         give the 50 joints, which are put into the canonical frame by the inverse of the
         solver's canonical -> world placement and checked with reference bone lengths from
@@ -221,6 +223,75 @@ def evaluate_joints(scene: Any, obj: Any, points: Mapping[int, tuple[str, str]],
     return out, mask
 
 
+# How the rig layer gets the baked rig's joints: "auto" = forward kinematics in numpy from the
+# baked channels (`fk_joints`), checked against the depsgraph on one frame of the take and
+# replaced by the depsgraph route when the FK model cannot follow the rig (or disagrees);
+# "depsgraph" = always step the depsgraph (the reference, and the benchmark's baseline).
+RIG_EVALUATION = "auto"
+FK_TOLERANCE = 1e-4   # canonical units (shoulder widths): the agreement the FK route must have
+
+
+def fk_joints(obj: Any, rig: Any, points: Mapping[int, tuple[str, str]], frames: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """`evaluate_joints` by forward kinematics: the active action's channels at `frames`
+    (app.blender.baked_pose) posed through `Rig.pose` (rest matrices, parents, the copy
+    constraints it follows). Raises baked_pose.Unsupported when the action is beyond it."""
+    from .baked_pose import baked_basis
+    basis = baked_basis(obj, frames)
+    joints = np.array(sorted(points), dtype=int)
+    names = sorted({points[j][0] for j in joints})
+    posed = rig.pose(basis, names=names, frames=len(frames))
+    mask = np.zeros(NUM_JOINTS, bool)
+    mask[joints] = True
+    arm = np.zeros((len(frames), NUM_JOINTS, 3))
+    for j in joints:
+        bone, end = points[j]
+        m = posed[bone]
+        arm[:, j] = m[:, :3, 3] if end == "head" else \
+            m[:, :3, 3] + m[:, :3, 1] * rig.bones[bone].length
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    return arm @ matrix[:3, :3].T + matrix[:3, 3], mask
+
+
+@dataclasses.dataclass
+class RigEvaluation:
+    """Which route gave the rig layer's joints, and why (shown in tests and the benchmark)."""
+
+    route: str            # "fk" | "depsgraph"
+    reason: str = ""
+    checked_error: float = float("nan")   # FK vs depsgraph on the checked frame, canonical units
+
+
+LAST_EVALUATION = RigEvaluation("none")
+
+
+def rig_joints(scene: Any, obj: Any, rig: Any, points: Mapping[int, tuple[str, str]],
+               frames: np.ndarray, transform: tuple[np.ndarray, np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray, RigEvaluation]:
+    """World joints of the baked rig at `frames`: FK when it follows the rig (checked against
+    one depsgraph evaluation in the middle of the take), else `evaluate_joints`."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if RIG_EVALUATION == "depsgraph" or len(frames) == 0:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", "asked for")
+    from .baked_pose import Unsupported
+    try:
+        world, mask = fk_joints(obj, rig, points, frames)
+    except (Unsupported, KeyError) as exc:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", f"FK cannot follow: {exc}")
+    probe = len(frames) // 2
+    seen, _ = evaluate_joints(scene, obj, points, frames[probe:probe + 1])
+    error = float(np.abs(to_canonical(seen[0, mask], transform)
+                         - to_canonical(world[probe, mask], transform)).max()) \
+        if mask.any() else 0.0
+    if not error <= FK_TOLERANCE:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", f"FK off by {error:.2g} on frame "
+                                          f"{frames[probe]:g}", error)
+    return world, mask, RigEvaluation("fk", "", error)
+
+
 def to_canonical(world: np.ndarray, transform: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     a, origin = transform
     return (np.asarray(world, float) - origin) @ a
@@ -232,7 +303,8 @@ def rig_check(scene: Any, obj: Any, rig: Any, bone_map: Mapping[str, str],
     """KALS on the baked rig at scene `frames` (one per keypoint frame of the clip)."""
     points = joint_points(bone_map)
     transform = canonical_transform(rig, bone_map, fitted, source)
-    world, mask = evaluate_joints(scene, obj, points, frames)
+    global LAST_EVALUATION
+    world, mask, LAST_EVALUATION = rig_joints(scene, obj, rig, points, frames, transform)
     rest, rest_mask = rest_joints(obj, points)
     joints = to_canonical(world, transform)
     rest_c = to_canonical(rest[None], transform)

@@ -1,0 +1,133 @@
+"""The rig-layer KALS check without stepping the depsgraph: forward kinematics in numpy from the
+baked channels (app.blender.baked_pose + rigs.rig_model.Rig.pose) against Blender's own
+evaluation (`kals_layers.evaluate_joints`, one frame_set per frame) on every shared rig and the
+default character, on a take retimed to 24 fps (subframes between keys) and one at 25 fps:
+joints within 1e-4 shoulder widths on every frame, and the same KALS spans both ways."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.blender import baked_pose, kals_layers  # noqa: E402
+
+pytestmark = pytest.mark.bpy
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG_FILES = ["mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb", "mpfb_mixamo.glb",
+             "mpfb_openpose.glb", "mpfb_rigify.blend", "webxr_generic_hand_left.glb",
+             "webxr_generic_hand_right.glb"]
+START = 3
+
+
+@pytest.fixture(scope="module")
+def clip(shared_data):
+    return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[1]   # 111 frames
+
+
+def _load(spec: str, shared_rigs: Path) -> bpy.types.Object:
+    from signgen.app.blender.rig_files import load_rig_scene
+    if spec == "default character":
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        bpy.ops.signgen.add_default_character()
+        return bpy.data.objects["SignGen Character"]
+    return load_rig_scene(str(shared_rigs / spec))
+
+
+def _both_routes(scene, rig, take, seq, fps):
+    match = take.match
+    points = kals_layers.joint_points(match.bone_map)
+    frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
+    fitted = None
+    if "left_upper_arm" not in match.bone_map:  # a hand rig: placed by the fitted joints
+        from signgen.rigs.solver import retarget
+        fitted = retarget(seq, match.rig, match.bone_map,
+                          bone_properties=match.bone_properties).fitted_joints
+    transform = kals_layers.canonical_transform(match.rig, match.bone_map, fitted, seq.joints)
+    fk, fk_mask = kals_layers.fk_joints(rig, match.rig, points, frames)
+    ref, ref_mask = kals_layers.evaluate_joints(scene, rig, points, frames)
+    assert (fk_mask == ref_mask).all()
+    error = np.abs(kals_layers.to_canonical(fk[:, fk_mask], transform)
+                   - kals_layers.to_canonical(ref[:, ref_mask], transform)).max()
+    return error
+
+
+@pytest.mark.parametrize("fps", [24, 25])
+@pytest.mark.parametrize("spec", RIG_FILES + ["default character"])
+def test_fk_rig_layer_matches_the_depsgraph(addon, shared_rigs, clip, spec, fps):
+    rig = _load(spec, shared_rigs)
+    scene = bpy.context.scene
+    scene.render.fps, scene.render.fps_base = fps, 1.0
+    bpy.context.view_layer.objects.active = rig
+    kals_layers.RIG_EVALUATION = "auto"
+    take = pipeline.retarget_and_bake(bpy.context, rig, clip,
+                                      pipeline.TakeOptions(start_frame=START))
+    evaluation = kals_layers.LAST_EVALUATION
+    assert evaluation.route == "fk", evaluation.reason
+    assert evaluation.checked_error <= 1e-4
+    error = _both_routes(scene, rig, take, clip, fps)
+    assert error <= 1e-4, (spec, error)
+
+    # The same take checked the old way: identical KALS spans on the rig layer.
+    kals_layers.RIG_EVALUATION = "depsgraph"
+    try:
+        again = pipeline.retarget_and_bake(bpy.context, rig, clip,
+                                           pipeline.TakeOptions(start_frame=START))
+    finally:
+        kals_layers.RIG_EVALUATION = "auto"
+    assert kals_layers.LAST_EVALUATION.route == "depsgraph"
+    fk_spans = [s.to_dict() for s in take.kals.rig.spans]
+    ref_spans = [s.to_dict() for s in again.kals.rig.spans]
+    assert [(s["rule"], s["joint"], s["start"], s["end"]) for s in fk_spans] == \
+        [(s["rule"], s["joint"], s["start"], s["end"]) for s in ref_spans]
+    for a, b in zip(fk_spans, ref_spans):
+        assert a["peak"] == pytest.approx(b["peak"], rel=1e-3, abs=1e-3)
+    assert (take.kals.rig.frame_valid == again.kals.rig.frame_valid).all()
+
+
+def test_the_check_notices_a_pose_fk_cannot_see(addon, shared_rigs, clip):
+    """A constraint the FK model does not follow (a Damped Track on the forearm): the one-frame
+    check sees the disagreement and the rig layer comes from the depsgraph."""
+    rig = _load("mpfb_game_engine.glb", shared_rigs)
+    bpy.context.view_layer.objects.active = rig
+    take = pipeline.retarget_and_bake(bpy.context, rig, clip,
+                                      pipeline.TakeOptions(start_frame=START))
+    forearm = take.match.bone_map["right_forearm"]
+    bpy.ops.object.empty_add(location=(2.0, -3.0, 1.0))
+    con = rig.pose.bones[forearm].constraints.new("DAMPED_TRACK")
+    con.target = bpy.context.object
+    bpy.context.view_layer.objects.active = rig
+    take = pipeline.retarget_and_bake(bpy.context, rig, clip,
+                                      pipeline.TakeOptions(start_frame=START))
+    evaluation = kals_layers.LAST_EVALUATION
+    assert evaluation.route == "depsgraph" and "off by" in evaluation.reason, evaluation
+
+
+def test_nla_takes_and_animated_objects_use_the_depsgraph(addon, shared_rigs, clip):
+    rig = _load("mpfb_game_engine.glb", shared_rigs)
+    bpy.context.view_layer.objects.active = rig
+    pipeline.retarget_and_bake(bpy.context, rig, clip,
+                               pipeline.TakeOptions(start_frame=START, output_mode='NLA'))
+    assert kals_layers.LAST_EVALUATION.route == "depsgraph"
+    assert "NLA" in kals_layers.LAST_EVALUATION.reason
+    with pytest.raises(baked_pose.Unsupported, match="no active action"):
+        baked_pose.baked_basis(rig, np.arange(3.0))
+
+
+def test_euler_and_quaternion_channels_match_mathutils():
+    from mathutils import Euler, Quaternion
+    rng = np.random.default_rng(0)
+    angles = rng.uniform(-3, 3, size=(5, 3))
+    for order in ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"):
+        ours = baked_pose._euler_matrices(angles, order)
+        for a, m in zip(angles, ours):
+            assert np.allclose(m, np.array(Euler(a, order).to_matrix()), atol=1e-6), order
+    q = rng.normal(size=(5, 4)) * 3
+    for row, m in zip(q, baked_pose._quaternion_matrices(q)):
+        assert np.allclose(m, np.array(Quaternion(row).normalized().to_matrix()), atol=1e-6)
