@@ -188,17 +188,14 @@ def _savgol_numpy(values: np.ndarray, window: int, polyorder: int) -> np.ndarray
 
 
 def savgol(values: np.ndarray, window: int, polyorder: int) -> np.ndarray:
-    """Savitzky-Golay along axis 0: scipy.signal.savgol_filter where scipy exists (plain
-    Python, training), the identical numpy version otherwise (inside Blender)."""
-    try:
-        from scipy.signal import savgol_filter
-    except ImportError:
-        return _savgol_numpy(np.asarray(values, dtype=np.float64), window, polyorder)
-    return savgol_filter(values, window, polyorder, axis=0)
+    """Savitzky-Golay along axis 0, in numpy everywhere: the same numbers as
+    scipy.signal.savgol_filter (tests/test_cleaning.py), without importing scipy.signal,
+    which pulls in scipy.stats (seconds on the first Sign press) for this one filter."""
+    return _savgol_numpy(np.asarray(values, dtype=np.float64), window, polyorder)
 
 
 def smooth(seq: KeypointSequence, window: int = 5, polyorder: int = 2) -> KeypointSequence:
-    """Savitzky-Golay smoothing of every joint track (scipy.signal.savgol_filter).
+    """Savitzky-Golay smoothing of every joint track (`savgol`).
 
     Smoothed over each run of detected frames separately, so missing placeholders never
     leak into real data; runs shorter than the window are left as they are.
