@@ -227,6 +227,8 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", spoken_language
     """Keypoints for `text`: the lexicon planner (lexicon signs, fingerspelling, generated
     phrases) when it is installed, else the generator alone. Returns the sequence and the
     planner's (word, kind) list (empty from the generator alone)."""
+    from . import warmup
+    warmup.wait()  # the model and lexicons the warm-up thread is loading: not twice
     text = (text or "").strip()
     if not text:
         raise SignGenError("The sentence is empty: type a sentence (or pick a Text datablock "

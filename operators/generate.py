@@ -100,3 +100,30 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
 
 
 CLASSES = (SIGNGEN_OT_generate, SIGNGEN_OT_sign)
+
+WARMUP_DELAY_S = 1.0  # after registration, once Blender's own start-up is through
+
+
+def _start_warmup() -> None:
+    """Timer callback (main thread): read the preferences, then load the model and lexicons
+    in app.warmup's background thread, so the first press does not wait for them."""
+    from ..app import warmup
+    try:
+        prefs = prefs_of(bpy.context)
+        warmup.start(prefs.checkpoint_path, prefs.backend, tuple(prefs.lexicon_dirs))
+    except Exception as exc:  # noqa: BLE001 - never break start-up; the press loads instead
+        warmup.state["error"] = f"{type(exc).__name__}: {exc}"
+    return None  # run once
+
+
+def register_extra() -> None:
+    # Background runs (batch, tests) press at once and gain nothing from a thread.
+    if not bpy.app.background and not bpy.app.timers.is_registered(_start_warmup):
+        bpy.app.timers.register(_start_warmup, first_interval=WARMUP_DELAY_S)
+
+
+def unregister_extra() -> None:
+    if bpy.app.timers.is_registered(_start_warmup):
+        bpy.app.timers.unregister(_start_warmup)
+    from ..app import warmup
+    warmup.wait()
