@@ -37,10 +37,10 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parents[1]
 MPFB = HERE.parent / "shared" / "rigs" / "mpfb_game_engine.glb"
-# bench_generator's sentence (a PHOENIX training sentence) at speed 0.75: about 10 s of motion
+# bench_generator's sentence (a PHOENIX training sentence) through the planner: about 10 s
 SENTENCE = ("im nordwesten bleibt es heute nacht meist trocken sonst muss mit teilweise "
             "kräftigen schauern gerechnet werden örtlich mit blitz und donner .")
-SPEED = 0.75
+SPEED = 1.0
 BATCH_TEXTS = ("im nordwesten bleibt es heute nacht meist trocken",
                "morgen scheint im süden die sonne",
                "am wochenende wird es kälter mit regen",
@@ -163,8 +163,12 @@ def _load_scene(bpy, rig: str, root: Path):
         # The character is part of the user's scene here, not of the press.
         import signgen_bootstrap
         signgen_bootstrap.load_package()
-        from signgen.app.blender.default_character import build_default_character
-        obj = build_default_character(bpy.context)
+        try:
+            from signgen.app.blender.character_cache import add_default_character
+        except ImportError:  # a checkout from before the cache
+            from signgen.app.blender.default_character import build_default_character \
+                as add_default_character
+        obj = add_default_character(bpy.context)
         for name in [m for m in sys.modules if m == "signgen" or m.startswith("signgen.")]:
             del sys.modules[name]  # the cold press imports the add-on afresh
         return obj

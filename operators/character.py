@@ -21,10 +21,11 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
         return True
 
     def run(self, context, progress) -> set[str]:
-        from ..app.blender.default_character import build_default_character
-        rig = build_default_character(context)
+        from ..app.blender.character_cache import LAST_SOURCE, add_default_character
+        rig = add_default_character(context, progress=progress)
         settings_of(context).target_rig = rig
-        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")
+        how = "from the cache" if LAST_SOURCE["source"] == "cache" else "generated, now cached"
+        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones, {how})")
         return {'FINISHED'}
 
 

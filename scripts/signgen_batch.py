@@ -202,8 +202,9 @@ def prepare_base_scene(args: argparse.Namespace, workdir: Path) -> tuple[Path, s
     else:
         bpy.ops.wm.read_factory_settings(use_empty=True)
         if not rig_path or rig_path == "rigify":
-            from signgen.app.blender.default_character import build_default_character
-            build_default_character(bpy.context, with_body=not rig_path)
+            # Generated once per Blender version and character code, then appended (~15 s -> <1 s).
+            from signgen.app.blender.character_cache import add_default_character
+            add_default_character(bpy.context, with_body=not rig_path)
         elif rig_path.lower().endswith((".glb", ".gltf", ".vrm")):
             bpy.ops.import_scene.gltf(filepath=os.path.abspath(rig_path))
         elif rig_path.lower().endswith(".fbx"):
