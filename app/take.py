@@ -390,17 +390,19 @@ def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
 
 def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointSequence,
                       options: TakeOptions, *, action_name: str | None = None,
-                      progress: Any = None) -> TakeResult:
+                      progress: Any = None, match: RigMatch | None = None) -> TakeResult:
     """Retarget `seq` onto `obj`, bake it as a new take, check KALS and fill the violations list.
 
     On any failure the scene is left as it was: new actions are removed and the rig's previous
-    action and NLA tracks restored.
+    action and NLA tracks restored. `match`: this rig's `match_rig` result with the same
+    options, when the caller already has it.
     """
     from .blender.bake import BakeError, bake_result
     from ..rigs.solver import retarget
     scene = context.scene
     check_rig_editable(obj)
-    match = match_rig(obj, options.preset, options.default_preset)
+    # `match`: the caller's own match_rig(obj, options...) of this press (not read twice)
+    match = match or match_rig(obj, options.preset, options.default_preset)
     step = progress or (lambda _v: None)
     step(0.1)
     try:

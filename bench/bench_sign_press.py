@@ -104,7 +104,7 @@ def child(args: argparse.Namespace) -> int:
     rig = _load_scene(bpy, args.rig, root)
     scene_s = time.perf_counter() - t_scene
 
-    t0 = time.perf_counter()
+    t0, c_cold = time.perf_counter(), time.process_time()
     import signgen_bootstrap
     package = signgen_bootstrap.load_package()
     if not hasattr(bpy.types.Scene, "signgen"):
@@ -117,11 +117,13 @@ def child(args: argparse.Namespace) -> int:
     if bpy.ops.signgen.sign() != {'FINISHED'}:
         raise SystemExit("the first Sign press did not finish")
     cold_s = time.perf_counter() - t0
+    cold_cpu_s = time.process_time() - c_cold
 
     kals_layers = sys.modules.get("signgen.app.blender.kals_layers")
     modes = ["default"] + (["depsgraph"] if hasattr(kals_layers, "RIG_EVALUATION") else [])
     out: dict = {"rig": args.rig, "rig_object": rig.name, "scene_s": round(scene_s, 3),
                  "register_s": round(register_s, 3), "cold_s": round(cold_s, 3),
+                 "cold_cpu_s": round(cold_cpu_s, 3),
                  "frames": int(bpy.context.scene.frame_end - bpy.context.scene.frame_start + 1),
                  "scene_fps": bpy.context.scene.render.fps / bpy.context.scene.render.fps_base}
     times: dict[str, float] = {}
@@ -129,23 +131,28 @@ def child(args: argparse.Namespace) -> int:
     for mode in modes:
         if mode == "depsgraph":
             kals_layers.RIG_EVALUATION = "depsgraph"
-        presses, stage_runs = [], []
+        presses, cpu, stage_runs = [], [], []
         for _ in range(args.presses):
             times.clear()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             if bpy.ops.signgen.sign() != {'FINISHED'}:
                 raise SystemExit(f"a warm Sign press ({mode}) did not finish")
             presses.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
             stage_runs.append(dict(times))
         median = statistics.median(presses)
         key = "warm_s" if mode == "default" else "warm_depsgraph_s"
         out[key] = round(median, 4)
         out[key.replace("_s", "_all_s")] = [round(p, 4) for p in presses]
+        # CPU seconds of this process (all its threads): what the press costs without the
+        # other processes on a shared machine (wall >= cpu / threads)
+        out[key.replace("_s", "_cpu_s")] = round(statistics.median(cpu), 4)
         if mode == "default":
             stages = {s: round(1000 * statistics.median(r.get(s, 0.0) for r in stage_runs), 2)
                       for s in sorted({k for r in stage_runs for k in r})}
-            top = sum(v for k, v in stages.items() if "/" not in k)
-            stages["other"] = round(1000 * median - top, 2)
+            others = [p - sum(v for k, v in r.items() if "/" not in k)
+                      for p, r in zip(presses, stage_runs)]
+            stages["other"] = round(1000 * statistics.median(others), 2)
             out["stages_ms"] = stages
         else:
             out["kals_rig_depsgraph_ms"] = round(1000 * statistics.median(

@@ -85,9 +85,9 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         obj = target_of(context)            # check the rig before spending time generating
         options = take_options(context)
         from ..app.take import match_rig
-        match_rig(obj, options.preset, options.default_preset)
+        match = match_rig(obj, options.preset, options.default_preset)
         seq, words, label = _generate(context, lambda v: progress(0.4 * v))
-        take = retarget_and_bake(context, obj, seq, options,
+        take = retarget_and_bake(context, obj, seq, options, match=match,
                                  progress=lambda v: progress(0.4 + 0.6 * v))
         store_sequence(context.scene, seq, label)  # only once the take exists
         settings_of(context).plan_words = _words_text(words)
