@@ -6,7 +6,7 @@
 #   bash scripts/demo.sh --text "kleine kinder essen pizza" --sign-language sgg
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-bash "$root/scripts/setup.sh"
+bash "$root/scripts/setup.sh" run   # the main job only: no torch
 cd "$root"
 args=("$@")
 if [ ${#args[@]} -eq 0 ] || [[ ! " ${args[*]} " =~ " --text " && ! " ${args[*]} " =~ " --input " && ! " ${args[*]} " =~ " --keypoints " ]]; then

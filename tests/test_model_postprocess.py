@@ -80,3 +80,39 @@ def test_generated_sentences_keep_hands_out_of_the_torso() -> None:
         clean_torso = sum(s.num_frames for s in kals.check(clean.joints).spans if s.rule == "torso")
         assert clean_torso <= 0.1 * max(raw_torso, 1)
         assert kin.jerk(clean.joints) < 2.0 * kin.jerk(raw.joints)
+
+
+def _joint_by_joint(joints, reference, limits):
+    """The clean-up as it was written first: one joint at a time, parents before children."""
+    from signgen.core.skeleton import BONES, NUM_JOINTS, PARENTS, ZERO_LENGTH_LINKS
+    from signgen.model.postprocess import _clamp_direction, _unit
+    length = {c: float(ref) for (p, c), ref in zip(BONES, reference)}
+    out = joints.copy()
+    for c in range(NUM_JOINTS):
+        p = int(PARENTS[c])
+        if p < 0:
+            continue
+        if (p, c) in ZERO_LENGTH_LINKS:
+            out[:, c] = out[:, p] + (joints[:, c] - joints[:, p])
+            continue
+        direction = joints[:, c] - joints[:, p]
+        if c in _HINGES:
+            column, g = _HINGES[c]
+            direction = _clamp_direction(out[:, p] - out[:, g], direction, *limits[column])
+        out[:, c] = out[:, p] + _unit(direction) * length[c]
+    return out.astype(np.float32)
+
+
+def test_level_by_level_walk_equals_the_joint_by_joint_one(shared_data):
+    """Batched by skeleton level, the clean-up gives bit-identical joints on real clips and on
+    noisy ones (many angles clamped)."""
+    from signgen.core.io import load_keypoints
+    clips = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:3]
+    rng = np.random.default_rng(3)
+    for seq in clips:
+        for noise in (0.0, 0.08):
+            joints = seq.joints.astype(np.float64) + rng.normal(0, noise, seq.joints.shape)
+            ref = kin.reference_bone_lengths(joints)
+            limits = kin.limits_array()
+            np.testing.assert_array_equal(kinematic_cleanup(joints),
+                                          _joint_by_joint(joints, ref, limits))
