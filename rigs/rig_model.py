@@ -131,8 +131,12 @@ class Rig:
             if bone.parent is not None and bone.parent not in self.bones:
                 raise RigError(f"rig {self.name!r}: bone {bone.name!r} has unknown parent "
                                f"{bone.parent!r}")
+        children: dict[str, list[str]] = {name: [] for name in self.bones}
+        for bone in self.bones.values():  # one pass (not bones x bones: Rigify has ~700)
+            if bone.parent is not None:
+                children[bone.parent].append(bone.name)
         for bone in self.bones.values():
-            bone.children = [b.name for b in self.bones.values() if b.parent == bone.name]
+            bone.children = children[bone.name]
         self.bones = {n: self.bones[n] for n in self._parents_first()}
 
     def _parents_first(self) -> list[str]:

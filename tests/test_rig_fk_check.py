@@ -131,3 +131,29 @@ def test_euler_and_quaternion_channels_match_mathutils():
     q = rng.normal(size=(5, 4)) * 3
     for row, m in zip(q, baked_pose._quaternion_matrices(q)):
         assert np.allclose(m, np.array(Quaternion(row).normalized().to_matrix()), atol=1e-6)
+
+
+@pytest.mark.parametrize("spec", ["default character", "mpfb_game_engine.glb"])
+def test_bulk_rig_reader_reads_what_bone_by_bone_reads(addon, shared_rigs, spec):
+    from signgen.app.blender.blender_rig import _matrix, rig_from_armature
+    obj = _load(spec, shared_rigs)
+    rig = rig_from_armature(obj)
+    assert list(rig.bones) == [b.name for b in obj.data.bones] or set(rig.bones) == \
+        {b.name for b in obj.data.bones}
+    for b in obj.data.bones:
+        assert np.array_equal(rig.bones[b.name].matrix, _matrix(b.matrix_local)), b.name
+        assert np.array_equal(rig.bones[b.name].head, np.array(b.head_local, float))
+        assert np.array_equal(rig.bones[b.name].tail, np.array(b.tail_local, float))
+        assert rig.bones[b.name].children == [c.name for c in b.children] or \
+            sorted(rig.bones[b.name].children) == sorted(c.name for c in b.children)
+
+
+def test_sign_press_checks_on_the_current_frame(addon, shared_rigs, clip):
+    """The usual case (the playhead on the take's first frame): one evaluation, there."""
+    rig = _load("mpfb_game_engine.glb", shared_rigs)
+    bpy.context.view_layer.objects.active = rig
+    bpy.context.scene.frame_set(1)
+    pipeline.retarget_and_bake(bpy.context, rig, clip, pipeline.TakeOptions(start_frame=1))
+    evaluation = kals_layers.LAST_EVALUATION
+    assert evaluation.route == "fk" and evaluation.reason == "checked on frame 1"
+    assert bpy.context.scene.frame_current == 1

@@ -70,14 +70,25 @@ def rig_from_armature(obj: Any) -> Rig:
         raise RigError(f"{getattr(obj, 'name', obj)!r} is not an armature object")
     bones: dict[str, RigBone] = {}
     pose_bones = obj.pose.bones if obj.pose is not None else {}
-    for b in obj.data.bones:
+    data = obj.data.bones
+    # Rest data in three bulk reads (the same float32 values as bone by bone; matrices come
+    # column-major): a Rigify rig has ~700 bones.
+    n = len(data)
+    heads, tails = np.empty(n * 3, np.float32), np.empty(n * 3, np.float32)
+    mats = np.empty(n * 16, np.float32)
+    data.foreach_get("head_local", heads)
+    data.foreach_get("tail_local", tails)
+    data.foreach_get("matrix_local", mats)
+    heads, tails = heads.reshape(n, 3).astype(np.float64), tails.reshape(n, 3).astype(np.float64)
+    mats = mats.reshape(n, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    for i, b in enumerate(data):
         pb = pose_bones.get(b.name) if pose_bones else None
         bones[b.name] = RigBone(
             name=b.name,
             parent=b.parent.name if b.parent is not None else None,
-            head=np.array(b.head_local, dtype=np.float64),
-            tail=np.array(b.tail_local, dtype=np.float64),
-            matrix=_matrix(b.matrix_local),
+            head=heads[i],
+            tail=tails[i],
+            matrix=mats[i],
             copy_sources=_copy_sources(obj, pb) if pb is not None else (),
             copy_rotations=_copy_rotations(obj, pb) if pb is not None else (),
             inherit_rotation=bool(b.use_inherit_rotation),

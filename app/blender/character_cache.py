@@ -108,7 +108,11 @@ def _append(path: Path, with_body: bool, name: str, context: Any) -> Any:
     script = rig.get("rig_ui")
     if isinstance(script, bpy.types.Text):
         # Rigify runs its UI script after generating; the checksum above says it is ours.
-        exec(compile(script.as_string(), script.name, "exec"), {})  # noqa: S102
+        # As a module of its own, so bpy can resolve the classes' annotations.
+        import types
+        module = types.ModuleType(f"signgen_rig_ui_{rig.data.get('rig_id', 'rig')}")
+        sys.modules[module.__name__] = module
+        exec(compile(script.as_string(), script.name, "exec"), module.__dict__)  # noqa: S102
     for obj in context.scene.objects:
         if obj.visible_get():
             obj.select_set(False)

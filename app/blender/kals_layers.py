@@ -192,11 +192,11 @@ def rest_joints(obj: Any, points: Mapping[int, tuple[str, str]]) -> tuple[np.nda
 
 
 def evaluate_joints(scene: Any, obj: Any, points: Mapping[int, tuple[str, str]],
-                    frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    frames: np.ndarray, restore: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(T, 50, 3) world joints of the EVALUATED rig at scene `frames` (float: subframes for a
     retimed take) and the (50,) mask of the joints it has. One depsgraph evaluation per frame
     (`frame_set`); the pose is read in two bulk `foreach_get` calls; the current frame is put
-    back afterwards."""
+    back afterwards (unless `restore=False`)."""
     bones = obj.pose.bones
     index = {pb.name: i for i, pb in enumerate(bones)}
     joints = np.array(sorted(points), dtype=int)
@@ -219,7 +219,8 @@ def evaluate_joints(scene: Any, obj: Any, points: Mapping[int, tuple[str, str]],
             matrix = np.array(obj.matrix_world, dtype=np.float64)
             out[t, joints] = arm @ matrix[:3, :3].T + matrix[:3, 3]
     finally:
-        scene.frame_set(current, subframe=subframe)
+        if restore:  # restore=False: the caller evaluated the current frame itself
+            scene.frame_set(current, subframe=subframe)
     return out, mask
 
 
@@ -275,21 +276,27 @@ def rig_joints(scene: Any, obj: Any, rig: Any, points: Mapping[int, tuple[str, s
         world, mask = evaluate_joints(scene, obj, points, frames)
         return world, mask, RigEvaluation("depsgraph", "asked for")
     from .baked_pose import Unsupported
+    # The check frame: the scene's current frame when it lies in the take (one evaluation,
+    # which also leaves the scene evaluated there, as the depsgraph route does), else the
+    # take's middle frame (and back: two).
+    current = scene.frame_current + scene.frame_subframe
+    inside = frames[0] - 1e-9 <= current <= frames[-1] + 1e-9
+    probe = current if inside else float(frames[len(frames) // 2])
     try:
-        world, mask = fk_joints(obj, rig, points, frames)
+        world, mask = fk_joints(obj, rig, points, np.append(frames, probe))
     except (Unsupported, KeyError) as exc:
         world, mask = evaluate_joints(scene, obj, points, frames)
         return world, mask, RigEvaluation("depsgraph", f"FK cannot follow: {exc}")
-    probe = len(frames) // 2
-    seen, _ = evaluate_joints(scene, obj, points, frames[probe:probe + 1])
+    world, at_probe = world[:-1], world[-1]
+    seen, _ = evaluate_joints(scene, obj, points, np.array([probe]), restore=not inside)
     error = float(np.abs(to_canonical(seen[0, mask], transform)
-                         - to_canonical(world[probe, mask], transform)).max()) \
+                         - to_canonical(at_probe[mask], transform)).max()) \
         if mask.any() else 0.0
     if not error <= FK_TOLERANCE:
         world, mask = evaluate_joints(scene, obj, points, frames)
         return world, mask, RigEvaluation("depsgraph", f"FK off by {error:.2g} on frame "
-                                          f"{frames[probe]:g}", error)
-    return world, mask, RigEvaluation("fk", "", error)
+                                          f"{probe:g}", error)
+    return world, mask, RigEvaluation("fk", f"checked on frame {probe:g}", error)
 
 
 def to_canonical(world: np.ndarray, transform: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
