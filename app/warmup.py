@@ -1,10 +1,11 @@
 """Load the generator and the lexicons once, off the UI thread, before the first Sign press.
 
 `start(checkpoint, backend, lexicon_dirs)` runs `warm_up` in a daemon thread: it imports the
-press path's pure modules, creates the onnxruntime session (`take.get_generator`), reads the
-lexicon indexes and signs one short sentence (first-run allocations), touching no bpy data.
-Every press calls `wait()` first, so the two never load the same thing twice; a failure in
-the warm-up is only remembered (`last_error`): the press then loads and reports as always.
+press path's pure modules, creates the onnxruntime session (`keypoints.get_generator`), reads
+the lexicon indexes and signs one short sentence (first-run allocations), touching no bpy data.
+Every press calls `wait()` first (in `keypoints.generate_keypoints`), so the two never load
+the same thing twice; a failure in the warm-up is only remembered (`state["error"]`): the
+press then loads and reports as always.
 """
 from __future__ import annotations
 
@@ -24,10 +25,10 @@ def warm_up(checkpoint: str = "", backend: str = "auto",
     t0 = time.perf_counter()
     from ..core import kals  # noqa: F401 - imported for the press
     from ..rigs import presets, solver  # noqa: F401
-    from . import take
+    from . import keypoints
     presets.load_presets()
-    take.generate_keypoints(WARMUP_TEXT, checkpoint=checkpoint, backend=backend,
-                            lexicon_dirs=lexicon_dirs)
+    keypoints.generate_keypoints(WARMUP_TEXT, checkpoint=checkpoint, backend=backend,
+                                 lexicon_dirs=lexicon_dirs)
     return time.perf_counter() - t0
 
 

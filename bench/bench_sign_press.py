@@ -50,17 +50,18 @@ BATCH_TEXTS = ("im nordwesten bleibt es heute nacht meist trocken",
 # (module under the package, attribute, stage name): top-level stages of one press; stages
 # with a '/' are nested inside another and not added to the sum.
 STAGES = (
-    ("operators.generate", "generate_keypoints", "generate"),
+    ("app.keypoints", "generate_keypoints", "generate"),
     ("model.inference", "Generator.generate", "generate/network+cleanup"),
     ("app.take", "match_rig", "match_rig"),
     ("rigs.solver", "retarget", "retarget"),
     ("app.blender.bake", "bake_result", "bake"),
     ("app.take", "run_kals", "kals_source"),
     ("app.blender.kals_layers", "rig_check", "kals_rig"),
-    ("app.take", "fill_violations", "violations_list"),
-    ("app.take", "_highlight", "highlight"),
+    ("app.take", "violation_rows", "violation_rows"),
+    ("app.blender.highlight", "apply_highlights", "highlight"),
+    ("operators.common", "show_take", "show_take"),
     ("app.blender.preview", "remove_preview", "remove_preview"),
-    ("app.take", "store_sequence", "store_sequence"),
+    ("app.keypoints", "store_sequence", "store_sequence"),
 )
 
 
@@ -90,10 +91,12 @@ def _wrap_stages(package: str, times: dict[str, float]) -> None:
             finally:
                 times[__s] = times.get(__s, 0.0) + time.perf_counter() - t0
         setattr(owner, name, timed)
-        # operators.generate imported some of these by name at import time
-        gen = sys.modules.get(f"{package}.operators.generate")
-        if gen is not None and getattr(gen, name, None) is original:
-            setattr(gen, name, timed)
+        # Modules that imported the function by name (`from .x import f`) hold their own
+        # reference: point those at the timed one too.
+        for mod_name, mod in list(sys.modules.items()):
+            if mod is not None and mod_name.startswith(f"{package}.") and \
+                    getattr(mod, name, None) is original:
+                setattr(mod, name, timed)
 
 
 def child(args: argparse.Namespace) -> int:

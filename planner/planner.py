@@ -24,6 +24,7 @@ from ..core import kals
 from ..core.cleaning import resample
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import FPS, HAND_START
+from ..model.inference import Generator
 from . import joins
 from .lexicon import Lexicon, LexiconEntry, LexiconError, match_key
 
@@ -84,6 +85,13 @@ def _check_language(lexicon: Lexicon, sign_language: str) -> str:
             f"unknown sign language {sign_language!r}; available: {', '.join(lexicon.languages())}"
             f" (lexicon folders), {', '.join(sorted(GENERATOR_ONLY_LANGUAGES))} (generator only)"
         ) from None
+
+
+def check_sign_language(sign_language: str,
+                        lexicon_dirs: Sequence[str | os.PathLike] | None = None) -> str:
+    """The normalised code when SignGen can sign `sign_language` (a lexicon folder or the
+    generator), else LexiconError listing the available ones. For checking arguments early."""
+    return _check_language(_cached_lexicon(lexicon_dirs), sign_language)
 
 
 def _spell(lexicon: Lexicon, lang: str, word: str) -> list[LexiconEntry]:
@@ -272,11 +280,6 @@ _BUNDLED: dict[str, Any] = {}
 def _bundled_generator() -> Any:
     """The bundled generator, loaded once, lazily (only when a plan needs it)."""
     if "generator" not in _BUNDLED:
-        try:
-            from ..model.inference import Generator
-        except ImportError as exc:
-            raise PlanError(f"the neural generator (model/inference.py) is not available ({exc}); "
-                            "mark words #word to fingerspell them") from None
         try:
             _BUNDLED["generator"] = Generator.load()
         except Exception as exc:  # GeneratorError, a missing or damaged bundled checkpoint

@@ -8,6 +8,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from signgen.core import roles  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.app import take as pipeline  # noqa: E402
 from signgen.app.blender import character_cache as cc  # noqa: E402
@@ -29,7 +30,7 @@ def _summary(rig):
 def _bake(rig, seq):
     bpy.context.view_layer.objects.active = rig
     take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(start_frame=1))
-    points = kals_layers.joint_points(take.match.bone_map)
+    points = roles.joint_points(take.match.bone_map)
     frames = pipeline.take_frames(1, seq.num_frames, pipeline.scene_fps(bpy.context.scene),
                                   seq.fps)
     return kals_layers.evaluate_joints(bpy.context.scene, rig, points, frames)[0], take

@@ -13,6 +13,7 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
+from signgen.core import roles  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.app import take as pipeline  # noqa: E402
 from signgen.app.blender import baked_pose, kals_layers  # noqa: E402
@@ -42,7 +43,7 @@ def _load(spec: str, shared_rigs: Path) -> bpy.types.Object:
 
 def _both_routes(scene, rig, take, seq, fps):
     match = take.match
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
     fitted = None
     if "left_upper_arm" not in match.bone_map:  # a hand rig: placed by the fitted joints
@@ -120,6 +121,31 @@ def test_nla_takes_and_animated_objects_use_the_depsgraph(addon, shared_rigs, cl
         baked_pose.baked_basis(rig, np.arange(3.0))
 
 
+def test_kept_user_action_and_earlier_nla_takes(addon, shared_rigs, clip):
+    """What the safety rules leave on a rig: an ACTION take parks the user's action on a MUTED
+    'SignGen kept' track (FK still follows: nothing blends under the take); an NLA take leaves
+    no active action and that track unmuted below the take, so a later ACTION take has NLA
+    tracks playing under it: the depsgraph, which sees them."""
+    rig = _load("mpfb_game_engine.glb", shared_rigs)
+    bpy.context.view_layer.objects.active = rig
+    pipeline.retarget_and_bake(bpy.context, rig, clip, pipeline.TakeOptions(start_frame=START))
+    take = pipeline.retarget_and_bake(bpy.context, rig, clip,
+                                      pipeline.TakeOptions(start_frame=START))
+    tracks = rig.animation_data.nla_tracks
+    assert len(tracks) and all(t.mute for t in tracks)   # the kept user action, muted
+    assert kals_layers.LAST_EVALUATION.route == "fk", kals_layers.LAST_EVALUATION.reason
+    assert _both_routes(bpy.context.scene, rig, take, clip,
+                        pipeline.scene_fps(bpy.context.scene)) <= 1e-4
+    pipeline.retarget_and_bake(bpy.context, rig, clip,
+                               pipeline.TakeOptions(start_frame=START, output_mode='NLA'))
+    assert rig.animation_data.action is None
+    assert kals_layers.LAST_EVALUATION.route == "depsgraph"
+    pipeline.retarget_and_bake(bpy.context, rig, clip, pipeline.TakeOptions(start_frame=START))
+    assert any(not t.mute and len(t.strips) for t in rig.animation_data.nla_tracks)
+    assert kals_layers.LAST_EVALUATION.route == "depsgraph"
+    assert "NLA" in kals_layers.LAST_EVALUATION.reason
+
+
 def test_euler_and_quaternion_channels_match_mathutils():
     from mathutils import Euler, Quaternion
     rng = np.random.default_rng(0)
@@ -129,7 +155,8 @@ def test_euler_and_quaternion_channels_match_mathutils():
         for a, m in zip(angles, ours):
             assert np.allclose(m, np.array(Euler(a, order).to_matrix()), atol=1e-6), order
     q = rng.normal(size=(5, 4)) * 3
-    for row, m in zip(q, baked_pose._quaternion_matrices(q)):
+    from signgen.rigs.ik import quaternion_to_matrix   # what baked_pose poses quaternions with
+    for row, m in zip(q, quaternion_to_matrix(q)):
         assert np.allclose(m, np.array(Quaternion(row).normalized().to_matrix()), atol=1e-6)
 
 

@@ -19,6 +19,7 @@ import bpy
 import mathutils
 import numpy as np
 
+from ...core.rotations import continuous_quaternions
 from . import actions as act
 
 EULER_MODES = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -36,21 +37,6 @@ class RetargetLike(Protocol):
 
 
 # ---------------------------------------------------------------- pure numpy helpers
-
-def quaternion_continuity(q: np.ndarray) -> np.ndarray:
-    """Normalise (..., T, 4) quaternions and flip signs so consecutive ones lie in one
-    hemisphere (along T; leading axes, e.g. bones, are independent)."""
-    q = np.asarray(q, dtype=np.float64)
-    norms = np.linalg.norm(q, axis=-1, keepdims=True)
-    q = q / np.where(norms > 0, norms, 1.0)
-    if q.shape[-2] < 2:
-        return q
-    step = np.sign(np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1))
-    step[step == 0] = 1.0
-    ones = np.ones(q.shape[:-2] + (1,))
-    signs = np.concatenate([ones, np.cumprod(step, axis=-1)], axis=-1)
-    return q * signs[..., None]
-
 
 def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Spherical interpolation of (..., N, 4) unit quaternions at fractions (N,)."""
@@ -79,13 +65,13 @@ def resample_times(num_frames: int, src_fps: float, dst_fps: float) -> np.ndarra
 
 def resample_quaternions(q: np.ndarray, positions: np.ndarray) -> np.ndarray:
     """(..., T, 4) -> (..., len(positions), 4): slerp at fractional source frames."""
-    q = quaternion_continuity(q)
+    q = continuous_quaternions(q)
     n = q.shape[-2]
     if positions.shape[0] == n and np.array_equal(positions, np.arange(n)):
         return q  # same rate: nothing to interpolate
     lo = np.clip(np.floor(positions).astype(int), 0, n - 1)
     hi = np.clip(lo + 1, 0, n - 1)
-    return quaternion_continuity(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
+    return continuous_quaternions(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
 
 
 def resample_linear(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
@@ -124,15 +110,18 @@ def check_bakeable(obj: Any) -> None:
     if obj is None or getattr(obj, "type", None) != "ARMATURE":
         raise BakeError(f"{getattr(obj, 'name', obj)!r} is not an armature object: select the "
                         "character's armature to bake onto")
+    # What works for both linked rigs and library overrides (whose armature data stays linked):
+    # Make Local of the object AND its data (tested in tests/test_safety_messages.py).
+    make_local = ("select it and use Object > Relations > Make Local > Selected Objects and "
+                  "Data (a library override is not enough: its armature stays linked)")
     if obj.library is not None or obj.data.library is not None:
         lib = (obj.library or obj.data.library).filepath
-        raise BakeError(f"rig {obj.name!r} is linked from {lib}: linked data cannot take new "
-                        "animation; make it local (Object > Relations > Make Local) or create a "
-                        "library override and make it editable")
+        what = "is" if obj.library is not None else "has its armature data"
+        raise BakeError(f"rig {obj.name!r} {what} linked from {lib}: linked data cannot take new "
+                        f"animation; {make_local}")
     if obj.override_library is not None:
         raise BakeError(f"rig {obj.name!r} is a library override: its armature and actions come "
-                        "from the library file; make the rig local (Object > Relations > Make "
-                        "Local) before baking a take onto it")
+                        f"from the library file; {make_local}")
     anim = obj.animation_data
     if anim is not None and getattr(anim, "use_tweak_mode", False):
         raise BakeError(f"rig {obj.name!r} is in NLA tweak mode (editing a strip's action): "

@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from ...core.rotations import axis_angle_matrix
+from ...rigs.ik import quaternion_to_matrix  # normalises, as Blender does
 from . import actions as act
 
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)$')
@@ -80,19 +82,8 @@ def _euler_matrices(angles: np.ndarray, order: str) -> np.ndarray:
     return out
 
 
-def _quaternion_matrices(q: np.ndarray) -> np.ndarray:
-    """(T, 4) wxyz (any length; Blender normalises) -> (T, 3, 3)."""
-    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-30)
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
 def _axis_angle_matrices(v: np.ndarray) -> np.ndarray:
-    from ...rigs.rig_model import axis_angle_matrix
+    """(T, 4) (angle, axis x, y, z; any axis length: Blender normalises) -> (T, 3, 3)."""
     axis = v[:, 1:] / np.maximum(np.linalg.norm(v[:, 1:], axis=-1, keepdims=True), 1e-30)
     return axis_angle_matrix(axis, v[:, 0])
 
@@ -150,7 +141,7 @@ def _basis(pb: Any, props: dict, frames: int) -> np.ndarray:
     """matrix_basis = T(location) R(rotation in the bone's mode) S(scale), per frame."""
     mode = pb.rotation_mode
     if mode == "QUATERNION":
-        rot = _quaternion_matrices(_track(pb, props, "rotation_quaternion", 4, frames))
+        rot = quaternion_to_matrix(_track(pb, props, "rotation_quaternion", 4, frames))
     elif mode == "AXIS_ANGLE":
         rot = _axis_angle_matrices(_track(pb, props, "rotation_axis_angle", 4, frames))
     else:
