@@ -50,6 +50,8 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", seed: int = 0,
                        ) -> tuple[KeypointSequence, list[tuple[str, str]]]:
     """Keypoints for `text` by the lexicon planner (lexicon signs, fingerspelling, generated
     phrases). Returns the sequence and the planner's (word, kind) list."""
+    from . import warmup
+    warmup.wait()  # the model and lexicons the warm-up thread is loading: not twice
     text = (text or "").strip()
     if not text:
         raise SignGenError("The sentence is empty: type a sentence (or pick a Text datablock "

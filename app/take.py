@@ -219,8 +219,10 @@ def take_frames(start_frame: int, num_frames: int, scene_fps_: float, source_fps
 def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointSequence,
                match: RigMatch, result: Any, options: TakeOptions, fps: float,
                src_fps: float) -> Any:
-    """KALS on both layers: the source clip as given, and the baked rig evaluated through the
-    depsgraph on the take's frames. Returns a kals_layers.LayeredKals."""
+    """KALS on both layers: the source clip as given, and the baked rig on the take's frames
+    (kals_layers.rig_joints: numpy FK from the baked channels, checked against one depsgraph
+    frame; the depsgraph on every frame where FK cannot follow). Returns a
+    kals_layers.LayeredKals."""
     source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
     rig = kals_layers.rig_check(
         context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
@@ -240,16 +242,18 @@ def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
 
 def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointSequence,
                       options: TakeOptions, *, action_name: str | None = None,
-                      progress: Any = None) -> TakeResult:
+                      progress: Any = None, match: RigMatch | None = None) -> TakeResult:
     """Retarget `seq` onto `obj`, bake it as a new take, check KALS on both layers and
     highlight the violations (options.highlight); returns the take.
 
     On any failure the scene is left as it was: new actions are removed and the rig's previous
-    action and NLA tracks restored.
+    action and NLA tracks restored. `match`: this rig's `match_rig` result with the same
+    options, when the caller already has it.
     """
     scene = context.scene
     check_rig_editable(obj)
-    match = match_rig(obj, options.preset, options.default_preset)
+    # `match`: the caller's own match_rig(obj, options...) of this press (not read twice)
+    match = match or match_rig(obj, options.preset, options.default_preset)
     step = progress or (lambda _v: None)
     step(0.1)
     try:

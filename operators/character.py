@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..app.blender.default_character import build_default_character
+from ..app.blender.character_cache import LAST_SOURCE, add_default_character
 from .common import SignGenOperatorMixin, settings_of
 
 
@@ -21,9 +21,10 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
         return ""
 
     def run(self, context, progress) -> set[str]:
-        rig = build_default_character(context)
+        rig = add_default_character(context, progress=progress)
         settings_of(context).target_rig = rig
-        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")
+        how = "from the cache" if LAST_SOURCE["source"] == "cache" else "generated, now cached"
+        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones, {how})")
         return {'FINISHED'}
 
 
