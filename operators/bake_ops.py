@@ -5,9 +5,12 @@ from __future__ import annotations
 import bpy
 from bpy.props import IntProperty
 
-from .common import (SignGenOperatorMixin, quick_target_problem, settings_of, take_options,
-                     target_of)
-from .pipeline import SignGenError, match_rig, retarget_and_bake, stored_sequence
+from ..app.blender.highlight import clear_highlights
+from ..app.errors import SignGenError
+from ..app.keypoints import has_stored_sequence, stored_sequence
+from ..app.take import match_rig, retarget_and_bake
+from .common import (SignGenOperatorMixin, focus_violation, quick_target_problem,
+                     report_warnings, settings_of, show_match, show_take, take_options, target_of)
 
 
 class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
@@ -18,13 +21,11 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
+    def problem(cls, context: bpy.types.Context) -> str:
         problem = quick_target_problem(context)
-        if not problem and "signgen_keypoints" not in context.scene:
+        if not problem and not has_stored_sequence(context.scene):
             problem = "Nothing to bake yet: Generate a sentence or Import keypoints first"
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+        return problem
 
     def run(self, context, progress) -> set[str]:
         seq = stored_sequence(context.scene)
@@ -33,8 +34,11 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
                                "first")
         obj = target_of(context)
         take = retarget_and_bake(context, obj, seq, take_options(context), progress=progress)
+        show_take(settings_of(context), take)
+        report_warnings(self, take)
         self.report({'INFO'}, f"Baked '{take.action.name}' onto '{obj.name}' (frames "
-                    f"{take.frame_start}-{take.frame_end}, {len(take.spans)} KALS violations)")
+                    f"{take.frame_start}-{take.frame_end}, {len(take.violations)} violations "
+                    f"from {len(take.spans)} KALS spans)")
         return {'FINISHED'}
 
 
@@ -46,18 +50,13 @@ class SIGNGEN_OT_detect_rig(SignGenOperatorMixin, bpy.types.Operator):
     bl_options = {'REGISTER', 'UNDO'}  # it writes the detection into the scene's settings
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
-        problem = quick_target_problem(context)
-        if problem:
-            cls.poll_message_set(problem)
-        return not problem
+    def problem(cls, context: bpy.types.Context) -> str:
+        return quick_target_problem(context)
 
     def run(self, context, progress) -> set[str]:
         obj = target_of(context)
         match = match_rig(obj, "AUTO")
-        settings = settings_of(context)
-        settings.detected_preset = match.detected_name or match.preset_name
-        settings.detection_message = match.message[:200]
+        show_match(settings_of(context), match)
         self.report({'INFO'}, f"'{obj.name}': {match.preset_name} ({len(match.bone_map)} "
                     "bones mapped)")
         return {'FINISHED'}
@@ -76,12 +75,8 @@ class SIGNGEN_OT_clear_highlights(SignGenOperatorMixin, bpy.types.Operator):
         obj = settings.target_rig or context.active_object
         rigs.add(obj)
         rigs = {r for r in rigs if r is not None and r.type == 'ARMATURE'}
-        try:
-            from ..signgen_addon.highlight import clear_highlights
-        except ImportError:
-            clear_highlights = None
         for rig in rigs:
-            if clear_highlights is not None and rig.library is None:
+            if rig.library is None:
                 clear_highlights(rig)
         count = len(settings.violations)
         settings.violations.clear()
@@ -100,14 +95,24 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
     index: IntProperty(name="Index", default=-1,
                        description="Row of the violations list; -1 = the selected row")
 
+    @classmethod
+    def description(cls, context, properties) -> str:
+        """The row in words: the violations list's tooltip."""
+        settings = getattr(context.scene, "signgen", None)
+        if settings is not None:
+            index = properties.index if properties.index >= 0 else settings.violation_index
+            if 0 <= index < len(settings.violations) and settings.violations[index].tooltip:
+                return settings.violations[index].tooltip
+        return cls.__doc__
+
     def run(self, context, progress) -> set[str]:
-        from ..signgen_addon.ui_lists import focus_violation
         settings = settings_of(context)
         index = self.index if self.index >= 0 else settings.violation_index
         if not 0 <= index < len(settings.violations):
             raise SignGenError(f"No violation number {index}: the list has "
                                f"{len(settings.violations)}")
         focus_violation(context, settings.violations[index])
+        settings["violation_index"] = index  # the detail box shows it (no second jump)
         return {'FINISHED'}
 
 

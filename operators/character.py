@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..app.blender.character_cache import LAST_SOURCE, add_default_character
 from .common import SignGenOperatorMixin, settings_of
 
 
@@ -14,17 +15,16 @@ class SIGNGEN_OT_add_default_character(SignGenOperatorMixin, bpy.types.Operator)
     bl_options = {'REGISTER', 'UNDO'}
 
     @classmethod
-    def poll(cls, context: bpy.types.Context) -> bool:
+    def problem(cls, context: bpy.types.Context) -> str:
         if context.mode not in {'OBJECT', 'POSE'}:
-            cls.poll_message_set("Switch to Object mode to add a character")
-            return False
-        return True
+            return "Switch to Object mode to add a character"
+        return ""
 
     def run(self, context, progress) -> set[str]:
-        from ..rigs.default_character import build_default_character
-        rig = build_default_character(context)
+        rig = add_default_character(context, progress=progress)
         settings_of(context).target_rig = rig
-        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones)")
+        how = "from the cache" if LAST_SOURCE["source"] == "cache" else "generated, now cached"
+        self.report({'INFO'}, f"Added '{rig.name}' ({len(rig.data.bones)} bones, {how})")
         return {'FINISHED'}
 
 

@@ -75,6 +75,16 @@ def test_sign_language_sets_a_matching_spoken_language(package):
         package.unregister()
 
 
+class _OpProps:
+    """Stands in for an operator button's properties: only real ones can be set."""
+
+    def __init__(self, rna) -> None:
+        object.__setattr__(self, "_rna", rna)
+
+    def __setattr__(self, name, value) -> None:
+        assert name in self._rna.properties, f"operator has no property {name}"
+
+
 class _Layout:
     """Stands in for UILayout and checks every call against the real RNA."""
 
@@ -98,8 +108,9 @@ class _Layout:
 
     def operator(self, idname, **_k) -> None:
         module, op = idname.split(".")
-        getattr(getattr(bpy.ops, module), op).get_rna_type()  # KeyError when not registered
+        rna = getattr(getattr(bpy.ops, module), op).get_rna_type()  # KeyError if unregistered
         self.shown.append(f"op:{idname}")
+        return _OpProps(rna)
 
     def label(self, **_k) -> None:
         self.shown.append("label")
@@ -135,13 +146,16 @@ def test_panels_draw_only_real_properties_and_operators(package):
         fake_list = type("L", (), {"layout_type": 'DEFAULT'})()
         lists.SIGNGEN_UL_violations.draw_item(fake_list, bpy.context, row, settings, v, 0,
                                               settings, "violation_index")
-        assert row.shown == ["label"] * 3  # rule, joint, frames
+        # rule icon + bone (a jump button, for its tooltip) and frames
+        assert row.shown == ["op:signgen.jump_to_violation", "label"]
         for expected in ("op:signgen.sign", "op:signgen.generate", "op:signgen.retarget_bake",
                          "op:signgen.import_keypoints", "op:signgen.export",
                          "op:signgen.clear_highlights", "prop:text", "prop:text_block",
                          "prop:target_rig", "prop:preset", "prop:start_frame", "prop:speed",
                          "prop:seed", "prop:bone_tolerance", "prop:symmetry_check",
-                         "prop:output_mode", "prop:fps_mode", "list:violations"):
+                         "prop:output_mode", "prop:fps_mode", "list:violations",
+                         "prop:violation_layer", "prop:violation_rule",
+                         "prop:violation_min_score"):
             assert expected in shown, expected
     finally:
         package.unregister()
@@ -151,8 +165,29 @@ def test_preferences_fall_back_to_defaults_when_not_installed(package):
     package.register()
     try:
         prefs = sys.modules["signgen.signgen_addon.preferences"]
-        got = prefs.get_prefs(bpy.context)
+        got = sys.modules["signgen.operators.common"].get_prefs(bpy.context)
         assert (got.checkpoint_path, got.backend, got.default_preset) == ("", "auto", "AUTO")
         assert prefs.SIGNGEN_AP_preferences.bl_idname == "signgen"
+    finally:
+        package.unregister()
+
+
+def test_buttons_grey_out_until_they_can_run(package):
+    """Each operator's `problem` drives its poll: Generate needs a sentence, Sign and Retarget
+    & Bake a rig (and Retarget & Bake a stored clip); the rest can always run."""
+    package.register()
+    try:
+        settings = bpy.context.scene.signgen
+        ops = sys.modules["signgen.operators.generate"]
+        assert "Type a sentence" in ops.SIGNGEN_OT_generate.problem(bpy.context)
+        assert not bpy.ops.signgen.generate.poll() and not bpy.ops.signgen.sign.poll()
+        settings.text = "guten morgen"
+        assert bpy.ops.signgen.generate.poll() and not bpy.ops.signgen.sign.poll()
+        assert "armature" in ops.SIGNGEN_OT_sign.problem(bpy.context)
+        bpy.ops.object.armature_add()
+        assert bpy.ops.signgen.sign.poll() and not bpy.ops.signgen.retarget_bake.poll()
+        bake = sys.modules["signgen.operators.bake_ops"].SIGNGEN_OT_retarget_bake
+        assert "Nothing to bake yet" in bake.problem(bpy.context)
+        assert bpy.ops.signgen.add_default_character.poll() and bpy.ops.signgen.export.poll()
     finally:
         package.unregister()

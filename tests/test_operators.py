@@ -12,8 +12,10 @@ bpy = pytest.importorskip("bpy")
 
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.skeleton import JOINT_INDEX, canonical_to_blender  # noqa: E402
-from signgen.operators import pipeline  # noqa: E402
-from signgen.operators.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
+from signgen.app import keypoints  # noqa: E402
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.errors import SignGenError  # noqa: E402
+from signgen.app.blender.preview import PREVIEW_OFFSET, PREVIEW_SCALE  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -65,7 +67,7 @@ def test_import_skels_stores_clip_and_animates_preview(addon, skels):
     scene.render.fps = 25
     bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
     expected = load_keypoints(skels)[1]
-    stored = pipeline.stored_sequence(scene)
+    stored = keypoints.stored_sequence(scene)
     assert stored.num_frames == expected.num_frames
     np.testing.assert_allclose(stored.joints, expected.joints, atol=1e-6)
     assert "2/5" in scene.signgen.keypoints_label
@@ -97,7 +99,7 @@ def test_import_pose_file_and_openpose_folder(addon, shared_data, relative):
         expected = path
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.signgen.import_keypoints(filepath=str(path))
-    stored = pipeline.stored_sequence(bpy.context.scene)
+    stored = keypoints.stored_sequence(bpy.context.scene)
     assert stored.num_frames == load_keypoints(expected)[0].num_frames > 10
 
 
@@ -166,16 +168,20 @@ def test_sign_twice_keeps_both_takes_and_the_users_action(addon, character):
     assert bpy.data.actions[first].use_fake_user and bpy.data.actions[second].use_fake_user
 
 
-def test_sign_as_nla_strip_leaves_users_action_active(addon, character):
+def test_sign_as_nla_strip_puts_the_users_action_on_a_track_below(addon, character):
     settings = bpy.context.scene.signgen
     user = _user_action(character)
     settings.sign_language, settings.text, settings.output_mode = "sgg", "#ab", 'NLA'
     bpy.ops.signgen.sign()
     anim = character.animation_data
-    assert anim.action.name == user
+    assert anim.action is None  # an active action would evaluate on top of the take (issue 15)
+    names = [t.name for t in anim.nla_tracks]
     take = [t for t in anim.nla_tracks if t.name.startswith("SignGen take")]
     assert len(take) == 1 and take[0].strips[0].action.name == settings.last_action
     assert not take[0].mute
+    kept = anim.nla_tracks[names.index(f"SignGen kept: {user}")]
+    assert kept.strips[0].action.name == user and not kept.mute
+    assert names.index(kept.name) < names.index(take[0].name)
 
 
 def test_undo_restores_the_scene_after_sign(addon, character):
@@ -209,7 +215,7 @@ def test_export_bvh_glb_and_pose(addon, character, skels, tmp_path):
 
 
 def test_clear_highlights_removes_markers_and_rows(addon, character, skels):
-    from signgen.signgen_addon.highlight import has_highlights
+    from signgen.app.blender.highlight import has_highlights
     bpy.ops.signgen.import_keypoints(filepath=str(skels), clip_index=1)
     bpy.ops.signgen.retarget_bake()
     assert has_highlights(character) and bpy.context.scene.timeline_markers
@@ -295,17 +301,17 @@ def test_bad_input_reports_and_changes_nothing(addon, shared_rigs, skels, tmp_pa
 
 def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
     missing = tmp_path / "nope.pt"
-    with pytest.raises(pipeline.SignGenError, match="Checkpoint not found: .*nope.pt"):
-        pipeline.generate_keypoints("hallo welt", checkpoint=str(missing))
+    with pytest.raises(SignGenError, match="Checkpoint not found: .*nope.pt"):
+        keypoints.generate_keypoints("hallo welt", checkpoint=str(missing))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"this is not a checkpoint")
-    # Without model/inference.py the message says the generator is missing; with it, the
-    # loader's error must name the file.
-    expected = "corrupt.pt" if pipeline._generator_installed() else "generator is not available"
-    if importlib.util.find_spec("torch") is None:  # a Blender without PyTorch (the matrix venvs)
+    # The loader's error must name the file; a Blender without PyTorch (the matrix venvs)
+    # cannot read the checkpoint at all and must say so.
+    expected = "corrupt.pt"
+    if importlib.util.find_spec("torch") is None:
         expected = "needs PyTorch"
-    with pytest.raises(pipeline.SignGenError, match=expected):
-        pipeline.generate_keypoints("hallo welt", checkpoint=str(corrupt))
+    with pytest.raises(SignGenError, match=expected):
+        keypoints.generate_keypoints("hallo welt", checkpoint=str(corrupt))
 
 
 def test_generate_from_text_datablock_previews_the_planned_clip(addon):
@@ -316,8 +322,8 @@ def test_generate_from_text_datablock_previews_the_planned_clip(addon):
     text.write("#abc\n")
     settings.use_text_block, settings.text_block, settings.sign_language = True, text, "gsg"
     bpy.ops.signgen.generate()
-    stored = pipeline.stored_sequence(bpy.context.scene)
-    expected, words = pipeline.generate_keypoints("#abc", sign_language="gsg")
+    stored = keypoints.stored_sequence(bpy.context.scene)
+    expected, words = keypoints.generate_keypoints("#abc", sign_language="gsg")
     assert words == [("abc", "fingerspelled")]
     assert settings.plan_words == "abc [fingerspelled]"
     assert stored.num_frames == expected.num_frames > 30
@@ -383,7 +389,7 @@ def test_generate_and_sign_free_text_with_the_bundled_generator(addon, character
     settings = bpy.context.scene.signgen
     settings.sign_language, settings.text = "gsg", "am montag regnet es im norden"
     bpy.ops.signgen.generate()
-    stored = pipeline.stored_sequence(bpy.context.scene)
+    stored = keypoints.stored_sequence(bpy.context.scene)
     assert stored.num_frames > 10 and "[generated]" in settings.plan_words
     bpy.ops.signgen.sign()
     assert character.animation_data.action.name == settings.last_action
@@ -420,9 +426,13 @@ def test_default_character_take_is_checked_on_both_kals_layers(addon, character,
     assert {r.layer for r in rows} == {"source", "rig"}
     assert [r for r in rows if r.layer == "source" and r.rule == "bone_length"]
     assert not [r for r in rows if r.layer == "rig" and r.rule == "bone_length"]
-    markers = [m.name for m in scene.timeline_markers if m.name.startswith("KALS ")]
-    assert len(markers) == len(rows)
-    assert all(m.split()[1] in ("source", "rig") for m in markers)
+    markers = [(m.name, m.frame) for m in scene.timeline_markers if m.name.startswith("KALS ")]
+    # one marker per raw KALS span; every merged row starts on one of its spans' markers
+    assert len(markers) >= len(rows)
+    assert all(m.split()[1] in ("source", "rig") for m, _ in markers)
+    for r in rows:
+        assert any(name.startswith(f"KALS {r.layer} {r.rule} ") and frame == r.frame_start
+                   for name, frame in markers), (r.layer, r.rule, r.label, r.frame_start)
     assert 0 <= scene.signgen.last_kvr <= min(scene.signgen.last_kvr_source,
                                               scene.signgen.last_kvr_rig) <= 1
 

@@ -11,22 +11,26 @@ from ..cleaning import fill_gaps as _fill_gaps
 from ..cleaning import resample as _resample
 from ..sequence import KeypointError, KeypointSequence
 from .bvh import read_bvh, write_bvh
+from .mediapipe_json import looks_like_landmark_json, read_landmark_json
 from .npz import read_npz, write_npz
 from .openpose import read_openpose_folder
 from .posefile import read_pose, write_pose
 from .skels import read_skels
+from .video import VIDEO_SUFFIXES, read_video
 
 __all__ = ["load_keypoints", "save_keypoints", "detect_format", "read_skels", "read_pose",
            "write_pose", "read_openpose_folder", "read_npz", "write_npz", "read_bvh",
-           "write_bvh", "KeypointError", "READERS", "WRITERS"]
+           "write_bvh", "read_landmark_json", "read_video", "KeypointError", "READERS", "WRITERS"]
 
 READERS = {"pt_skels": read_skels, "pose": read_pose, "openpose_json": read_openpose_folder,
-           "npz": read_npz, "bvh": read_bvh}
+           "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json,
+           "video": read_video}
 WRITERS = {".pose": write_pose, ".npz": write_npz, ".bvh": write_bvh}
 
 
 def detect_format(path: str | Path) -> str:
-    """Which reader a path needs: pt_skels, pose, openpose_json, npz or bvh."""
+    """Which reader a path needs: pt_skels, pose, openpose_json, mediapipe_json, video, npz
+    or bvh."""
     path = Path(path)
     if path.is_dir():
         if any(p.suffix == ".json" for p in path.iterdir()):
@@ -40,10 +44,16 @@ def detect_format(path: str | Path) -> str:
     by_suffix = {".pose": "pose", ".npz": "npz", ".bvh": "bvh"}
     if suffix in by_suffix:
         return by_suffix[suffix]
+    if suffix in VIDEO_SUFFIXES:
+        return "video"
     if suffix == ".json":
+        if looks_like_landmark_json(path):
+            return "mediapipe_json"
         raise KeypointError(f"{path}: one OpenPose frame; pass the folder of the clip's frames")
     raise KeypointError(f"{path}: unknown keypoint format {suffix or '(no suffix)'}; supported: "
-                        ".skels (or a PT split prefix), .pose, .npz, .bvh, an OpenPose JSON folder")
+                        ".skels (or a PT split prefix), .pose, .npz, .bvh, MediaPipe landmark "
+                        ".json, an OpenPose JSON folder, a video ("
+                        f"{', '.join(VIDEO_SUFFIXES)})")
 
 
 def _gap_meta(report) -> dict:
@@ -52,17 +62,19 @@ def _gap_meta(report) -> dict:
 
 
 def load_keypoints(path: str | Path, *, normalise: bool = True, fill_gaps: bool = True,
-                   max_gap_frames: int = 10, fps: float | None = None) -> list[KeypointSequence]:
+                   max_gap_frames: int = 10, fps: float | None = None,
+                   **reader_options) -> list[KeypointSequence]:
     """Every sequence in a keypoint file or OpenPose folder, in the canonical frame.
 
     normalise: neck origin, shoulder width 1, facing +Z (core.cleaning.normalise).
     fill_gaps: interpolate missing runs up to `max_gap_frames`; longer ones stay missing and
                are listed in meta["gaps"]["unfilled"] as [joint, start, end, reason].
     fps:       resample to this rate (None keeps the file's).
+    reader_options: passed to the reader (video: progress, pose_out; landmark JSON: aspect).
     Raises KeypointError naming the file and the problem; never returns a partial load.
     """
     fmt = detect_format(path)
-    sequences = READERS[fmt](path, normalise=normalise)
+    sequences = READERS[fmt](path, normalise=normalise, **reader_options)
     out: list[KeypointSequence] = []
     for seq in sequences:
         if fill_gaps:
