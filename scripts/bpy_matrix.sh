@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
 # The bpy-module version matrix: one virtual environment per Blender version, in a cache folder
-# OUTSIDE the repository, each running the repository's bpy tests (`pytest -m bpy`).
+# OUTSIDE the repository, each running the bpy test files named in tests/bpy_matrix_files.txt.
 #
 #   bash scripts/bpy_matrix.sh setup 4.2.23     # idempotent; last line: a python to run tests
-#   bash scripts/bpy_matrix.sh test 4.5.17 [-x -q ...]   # set up, then pytest -m bpy tests/
+#   bash scripts/bpy_matrix.sh test 4.5.17 [-x -q ...]   # set up, then pytest -m bpy on that list
 #   bash scripts/bpy_matrix.sh                  # test every version below, one after another
 #
 # Versions and why: 4.2.23 (4.2 LTS, the manifest's minimum: actions before slots), 4.5.17
@@ -101,8 +101,13 @@ run_tests() {
   log "bpy $version (reports '$got'): pytest -m bpy"
   cd "$repo"
   # SIGNGEN_BPY_ONLY: collect only test files that use bpy (the others may need torch).
-  local paths=(tests)  # unless test files or folders were named
-  for a in "$@"; do case "$a" in tests*) paths=() ;; esac; done
+  # Unless test files or folders were named: the matrix's named list (tests/bpy_matrix_files.txt).
+  local paths=()
+  local named=0
+  for a in "$@"; do case "$a" in tests*) named=1 ;; esac; done
+  if [ "$named" = 0 ]; then
+    while read -r f; do paths+=("tests/$f"); done < <(grep -v '^\s*\(#\|$\)' tests/bpy_matrix_files.txt)
+  fi
   SIGNGEN_BPY_ONLY=1 SIGNGEN_EXPECT_BPY="$version" exec "$py" -m pytest -m bpy \
     -p no:cacheprovider "$@" "${paths[@]}"
 }

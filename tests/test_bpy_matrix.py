@@ -4,8 +4,10 @@ LTS (slotted actions, legacy `action.fcurves` still there) and 5.3 (the current 
 3.13, in the Debian 13 root). 5.0.1 (channelbag-only actions) is this .venv: the rest of this
 suite runs its bpy tests.
 
-A version that cannot be installed FAILS here with the reason; so does a run that collects
-fewer bpy test files than this repository has (an empty or partial selection never passes).
+They run the NAMED list in tests/bpy_matrix_files.txt, the bpy test files that exercise
+version-dependent Blender API (why each: docs/blender_versions.md), not every bpy file: CI has
+90 minutes. A version that cannot be installed FAILS here with the reason; so does a run that
+misses a listed file (an empty or partial selection never passes) or skips without a reason.
 """
 from __future__ import annotations
 
@@ -20,17 +22,33 @@ ROOT = Path(__file__).resolve().parents[1]
 MATRIX = ROOT / "scripts" / "bpy_matrix.sh"
 VERSIONS = ("4.2.23", "4.5.17", "5.3.1")
 
-pytestmark = [pytest.mark.matrix, pytest.mark.slow]
+pytestmark = [pytest.mark.matrix]
 
 
-def _bpy_test_files() -> set[str]:
+def matrix_files() -> set[str]:
+    """The named list (tests/bpy_matrix_files.txt) the matrix runs, as module names."""
+    lines = (ROOT / "tests" / "bpy_matrix_files.txt").read_text(encoding="utf-8").splitlines()
+    return {Path(n.strip()).stem for n in lines if n.strip() and not n.lstrip().startswith("#")}
+
+
+def _uses_bpy(path: Path) -> bool:
     conftest = sys.modules.get("conftest") or next(
         m for name, m in sys.modules.items() if name.endswith("conftest") and hasattr(m,
                                                                                       "uses_bpy"))
-    return {p.stem for p in (ROOT / "tests").glob("test_*.py")
-            if conftest.uses_bpy(p) and p.stem not in ("test_real_blender", "test_bpy_matrix")}
+    return conftest.uses_bpy(path)
 
 
+def test_the_named_list_names_bpy_test_files():
+    """A renamed or deleted file, or one that no longer uses bpy, fails here (cheap, no venv)."""
+    names = matrix_files()
+    assert len(names) >= 10, names
+    for name in names:
+        path = ROOT / "tests" / f"{name}.py"
+        assert path.is_file(), f"tests/bpy_matrix_files.txt names {name}.py, which is gone"
+        assert _uses_bpy(path), f"{name}.py (in tests/bpy_matrix_files.txt) does not use bpy"
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
 def test_bpy_tests_pass_on(version, tmp_path):
     setup = subprocess.run(["bash", str(MATRIX), "setup", version], capture_output=True,
@@ -55,7 +73,9 @@ def test_bpy_tests_pass_on(version, tmp_path):
         f"bpy {version}: {len(failed)} of {len(cases)} failed: {failed[:20]}\n"
         f"{proc.stdout[-6000:]}\n{proc.stderr[-2000:]}")
     files = {c.get("classname").split(".")[-1] for c in cases}
-    assert files == _bpy_test_files(), f"bpy {version} ran {sorted(files)}"
+    # Every listed file ran (an empty or partial selection never passes), and nothing else.
+    assert files == matrix_files(), f"bpy {version} ran {sorted(files)}, " \
+        f"missing {sorted(matrix_files() - files)}"
     # Expected failures: only a shared .blend saved by 5.0 that 4.x cannot open (conftest).
     skipped = [f"{c.get('name')}: {c.find('skipped').get('message')}" for c in cases
                if c.find("skipped") is not None]
