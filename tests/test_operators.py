@@ -2,7 +2,6 @@
 (SignGen's default Rigify character, the MPFB rigs in ../shared/rigs) and real keypoint files."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -305,12 +304,8 @@ def test_missing_and_corrupt_checkpoints_are_named(addon, tmp_path):
         keypoints.generate_keypoints("hallo welt", checkpoint=str(missing))
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"this is not a checkpoint")
-    # The loader's error must name the file; a Blender without PyTorch (the matrix venvs)
-    # cannot read the checkpoint at all and must say so.
-    expected = "corrupt.pt"
-    if importlib.util.find_spec("torch") is None:
-        expected = "needs PyTorch"
-    with pytest.raises(SignGenError, match=expected):
+    # The loader's error must name the file.
+    with pytest.raises(SignGenError, match="corrupt.pt"):
         keypoints.generate_keypoints("hallo welt", checkpoint=str(corrupt))
 
 
