@@ -571,7 +571,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{len(summary['items'])} item(s) that finished", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
     finally:
-        signal.signal(signal.SIGINT, previous)
+        # None: the handler in place was not set from Python (the Blender binary's own C
+        # handler); Python cannot put that back, so Ctrl-C from here on ends the process.
+        signal.signal(signal.SIGINT, signal.SIG_DFL if previous is None else previous)
 
 
 def _run(args: argparse.Namespace, items: list[Item], out: Path, summary: dict, current: dict,
