@@ -6,9 +6,10 @@ joint positions) and by the evaluation's KVR. The rules and their sizes:
     bone_length  a bone's length is off its reference (per-sequence median) by more than
                  `bone_tolerance` (relative); peak = largest relative error
     joint_angle  an angle of core.kinematics.ANGLE_NAMES is outside its limits; peak = degrees
-    symmetry     (only when the text holds a two-handed symmetric sign) a right-side arm/hand joint
-                 is farther than `symmetry_tolerance` (shoulder widths) from the reflection of its
-                 left partner; peak = that distance
+    symmetry     (only on frames where a two-handed symmetric sign is signed: the method's
+                 per-frame indicator 1_sym(t), see `symmetric_frames`) a right-side arm/hand
+                 joint is farther than `symmetry_tolerance` (shoulder widths) from the
+                 reflection of its left partner; peak = that distance
     torso        a hand joint is inside the torso box deeper than `torso_margin`; peak = depth
 
 KVR (kinematic validity rate) counts the frames whose every bone and every angle is valid, as the
@@ -20,6 +21,7 @@ import dataclasses
 import json
 import re
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -141,8 +143,12 @@ def torso_depth_of(points: np.ndarray, left_shoulder: np.ndarray,
 
 def check(joints: np.ndarray, mask: np.ndarray | None = None,
           reference_lengths: np.ndarray | None = None,
-          thresholds: KalsThresholds | None = None, symmetric: bool = False) -> KalsResult:
-    """Run every KALS rule on (T, 50, 3) canonical joints (mask (T, 50): detected joints)."""
+          thresholds: KalsThresholds | None = None,
+          symmetric: bool | np.ndarray = False) -> KalsResult:
+    """Run every KALS rule on (T, 50, 3) canonical joints (mask (T, 50): detected joints).
+
+    symmetric: the per-frame indicator 1_sym(t) as a (T,) bool array (`symmetric_frames`), or
+    one bool for every frame (True = the whole take is one symmetric sign)."""
     joints = np.asarray(joints, dtype=np.float64)
     if joints.ndim != 3 or joints.shape[1:] != (NUM_JOINTS, 3):
         raise ValueError(f"expected joints of shape (T, 50, 3), got {joints.shape}")
@@ -163,11 +169,14 @@ def check(joints: np.ndarray, mask: np.ndarray | None = None,
                             0.0)
     angle_bad = angle_excess > 0
 
+    if np.ndim(symmetric) and np.shape(symmetric) != (frames,):
+        raise ValueError(f"symmetric needs one flag per frame ({frames}), got {np.shape(symmetric)}")
+    gate = np.broadcast_to(np.asarray(symmetric, dtype=bool), (frames,))
     symmetry = np.zeros((frames, NUM_JOINTS))
     symmetry_bad = np.zeros((frames, _SYMMETRY_JOINTS.size), bool)
-    if symmetric:
+    if gate.any():
         symmetry = kin.symmetry_error(joints)
-        partner_seen = mask & mask[:, kin.MIRROR_INDEX]
+        partner_seen = mask & mask[:, kin.MIRROR_INDEX] & gate[:, None]
         symmetry = np.where(partner_seen, symmetry, 0.0)
         symmetry_bad = symmetry[:, _SYMMETRY_JOINTS] > thresholds.symmetry_tolerance
 
@@ -231,6 +240,36 @@ def is_symmetric_text(text: str, gloss: str = "") -> bool:
     tokens = re.findall(r"\w+", f"{text} {gloss}".lower())
     words = _symmetric_words()
     return any(token in words for token in tokens)
+
+
+def symmetric_frames(text: str, num_frames: int, gloss: str = "",
+                     timings: Sequence[tuple[str, float, float]] | None = None,
+                     fps: float = 25.0) -> np.ndarray:
+    """(T,) the per-frame indicator 1_sym(t) of the method's L_sym: True on the frames where
+    a listed two-handed symmetric sign is signed.
+
+    timings: (word or gloss, start_s, end_s) relative to the first frame (DGS gloss timings,
+    a plan's items): exact. Without timings the signs (the glosses when given, else the
+    words of the text) are spread evenly over the frames in their order, so a symmetric word
+    marks only its share of the sentence instead of the whole sentence.
+    """
+    flags = np.zeros(max(int(num_frames), 0), dtype=bool)
+    if flags.size == 0:
+        return flags
+    words = _symmetric_words()
+    if timings:
+        for word, start, end in timings:
+            if any(t in words for t in re.findall(r"\w+", str(word).lower())):
+                a = max(int(np.floor(start * fps)), 0)
+                b = min(int(np.ceil(end * fps)), flags.size)
+                flags[a:b] = True
+        return flags
+    tokens = re.findall(r"\w+", (gloss if gloss.strip() else text).lower())
+    n = len(tokens)
+    for k, token in enumerate(tokens):
+        if token in words:
+            flags[int(np.floor(k * flags.size / n)):int(np.ceil((k + 1) * flags.size / n))] = True
+    return flags
 
 
 _CALIBRATED_LIMITS_FILE = Path(__file__).with_name("kals_limits.json")

@@ -122,6 +122,23 @@ def test_symmetry_rule_only_when_asked_and_text_gate():
     assert kals.is_symmetric_text("morgen gibt es regen") and not kals.is_symmetric_text("hallo")
 
 
+def test_symmetry_indicator_is_per_frame():
+    rng = np.random.default_rng(4)
+    pose = rng.normal(scale=0.3, size=(40, 50, 3))  # not symmetric anywhere
+    # "regen" is the 2nd of 4 glosses: without timings it owns frames 10-19 of 40
+    gate = kals.symmetric_frames("morgen regen", 40, gloss="MORGEN REGEN NORD SUED")
+    assert np.flatnonzero(gate).tolist() == list(range(10, 20))
+    flagged = {s.start for s in kals.check(pose, symmetric=gate).spans if s.rule == "symmetry"}
+    assert flagged and min(flagged) >= 10
+    assert all(s.end <= 19 for s in kals.check(pose, symmetric=gate).spans if s.rule == "symmetry")
+    # gloss timings place it exactly (seconds at 25 fps)
+    timed = kals.symmetric_frames("", 40, timings=[("HAUS", 0.4, 0.8), ("ICH", 0.8, 1.6)])
+    assert np.flatnonzero(timed).tolist() == list(range(10, 20))
+    assert not kals.symmetric_frames("hallo welt", 40).any()
+    with pytest.raises(ValueError, match="one flag per frame"):
+        kals.check(pose, symmetric=gate[:5])
+
+
 def test_hand_inside_the_torso(phoenix):
     joints = phoenix[0].joints.astype(np.float64).copy()
     chest = 0.5 * (joints[:, sk.L_SHOULDER] + joints[:, sk.R_SHOULDER]) + [0.0, -0.6, -0.1]
