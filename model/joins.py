@@ -30,6 +30,7 @@ from typing import Sequence
 import numpy as np
 
 from ..core import kals
+from ..core.rest_pose import REST_DIRECTIONS, forward_kinematics, neutral_pose
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FPS, HAND_START, HAND_SIZE, MIRROR_INDEX, NECK,
                              NOSE, NUM_BONES, NUM_JOINTS, PARENTS, SIDES, mirror_confidence,
@@ -88,65 +89,14 @@ def bone_directions(joints: np.ndarray) -> np.ndarray:
 
 
 def from_directions(directions: np.ndarray, lengths: np.ndarray = REFERENCE_BONE_LENGTHS) -> np.ndarray:
-    """(T, 50, 3) joints by forward kinematics from the neck at the origin; hand roots sit on
-    their arm's wrist. Every parent index is below its child except nose (child of the neck)."""
-    directions = np.asarray(directions, dtype=np.float64)
-    joints = np.zeros(directions.shape[:-2] + (NUM_JOINTS, 3))
-    for j in range(NUM_JOINTS):
-        if j == NECK:
-            continue
-        parent = int(PARENTS[j])
-        if j in _HAND_ROOTS:
-            joints[..., j, :] = joints[..., parent, :]
-        else:
-            b = _CHILD_BONE[j]
-            joints[..., j, :] = joints[..., parent, :] + lengths[b] * directions[..., b, :]
-    return joints
+    """(T, 50, 3) joints by forward kinematics from the neck (core.rest_pose)."""
+    return forward_kinematics(directions, lengths)
 
 
-# ----- rest pose -----------------------------------------------------------------------------
-# Right side; the left is its mirror image. Arm hanging, slightly forward; hand relaxed, palm
-# towards the thigh. Hand bones as (along the forearm, towards the thumb, out of the palm).
-_REST_RIGHT_BODY = {
-    NOSE: (0.0, 1.0, 0.1),
-    ARM_JOINTS["right"][0]: (-1.0, 0.0, 0.0),
-    ARM_JOINTS["right"][1]: (-0.12, -1.0, 0.08),
-    ARM_JOINTS["right"][2]: (-0.02, -1.0, 0.3),
-}
-_REST_HAND_LOCAL = {  # local hand point index -> direction of the bone ending there
-    1: (0.35, 0.6, 0.25), 2: (0.6, 0.6, 0.3), 3: (0.75, 0.45, 0.35), 4: (0.8, 0.35, 0.4),
-    5: (1.0, 0.3, 0.0), 9: (1.0, 0.05, 0.0), 13: (1.0, -0.15, 0.0), 17: (1.0, -0.35, 0.0),
-}
-for _finger_root in (5, 9, 13, 17):
-    _REST_HAND_LOCAL.update({_finger_root + 1: (1.0, 0.0, 0.2), _finger_root + 2: (1.0, 0.0, 0.45),
-                             _finger_root + 3: (1.0, 0.0, 0.6)})
-
-
-_MIRROR_BONE = np.array([_CHILD_BONE[int(MIRROR_INDEX[c])] for _, c in BONES])
-
-
-def _rest_directions() -> np.ndarray:
-    d = np.zeros((NUM_BONES, 3))
-    for child, v in _REST_RIGHT_BODY.items():
-        d[_CHILD_BONE[child]] = _unit(np.array(v))
-    along = d[_CHILD_BONE[ARM_JOINTS["right"][2]]]
-    radial = _unit(np.array([0.0, 0.0, 1.0]) - along[2] * along)
-    palmar = np.cross(radial, along)  # right hand, as core.kinematics.palm_frame
-    root = HAND_START["right"]
-    for local, (a, r, p) in _REST_HAND_LOCAL.items():
-        d[_CHILD_BONE[root + local]] = _unit(a * along + r * radial + p * palmar)
-    left = [b for b, (_, c) in enumerate(BONES) if c == ARM_JOINTS["left"][0] or c in ARM_JOINTS["left"][1:]
-            or HAND_START["left"] < c < HAND_START["left"] + HAND_SIZE]
-    d[left] = d[_MIRROR_BONE[left]] * np.array([-1.0, 1.0, 1.0])
-    return d
-
-
-REST_DIRECTIONS: np.ndarray = _rest_directions()
-
-
+# ----- rest pose: one definition, in core.rest_pose (the generator's takes ease into it too) ----
 def rest_pose(lengths: np.ndarray = REFERENCE_BONE_LENGTHS) -> np.ndarray:
     """(50, 3) the rest pose with the given bone lengths."""
-    return from_directions(REST_DIRECTIONS[None], lengths)[0]
+    return neutral_pose(lengths)
 
 
 def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
