@@ -44,6 +44,9 @@ class ModelConfig:
     rtp_layers: int = 2
     # inference
     sample_temperature: float = 0.3  # Gumbel noise scale on code logits (seed controls it)
+    # pose representation: parent-relative offsets (model.representation); False = absolute
+    # joints (what checkpoints written before the option hold)
+    parent_relative: bool = False
     # ablation switches
     use_mi: bool = True
     use_hierarchy: bool = True
@@ -94,6 +97,8 @@ class TrainConfig:
     kals_sym: float = 0.5
     kals_final: float = 0.1
     max_frames: int = 256      # training crops longer sequences to this many frames
+    pose_batch_size: int = 16  # pose-only clips (letters, lexicon signs) per stage-1 step
+    pose_max_frames: int = 64  # their crop length
     augment: bool = True
     mirror_prob: float = 0.5   # left/right swap augmentation (0 for the tiny bundled corpus)
     seed: int = 0
@@ -117,21 +122,23 @@ def thesis_model() -> ModelConfig:
     """The thesis' sizes: d_model 512, 6+6 layers, 8 heads, FFN 2048, K 512/1024, code dim 128."""
     return ModelConfig(name="thesis", d_model=512, enc_layers=6, dec_layers=6, heads=8, ffn=2048,
                        code_dim=128, k_top=512, k_btm=1024, text_d_model=512, text_layers=6,
-                       text_heads=8, text_ffn=2048, pred_layers=6)
+                       text_heads=8, text_ffn=2048, pred_layers=6, parent_relative=True)
 
 
 def bundled_model() -> ModelConfig:
     """Tiny model that trains in minutes on 2 CPU cores and ships in a few MB."""
     return ModelConfig(name="bundled", d_model=96, enc_layers=2, dec_layers=2, heads=4, ffn=192,
                        code_dim=32, k_top=64, k_btm=128, text_d_model=96, text_layers=2,
-                       text_heads=4, text_ffn=192, pred_layers=3, dropout=0.0)
+                       text_heads=4, text_ffn=192, pred_layers=3, dropout=0.0,
+                       parent_relative=True)
 
 
 def tiny_model() -> ModelConfig:
     """Smallest config, for fast tests."""
     return ModelConfig(name="tiny", d_model=32, enc_layers=1, dec_layers=1, heads=2, ffn=64,
                        code_dim=8, k_top=8, k_btm=16, text_d_model=32, text_layers=1,
-                       text_heads=2, text_ffn=64, pred_layers=1, rtp_layers=1, dropout=0.0)
+                       text_heads=2, text_ffn=64, pred_layers=1, rtp_layers=1, dropout=0.0,
+                       parent_relative=True)
 
 
 def thesis_train() -> TrainConfig:
@@ -142,8 +149,11 @@ def bundled_train() -> TrainConfig:
     # tiny corpus (25 sentences), memorised on purpose: larger lr, short warm-up, EMA 0.99
     # (only ~2,800 steps), no dropout, and a longer stage 2 so the text->code predictor
     # learns its codes (stages 0-30 % / 30-85 % / 85-100 % instead of 50 / 70 / 100)
+    # lambda_kals 1.0 (spec 0.1): stage 3 is 60 epochs here and the warm-up reaches the full
+    # weight only at its end; at 0.1 the KALS terms stayed ~1 % of the loss after the switch to
+    # the scale-free bone loss, at 1.0 they are the same order as reconstruction
     return TrainConfig(epochs=400, stage1_end=0.3, stage2_end=0.85, lr=1e-3, min_lr=1e-5, warmup_steps=100,
-                       ema_decay=0.99, mirror_prob=0.0, batch_size=4)
+                       ema_decay=0.99, mirror_prob=0.0, batch_size=4, lambda_kals=1.0)
 
 
 PRESETS = {"thesis": (thesis_model, thesis_train), "bundled": (bundled_model, bundled_train),

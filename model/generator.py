@@ -11,6 +11,8 @@ import torch
 from torch import nn
 
 from ..core.kinematics import NUM_ANGLES
+from ..core.skeleton import NECK
+from . import representation as rep
 from .config import ModelConfig
 from .hlc import HLC, BranchOutput
 from .layers import upsample_time
@@ -41,14 +43,26 @@ class SignGenerator(nn.Module):
         self.register_buffer("feat_std", torch.ones(feat))
         self.register_buffer("v_bar", torch.ones(()))
         self.register_buffer("angle_limits", torch.zeros(NUM_ANGLES, 2))
+        # fixed structure, not weights: rebuilt from the skeleton, never saved
+        self.register_buffer("ancestors", torch.from_numpy(rep.ANCESTORS), persistent=False)
+        self.register_buffer("parent_index", torch.from_numpy(rep.PARENT_INDEX),
+                             persistent=False)
+        self.register_buffer("is_neck", torch.arange(cfg.num_joints) == NECK, persistent=False)
 
     # --- normalisation -------------------------------------------------------------------
     def normalise(self, joints: torch.Tensor) -> torch.Tensor:
-        """(B, T, 50, 3) canonical -> (B, T, 150) normalised features."""
+        """(B, T, 50, 3) canonical -> (B, T, 150) normalised features (parent-relative
+        offsets with cfg.parent_relative, model.representation)."""
+        if self.cfg.parent_relative:
+            offsets = joints - joints[..., self.parent_index, :]
+            joints = torch.where(self.is_neck[:, None], joints, offsets)
         return (joints.flatten(-2) - self.feat_mean) / self.feat_std
 
     def denormalise(self, features: torch.Tensor) -> torch.Tensor:
-        return (features * self.feat_std + self.feat_mean).unflatten(-1, (self.cfg.num_joints, 3))
+        out = (features * self.feat_std + self.feat_mean).unflatten(-1, (self.cfg.num_joints, 3))
+        if self.cfg.parent_relative:  # joints = sum of the offsets along the chain
+            out = torch.matmul(self.ancestors, out)
+        return out
 
     # --- pieces --------------------------------------------------------------------------
     def encode_text(self, tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:

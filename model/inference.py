@@ -25,9 +25,11 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..core.cleaning import smooth
+from ..core.rest_pose import ease_to_rest
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import L_SHOULDER, NECK, NUM_JOINTS, R_SHOULDER
 from .errors import GeneratorError
+from .representation import from_offsets
 from .postprocess import keep_hands_out_of_torso, kinematic_cleanup
 from .text import Tokenizer, normalize_text, split_phrases
 
@@ -135,6 +137,7 @@ class Generator:
             self.temperature = float(cfg.get("sample_temperature", 0.0))
             self.max_tokens = int(cfg.get("max_text_tokens", 128))
             self.config_name = str(cfg.get("name", "?"))
+            self.parent_relative = bool(cfg.get("parent_relative", False))
         except (ImportError, OSError) as exc:
             raise GeneratorError(f"{checkpoint}: cannot load its text tokenizer: {exc}") from exc
         except (KeyError, TypeError, ValueError) as exc:
@@ -220,14 +223,21 @@ class Generator:
 
     def to_canonical(self, feats: np.ndarray) -> np.ndarray:
         """Denormalise (T, 150) features to joints: neck at origin, shoulder width 1."""
-        return canonical_scale((feats * self.std + self.mean).reshape(-1, NUM_JOINTS, 3))
+        joints = (feats * self.std + self.mean).reshape(-1, NUM_JOINTS, 3)
+        if self.parent_relative:
+            joints = from_offsets(joints)
+        return canonical_scale(joints)
 
     def generate(self, text: str, *, language: str = "de", seed: int = 0, speed: float = 1.0,
-                 cleanup: bool = True) -> KeypointSequence:
+                 cleanup: bool = True, rest: bool = True) -> KeypointSequence:
         """cleanup: Savitzky-Golay smoothing (window 5, as the training data was smoothed),
         then project onto constant bone lengths and the elbow/finger angle limits, and swing
         arms whose hands enter the torso forward (model.postprocess); False returns the
-        network's raw joints."""
+        network's raw joints.
+        rest: start and end in the neutral rest pose (hands lowered, fingers relaxed), eased
+        in and out no faster than the take's own 99th-percentile speed (core.rest_pose);
+        meta["rest_frames"] = [lead, tail] frames added. False: the network's frames only
+        (the planner joins generated phrases to its other signs itself)."""
         if not isinstance(text, str):
             raise GeneratorError(f"text must be a string, got {type(text).__name__}")
         if not text.strip():
@@ -248,12 +258,19 @@ class Generator:
         if cleanup:
             smoothed = smooth(KeypointSequence(joints), window=SMOOTHING_WINDOW).joints
             joints = keep_hands_out_of_torso(canonical_scale(kinematic_cleanup(smoothed)))
+        dphi_all = np.concatenate(dphis)[: joints.shape[0]]
+        lead = tail = 0
+        if rest:
+            joints, ends = ease_to_rest(joints)
+            lead, tail = ends.lead, ends.tail
+            bounds = [(a + lead, b + lead) for a, b in bounds]
+            dphi_all = np.concatenate([np.zeros(lead), dphi_all, np.zeros(tail)])
         meta = {"source": "signgen-generator", "format": "generated", "generator": self.info,
                 "phrases": phrases, "phrase_bounds": bounds, "oov": oov,
                 "unknown_characters": len(oov), "seed": int(seed), "speed": float(speed),
                 "language": language, "backend": self.backend.name,
-                "kinematic_cleanup": bool(cleanup),
-                "phase_speed": np.concatenate(dphis)[: joints.shape[0]].round(4).tolist(),
+                "kinematic_cleanup": bool(cleanup), "rest_frames": [lead, tail],
+                "phase_speed": dphi_all.round(4).tolist(),
                 "generation_ms": round((time.perf_counter() - t0) * 1000.0, 2)}
         return KeypointSequence(joints, fps=25.0, text=text, meta=meta)
 
