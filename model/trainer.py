@@ -28,8 +28,9 @@ import torch.distributed as dist
 
 from ..core import kinematics as kin
 from ..core.sequence import KeypointSequence
-from ..core.skeleton import NUM_JOINTS, mirror_confidence, mirror_sagittal
-from . import kals_torch
+from ..core.skeleton import NUM_JOINTS
+from ..core import kals
+from . import augment, kals_torch, representation
 from .checkpoint import build_payload, save_checkpoint
 from .config import ModelConfig, TrainConfig
 from .generator import SignGenerator
@@ -50,44 +51,62 @@ class Sample:
     mask: np.ndarray        # (T, 50) bool
     tokens: list[int]
     text: str
-    symmetric: bool
+    symmetric: np.ndarray   # (T,) bool: the per-frame indicator 1_sym(t) of L_sym
     reference: np.ndarray   # (B,) per-sequence median bone lengths (NaN = never seen)
     is_2d: bool = False     # 2D footage (z = 0): its z is not a target
+    seq: KeypointSequence | None = None  # the source, for model.augment
 
 
-def _symmetric(text: str, gloss: str) -> bool:
-    try:
-        from ..core.kals import is_symmetric_text
-    except ImportError:  # the KALS check module is the lead's; train without L_sym if absent
-        return False
-    return bool(is_symmetric_text(text, gloss))
+def symmetric_indicator(seq: KeypointSequence) -> np.ndarray:
+    """(T,) 1_sym(t): the frames of a listed symmetric sign (DGS gloss timings when they fit
+    the pose, else the glosses/words spread evenly; core.kals.symmetric_frames)."""
+    from .data import gloss_timings
+    timings = gloss_timings(seq)
+    spans = [(g.gloss, g.start_s, g.end_s) for g in timings] if timings else None
+    return kals.symmetric_frames(seq.text, seq.num_frames, seq.gloss, spans, seq.fps)
+
+
+def _sample(s: KeypointSequence, tokens: list[int]) -> Sample:
+    mask = s.mask.copy()
+    is_2d = bool(s.meta.get("is_2d", False))
+    reference = kin.reference_bone_lengths(s.joints, mask).astype(np.float32)
+    if is_2d:  # projected lengths are not the 3-D bones: no KALS bone target (NaN = ignored)
+        reference[:] = np.nan
+    return Sample(s.joints.astype(np.float32), mask, tokens, s.text,
+                  symmetric_indicator(s) if s.text.strip() else np.zeros(s.num_frames, bool),
+                  reference, is_2d, s)
 
 
 def prepare_samples(seqs: list[KeypointSequence], tokenizer: Tokenizer | HFTokenizer
                     ) -> list[Sample]:
-    out = []
-    for s in seqs:
-        if not s.text.strip():
-            continue
-        mask = s.mask.copy()
-        out.append(Sample(s.joints.astype(np.float32), mask, tokenizer.encode(s.text), s.text,
-                          _symmetric(s.text, s.gloss),
-                          kin.reference_bone_lengths(s.joints, mask).astype(np.float32),
-                          bool(s.meta.get("is_2d", False))))
-    return out
+    """Text-paired samples (every stage); sequences without text are skipped."""
+    return [_sample(s, tokenizer.encode(s.text)) for s in seqs if s.text.strip()]
+
+
+def prepare_pose_samples(seqs: list[KeypointSequence]) -> list[Sample]:
+    """Pose-only samples (fingerspelled letters, lexicon signs): stage 1 (the HLC) only."""
+    return [_sample(s, []) for s in seqs]
 
 
 @dataclasses.dataclass
 class CorpusStats:
     feat_mean: np.ndarray   # (150,)
     feat_std: np.ndarray    # (150,)
+    mean_pose: np.ndarray   # (50, 3) mean canonical joints (fills undetected joints)
     v_bar: float            # mean per-frame joint speed (canonical units / frame)
     angle_limits: np.ndarray  # (A, 2) anatomical limits widened to the data's 1-99 %
 
 
-def corpus_stats(samples: list[Sample], std_floor: float = 0.05) -> CorpusStats:
-    feats = np.concatenate([s.joints.reshape(-1, NUM_JOINTS * 3) for s in samples])
-    valid = np.concatenate([(s.mask[..., None] & np.array([True, True, not s.is_2d])
+def corpus_stats(samples: list[Sample], std_floor: float = 0.05,
+                 parent_relative: bool = False) -> CorpusStats:
+    """Feature mean/std in the network's representation (parent-relative offsets: floor 0.01,
+    a finger bone's offset varies by ~0.02-0.05), v_bar, refined angle limits."""
+    def rep(s: Sample) -> tuple[np.ndarray, np.ndarray]:
+        if parent_relative:
+            return representation.to_offsets(s.joints), representation.offset_mask(s.mask)
+        return s.joints, s.mask
+    feats = np.concatenate([rep(s)[0].reshape(-1, NUM_JOINTS * 3) for s in samples])
+    valid = np.concatenate([(rep(s)[1][..., None] & np.array([True, True, not s.is_2d])
                              ).reshape(-1, NUM_JOINTS * 3) for s in samples])
     count = valid.sum(0).clip(min=1)
     mean = (feats * valid).sum(0) / count
@@ -101,68 +120,86 @@ def corpus_stats(samples: list[Sample], std_floor: float = 0.05) -> CorpusStats:
     angles = np.concatenate([kin.joint_angles(s.joints) for s in samples])
     amask = np.concatenate([kin.angle_mask(s.mask) for s in samples])
     limits = kin.refine_limits(angles, amask)
-    return CorpusStats(mean.astype(np.float32), std.astype(np.float32), float(np.mean(speeds)),
+    joints = np.concatenate([s.joints for s in samples])
+    seen = np.concatenate([s.mask for s in samples])[..., None]
+    mean_pose = (joints * seen).sum(0) / np.maximum(seen.sum(0), 1)
+    return CorpusStats(mean.astype(np.float32), std.astype(np.float32),
+                       mean_pose.astype(np.float32), float(np.mean(speeds)),
                        limits.astype(np.float32))
 
 
-def _rotation_y(deg: float) -> np.ndarray:
-    a = math.radians(deg)
-    return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]],
-                    dtype=np.float32)
+@dataclasses.dataclass
+class AugmentCounter:
+    """How many augmented samples were drawn and how many passed the KALS QC (and reached
+    training; a rejected draw trains on the original sample instead)."""
+    drawn: int = 0
+    kept: int = 0
+
+    @property
+    def kept_share(self) -> float:
+        return self.kept / self.drawn if self.drawn else 0.0
 
 
-def augment(s: Sample, rng: np.random.Generator, mirror_prob: float
-            ) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation +-5 deg about the vertical, optional mirror (left/right swap), N(0, 0.005)
-    noise on hand joints; rejected (original kept) by the KALS QC: any bone > 5 % off."""
-    joints, mask = s.joints, s.mask
-    out = joints @ _rotation_y(float(rng.uniform(-5, 5))).T
-    if rng.random() < mirror_prob:
-        out = mirror_sagittal(out).astype(np.float32)
-        mask = mirror_confidence(mask)
-    out = out.copy()
-    out[:, 8:] += rng.normal(0.0, 0.005, size=out[:, 8:].shape).astype(np.float32)
-    before = kin.bone_lengths(joints)
-    after = kin.bone_lengths(out)
-    seen = kin.bone_mask(s.mask)
-    rel = np.abs(after - before) / np.maximum(before, 1e-6)
-    if (rel[seen] > 0.05).any():
-        return joints, s.mask
-    return out.astype(np.float32), mask
+def augmented(s: Sample, rng: np.random.Generator, tcfg: TrainConfig, limits: np.ndarray,
+              counter: AugmentCounter | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One model.augment sample (time shift, rotation, mirror, hand noise) passed through its
+    KALS QC (against the same sample before the noise); the original when QC drops it.
+    Returns joints, mask and the per-frame symmetry indicator (shifted with the frames)."""
+    config = augment.AugmentConfig(mirror_probability=tcfg.mirror_prob)
+    seq = s.seq if s.seq is not None else KeypointSequence(s.joints, s.mask.astype(np.float32))
+    noisy, clean = augment.augment_pair(seq, rng, config)
+    qc = augment.quality_check(clean, noisy, limits, bone_tolerance=config.bone_tolerance,
+                               max_angle_violation_fraction=config.max_angle_violation_fraction)
+    if counter is not None:
+        counter.drawn += 1
+        counter.kept += int(qc.ok)
+    if not qc.ok:
+        return s.joints, s.mask, s.symmetric
+    shift = int(clean.meta.get("augment_shift", 0))
+    sym = s.symmetric
+    if shift > 0:
+        sym = np.concatenate([np.repeat(sym[:1], shift), sym])
+    elif shift < 0:
+        sym = sym[min(-shift, sym.size - 1):]
+    return noisy.joints.astype(np.float32), noisy.mask, sym
 
 
 def collate(items: list[Sample], mcfg: ModelConfig, tcfg: TrainConfig, stats: CorpusStats,
-            rng: np.random.Generator | None) -> dict[str, torch.Tensor]:
+            rng: np.random.Generator | None, counter: AugmentCounter | None = None,
+            max_frames: int | None = None) -> dict[str, torch.Tensor]:
     """Pad a batch; rng None = no augmentation/cropping randomness (evaluation)."""
     mult = mcfg.frame_multiple
+    max_frames = max_frames or tcfg.max_frames
     crops = []
     for s in items:
-        joints, mask = (augment(s, rng, tcfg.mirror_prob)
-                        if (rng is not None and tcfg.augment) else (s.joints, s.mask))
+        joints, mask, sym = (augmented(s, rng, tcfg, stats.angle_limits, counter)
+                             if (rng is not None and tcfg.augment)
+                             else (s.joints, s.mask, s.symmetric))
         t = joints.shape[0]
         start = 0
-        if t > tcfg.max_frames:
-            start = int(rng.integers(0, t - tcfg.max_frames + 1)) if rng is not None else 0
-        elif rng is not None and tcfg.augment and t > 8:  # time shift +-2 frames
-            start = int(rng.integers(0, 3))
-        joints, mask = joints[start:start + tcfg.max_frames], mask[start:start + tcfg.max_frames]
-        crops.append((joints, mask))
-    t_max = max(j.shape[0] for j, _ in crops)
+        if t > max_frames:
+            start = int(rng.integers(0, t - max_frames + 1)) if rng is not None else 0
+        crops.append((joints[start:start + max_frames], mask[start:start + max_frames],
+                      sym[start:start + max_frames]))
+    t_max = max(c[0].shape[0] for c in crops)
     t_pad = int(math.ceil(t_max / mult) * mult)
-    n_max = max(len(s.tokens) for s in items)
+    n_max = max(1, max(len(s.tokens) for s in items))
     b = len(items)
-    mean = stats.feat_mean.reshape(NUM_JOINTS, 3)
+    mean = stats.mean_pose
     joints = np.broadcast_to(mean, (b, t_pad, NUM_JOINTS, 3)).copy()
     jmask = np.zeros((b, t_pad, NUM_JOINTS), dtype=bool)
     fmask = np.zeros((b, t_pad), dtype=bool)
     lengths = np.zeros(b, dtype=np.float32)
     tokens = np.zeros((b, n_max), dtype=np.int64)
     tmask = np.zeros((b, n_max), dtype=bool)
-    for i, ((j, m), s) in enumerate(zip(crops, items)):
+    sym = np.zeros((b, t_pad), dtype=bool)
+    for i, ((j, m, g), s) in enumerate(zip(crops, items)):
         t = j.shape[0]
         joints[i, :t] = np.where(m[..., None], j, mean)  # missing joints -> the mean pose
         jmask[i, :t] = m
         fmask[i, :t] = True
+        sym[i, :t] = g[:t]
         lengths[i] = s.joints.shape[0]
         tokens[i, :len(s.tokens)] = s.tokens
         tmask[i, :len(s.tokens)] = True
@@ -170,7 +207,7 @@ def collate(items: list[Sample], mcfg: ModelConfig, tcfg: TrainConfig, stats: Co
             "frame_mask": torch.from_numpy(fmask), "lengths": torch.from_numpy(lengths),
             "crop_frames": torch.tensor([c[0].shape[0] for c in crops], dtype=torch.float32),
             "tokens": torch.from_numpy(tokens), "text_mask": torch.from_numpy(tmask),
-            "symmetric": torch.tensor([s.symmetric for s in items]),
+            "symmetric": torch.from_numpy(sym),
             "coord_weight": torch.tensor([[1.0, 1.0, 0.0 if s.is_2d else 1.0] for s in items]),
             "reference": torch.from_numpy(np.stack([s.reference for s in items]))}
 
@@ -238,8 +275,9 @@ class TrainStep(nn.Module):
             tmask = batch["text_mask"]
             text = m.encode_text(batch["tokens"], tmask)
         rec = m.reconstruct(feats, fmask, text, tmask, use_phase=stage >= 2)
+        rec_mask = (jmask & jmask[..., m.parent_index]) if cfg.parent_relative else jmask
         l_rec = masked_mse(rec.features.unflatten(-1, (NUM_JOINTS, 3)),
-                           feats.unflatten(-1, (NUM_JOINTS, 3)), jmask, batch["coord_weight"])
+                           feats.unflatten(-1, (NUM_JOINTS, 3)), rec_mask, batch["coord_weight"])
         vqs = [rec.shape.btm, rec.motion.btm] + ([rec.shape.top, rec.motion.top]
                                                  if cfg.use_hierarchy else [])
         l_commit = sum(v.commit_loss for v in vqs)
@@ -327,7 +365,10 @@ class Trainer:
                  train: list[KeypointSequence], out_path: str | Path, *,
                  dev: list[KeypointSequence] | None = None, state_dir: str | Path | None = None,
                  device: str | torch.device = "cpu", trained_on: dict | None = None,
-                 progress: bool = True) -> None:
+                 progress: bool = True, poses: list[KeypointSequence] | None = None) -> None:
+        """poses: pose-only clips (fingerspelled letters, lexicon signs and their mirror
+        images) that train the HLC tokenizer in stage 1 beside the text-paired sequences:
+        each stage-1 step on a text batch is followed by one on `pose_batch_size` of them."""
         self.device = torch.device(device)
         self.rank = dist.get_rank() if dist.is_initialized() else 0
         self.world = dist.get_world_size() if dist.is_initialized() else 1
@@ -338,7 +379,16 @@ class Trainer:
         if not self.samples:
             raise ValueError("no training sequence with text")
         self.dev = prepare_samples(dev or [], tokenizer)
-        self.stats = corpus_stats(self.samples)
+        self.poses = prepare_pose_samples(poses or [])
+        rel = model.cfg.parent_relative
+        self.stats = corpus_stats(self.samples, std_floor=0.01 if rel else 0.05,
+                                  parent_relative=rel)
+        if self.poses:  # coordinates normalised over every pose the HLC sees; v_bar and
+            union = corpus_stats(self.samples + self.poses,  # limits stay the text data's
+                                 std_floor=0.01 if rel else 0.05, parent_relative=rel)
+            self.stats = dataclasses.replace(self.stats, feat_mean=union.feat_mean,
+                                             feat_std=union.feat_std)
+        self.augment_counter = AugmentCounter()
         self.model = model.to(self.device)
         with torch.no_grad():
             model.feat_mean.copy_(torch.from_numpy(self.stats.feat_mean))
@@ -358,7 +408,9 @@ class Trainer:
         self.progress = progress and self.rank == 0
         self.per_rank = int(math.ceil(len(self.samples) / self.world))
         self.steps_per_epoch = int(math.ceil(self.per_rank / tcfg.batch_size))
-        self.total_steps = self.steps_per_epoch * tcfg.epochs
+        stage1_epochs = round(tcfg.stage1_end * tcfg.epochs)
+        extra = self.steps_per_epoch * stage1_epochs if self.poses else 0
+        self.total_steps = self.steps_per_epoch * tcfg.epochs + extra
 
     # --- state ---------------------------------------------------------------------------
     @property
@@ -399,6 +451,11 @@ class Trainer:
         trained_on = dict(self.trained_on, epochs=self.epoch, steps=self.step,
                           train_sequences=len(self.samples),
                           train_frames=int(sum(s.joints.shape[0] for s in self.samples)),
+                          stage1_pose_clips=len(self.poses),
+                          stage1_pose_frames=int(sum(s.joints.shape[0] for s in self.poses)),
+                          augment_drawn=self.augment_counter.drawn,
+                          augment_kept=self.augment_counter.kept,
+                          augment_kept_share=round(self.augment_counter.kept_share, 4),
                           wall_time_s=round(self.elapsed, 1), world_size=self.world)
         payload = build_payload(self.model, self.tokenizer.to_dict(),
                                 train_config=self.tcfg.to_dict(), trained_on=trained_on,
@@ -419,6 +476,11 @@ class Trainer:
         mine = perm[self.rank::self.world]
         bs = self.tcfg.batch_size
         return [[self.samples[i] for i in mine[k:k + bs]] for k in range(0, len(mine), bs)]
+
+    def _pose_batch(self, rng: np.random.Generator) -> list[Sample]:
+        idx = rng.choice(len(self.poses), size=min(self.tcfg.pose_batch_size, len(self.poses)),
+                         replace=False)
+        return [self.poses[i] for i in idx]
 
     def train(self, epochs: int | None = None,
               on_epoch: Callable[[dict[str, Any]], None] | None = None) -> Path | None:
@@ -443,9 +505,14 @@ class Trainer:
                 self.model.hlc.eval()
             sums: dict[str, float] = {}
             n = 0
-            for items in self._epoch_batches(rng):
+            plan = [(items, None) for items in self._epoch_batches(rng)]
+            if stage == 1 and self.poses:  # interleave pose-only batches (HLC only)
+                plan = [b for pair in zip(plan, [(self._pose_batch(rng), tcfg.pose_max_frames)
+                                                 for _ in plan]) for b in pair]
+            for items, crop in plan:
                 batch = {k: v.to(self.device) for k, v in
-                         collate(items, self.model.cfg, tcfg, self.stats, rng).items()}
+                         collate(items, self.model.cfg, tcfg, self.stats, rng,
+                                 self.augment_counter, crop).items()}
                 lr = learning_rate(self.step, self.total_steps, tcfg)
                 for g in self.opt.param_groups:
                     g["lr"] = lr
@@ -468,6 +535,7 @@ class Trainer:
             self.elapsed += time.perf_counter() - t0
             record = {"epoch": self.epoch, "step": self.step, "stage": stage, "lr": lr,
                       "time_s": round(self.elapsed, 2),
+                      "augment_kept_share": round(self.augment_counter.kept_share, 4),
                       **{k: v / max(n, 1) for k, v in sums.items()},
                       **{f"w_{k}": v for k, v in w.items()}}
             self.history.append(record)

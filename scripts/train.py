@@ -72,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="also train the HF encoder's weights (stored in the checkpoint)")
     for flag in ("mi", "hierarchy", "rtp", "kals"):
         ap.add_argument(f"--no-{flag}", action="store_true", help=f"ablation: use_{flag}=False")
+    ap.add_argument("--no-pose-clips", action="store_true",
+                    help="stage 1 on the sentences only (default: also every fingerspelled "
+                         "letter and lexicon sign in the shared data, + mirror images, "
+                         "model.pose_clips; every 10th clip held out)")
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--lambda-kals", type=float, default=None, help="KALS weight after warm-up")
     args = ap.parse_args(argv)
 
     torch.set_num_threads(args.threads)
@@ -88,6 +94,11 @@ def main(argv: list[str] | None = None) -> int:
             setattr(mcfg, f"use_{flag}", False)
     if args.epochs:
         tcfg.epochs = args.epochs
+    if args.lambda_kals is not None:
+        tcfg.lambda_kals = args.lambda_kals
+    if args.seed is not None:
+        tcfg.seed = args.seed
+        torch.manual_seed(args.seed)  # the network's initial weights
     if args.batch_size:
         tcfg.batch_size = args.batch_size
     if args.stage_ends:
@@ -113,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         train = train[: args.max_sequences]
     dev = corpus.get("dev", []) if "dev" not in splits else []
     summary.update(splits=splits, preset=args.preset)
+    poses = []
+    if not args.no_pose_clips:
+        from signgen.model.pose_clips import load_pose_clips
+        clips = load_pose_clips(Path(args.shared) if args.shared else None)
+        poses = clips.train
+        summary["pose_clips"] = clips.describe()
     tokenizer = hf_tokenizer or Tokenizer.build([s.text for s in train], mode="char")
     try:
         model = SignGenerator(mcfg, tokenizer.vocab_size)
@@ -122,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     state_dir = Path(args.state_dir) if args.state_dir else Path("runs") / out.stem
     trainer = Trainer(model, tokenizer, tcfg, train, out, dev=dev, state_dir=state_dir,
-                      device=device, trained_on=summary, progress=not args.no_progress)
+                      device=device, trained_on=summary, progress=not args.no_progress,
+                      poses=poses)
     if args.resume and trainer.load_resume():
         print(f"resumed from {trainer.resume_path} at epoch {trainer.epoch}", file=sys.stderr)
     elif trainer.rank == 0 and trainer.log_path.exists():
@@ -137,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
                   "trainable_params": sum(p.numel() for p in model.parameters()
                                           if p.requires_grad),
                   "size_mb": round(path.stat().st_size / 2 ** 20, 2),
+                  "augment": {"drawn": trainer.augment_counter.drawn,
+                              "kept": trainer.augment_counter.kept,
+                              "kept_share": round(trainer.augment_counter.kept_share, 4)},
                   "dev": trainer.evaluate(), "final": trainer.history[-1]}
         print(json.dumps(report))
     if distributed:
