@@ -326,7 +326,9 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
             clips.append(clip)
             owners.append((index, info))
         else:
-            seq = generator.generate(item.text, language=spoken, seed=seed, speed=speed)
+            # rest=False: join_clips eases the whole plan in and out of rest, not each phrase
+            seq = generator.generate(item.text, language=spoken, seed=seed, speed=speed,
+                                     rest=False)
             if abs(seq.fps - FPS) > 1e-6:
                 seq = resample(seq, FPS)
             clips.append(seq)

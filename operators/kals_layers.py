@@ -228,7 +228,7 @@ def to_canonical(world: np.ndarray, transform: tuple[np.ndarray, np.ndarray]) ->
 
 def rig_check(scene: Any, obj: Any, rig: Any, bone_map: Mapping[str, str],
               fitted: np.ndarray | None, source: np.ndarray, frames: np.ndarray,
-              limits: kals.KalsThresholds, symmetric: bool) -> kals.KalsResult:
+              limits: kals.KalsThresholds, symmetric: bool | np.ndarray) -> kals.KalsResult:
     """KALS on the baked rig at scene `frames` (one per keypoint frame of the clip)."""
     points = joint_points(bone_map)
     transform = canonical_transform(rig, bone_map, fitted, source)

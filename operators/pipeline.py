@@ -339,22 +339,28 @@ def kals_thresholds(options: TakeOptions) -> Any:
         raise SignGenError(str(exc)) from exc
 
 
-def is_symmetric(text: str, gloss: str, options: TakeOptions) -> bool:
+def is_symmetric(text: str, gloss: str, options: TakeOptions, num_frames: int,
+                 plan: list[dict] | None = None, fps: float = 25.0) -> bool | np.ndarray:
+    """The symmetry gate: ON/OFF for the whole take, or AUTO = the per-frame indicator of
+    the listed symmetric signs (the plan's word ranges when the planner made the take)."""
     from ..core import kals
     if options.symmetry_check == 'ON':
         return True
     if options.symmetry_check == 'OFF':
         return False
-    return kals.is_symmetric_text(text, gloss)
+    timings = [(" ".join(item.get("words") or [item.get("text", "")]), item["start"] / fps,
+                item["stop"] / fps) for item in plan or [] if "start" in item]
+    return kals.symmetric_frames(text, num_frames, gloss, timings or None, fps)
 
 
 def run_kals(joints: np.ndarray, mask: np.ndarray | None, text: str, gloss: str,
-             options: TakeOptions, reference_lengths: np.ndarray | None = None) -> Any:
+             options: TakeOptions, reference_lengths: np.ndarray | None = None,
+             plan: list[dict] | None = None) -> Any:
     """core.kals.check with the take's thresholds and symmetry gate."""
     from ..core import kals
     return kals.check(joints, mask=mask, reference_lengths=reference_lengths,
                       thresholds=kals_thresholds(options),
-                      symmetric=is_symmetric(text, gloss, options))
+                      symmetric=is_symmetric(text, gloss, options, len(joints), plan))
 
 
 def take_frames(start_frame: int, num_frames: int, scene_fps_: float, source_fps: float
@@ -369,12 +375,14 @@ def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointS
     """KALS on both layers: the source clip as given, and the baked rig evaluated through the
     depsgraph on the take's frames. Returns a kals_layers.LayeredKals."""
     from . import kals_layers
-    source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
+    plan = seq.meta.get("plan")
+    source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options, plan=plan)
     rig = kals_layers.rig_check(
         context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
         getattr(result, "fitted_joints", None), seq.joints,
         take_frames(options.start_frame, seq.num_frames, fps, src_fps),
-        kals_thresholds(options), is_symmetric(seq.text, seq.gloss, options))
+        kals_thresholds(options),
+        is_symmetric(seq.text, seq.gloss, options, seq.num_frames, plan, seq.fps))
     return kals_layers.combine(source, rig)
 
 

@@ -33,7 +33,7 @@ class _Phoenix:
         self.clips = read_skels(shared_data / "phoenix14t_pt50" / "dev.skels")
 
     def generate(self, text: str, *, language: str = "de", seed: int = 0,
-                 speed: float = 1.0) -> KeypointSequence:
+                 speed: float = 1.0, rest: bool = True) -> KeypointSequence:
         clip = self.clips[(seed + len(text)) % len(self.clips)]
         return clip.slice_frames(0, min(clip.num_frames, 15 * len(text.split())))
 

@@ -29,7 +29,7 @@ class PhoenixGenerator:
         self.calls: list[dict] = []
 
     def generate(self, text: str, *, language: str = "de", seed: int = 0,
-                 speed: float = 1.0) -> KeypointSequence:
+                 speed: float = 1.0, rest: bool = True) -> KeypointSequence:
         if not text.strip():
             raise ValueError("empty text")
         self.calls.append({"text": text, "language": language, "seed": seed, "speed": speed})
