@@ -6,11 +6,14 @@
 
 Prints a table and writes JSON: {"methods": {name: {metric: value, ...}}, "metrics": [...],
 "paired_t_tests": {...}, "meta": {...}} with one entry per method (ground_truth, nearest_neighbour,
-progressive_transformers, ours, ablation_*) and one key per metric:
+progressive_transformers, ours, ours_raw = ours without the kinematic clean-up, ablation_*) and one key per metric:
     dtw_mje    DTW mean joint error vs the test sequence (shoulder widths)
     fgd        Frechet distance of motion-autoencoder features vs the test set
     jerk_x1e2  mean third difference x 100 (per-frame units)
     kvr        kinematic validity rate %, core.kals with the calibrated limits
+    bone_dev_pct    mean |bone length / per-sequence median - 1| in %
+    angle_viol_pct  share (%) of measured (frame, angle) pairs outside the calibrated limits
+    ras_self   Pearson(phase speed, the speed of the method's own output)
     ras        Pearson(phase speed or own speed, true speed)
     bleu1..4, rouge_l   back-translation by a small pose -> text model trained on the training
                         split (model/eval/pose_to_text.py), 0..100
@@ -53,7 +56,8 @@ from signgen.model.eval.fgd import FGD, fingerprint  # noqa: E402
 from signgen.model.eval.pose_to_text import PoseToText  # noqa: E402
 
 ABLATIONS = ("no_mi", "no_hierarchy", "no_rtp", "no_kals")
-METRICS = ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "ras", "bleu1", "bleu2", "bleu3", "bleu4",
+METRICS = ("dtw_mje", "fgd", "jerk_x1e2", "kvr", "bone_dev_pct", "angle_viol_pct", "ras",
+           "ras_self", "bleu1", "bleu2", "bleu3", "bleu4",
            "rouge_l", "bleu1_retrieval", "rouge_l_retrieval", "fps", "latency_ms", "hsic")
 RETRIEVAL_SUFFIX = "_retrieval"
 
@@ -93,7 +97,31 @@ def _speed_signal(seq: Any) -> np.ndarray:
     return kin.speed(seq.joints)
 
 
-PER_SEQUENCE = ("dtw_mje", "jerk_x1e2", "kvr", "ras")
+PER_SEQUENCE = ("dtw_mje", "jerk_x1e2", "kvr", "bone_dev_pct", "angle_viol_pct", "ras",
+                "ras_self")
+
+
+def _self_ras(seq: Any) -> float:
+    """Pearson of a method's phase speed and the speed of its own output: whether RTP's phase
+    runs fast where the generated signing moves (0 when the method reports no phase)."""
+    value = seq.meta.get("dphi", seq.meta.get("phase_speed"))
+    own = kin.speed(seq.joints)
+    if value is None or len(value) < 2 or own.size < 2:
+        return 0.0
+    return M.pearson(M.resample_1d(np.asarray(value, dtype=np.float64), own.size), own)
+
+
+class Configured:
+    """A generator whose generate() always gets extra keyword arguments (e.g. cleanup=False
+    for `ours_raw`, the network without the kinematic clean-up)."""
+
+    def __init__(self, generator: Any, **kwargs: Any) -> None:
+        self.generator, self.kwargs = generator, kwargs
+        self.model = getattr(generator, "model", None)
+        self.info = getattr(generator, "info", {})
+
+    def generate(self, text: str, **kwargs: Any) -> Any:
+        return self.generator.generate(text, **{**kwargs, **self.kwargs})
 
 
 def score_outputs(outputs: list, test: list, fgd: FGD,
@@ -103,7 +131,10 @@ def score_outputs(outputs: list, test: list, fgd: FGD,
         "dtw_mje": [M.dtw_mje(o.joints, t.joints, o.mask, t.mask) for o, t in zip(outputs, test)],
         "jerk_x1e2": [100.0 * M.jerk(o.joints) for o in outputs],
         "kvr": [100.0 * M.kvr(o.joints, o.mask) for o in outputs],
+        "bone_dev_pct": [M.bone_deviation_pct(o.joints, o.mask) for o in outputs],
+        "angle_viol_pct": [M.angle_violation_pct(o.joints, o.mask) for o in outputs],
         "ras": [M.ras(_speed_signal(o), t.joints) for o, t in zip(outputs, test)],
+        "ras_self": [_self_ras(o) for o in outputs],
     }
     row: dict[str, Any] = {k: float(np.mean(v)) for k, v in per_seq.items()}
     row["fgd"] = max(fgd.distance(outputs, test), 0.0)  # sqrtm round-off can leave -1e-13
@@ -166,18 +197,25 @@ def load_ours(path: Path, backend: str) -> Any:
 
 
 def evaluate_checkpoint(name: str, path: Path, backend: str, test: list, fgd: FGD,
-                        bt: BackTranslation | RetrievalBackTranslator) -> dict:
+                        bt: BackTranslation | RetrievalBackTranslator, raw: bool = False,
+                        checks: bool = True) -> dict:
+    """raw: the network's output without the kinematic clean-up (cleanup=False). Either way
+    without the rest-pose ends (rest=False): those frames are valid by construction and
+    would inflate KVR; the scores are of the network's own frames."""
     if not path.is_file():
         return {"status": f"missing checkpoint {path}"}
-    row: dict[str, Any] = {"checkpoint": str(path)}
+    row: dict[str, Any] = {"checkpoint": str(path), "cleanup": not raw}
     try:
-        generator = load_ours(path, backend)
+        generator = Configured(load_ours(path, backend), rest=False,
+                               **({"cleanup": False} if raw else {}))
         row.update(evaluate_generator(name, generator, test, fgd, bt))
         row["backend"] = getattr(generator, "info", {}).get("backend", backend)
     except ImportError as exc:
         row["status"] = f"generation unavailable (model.inference: {exc})"
     except Exception as exc:  # noqa: BLE001 - GeneratorError etc.: reported, other rows still count
         row["status"] = f"generation failed: {type(exc).__name__}: {exc}"
+    if not checks:
+        return row
     try:
         row.update(checkpoint_checks(path, test))
     except Exception as exc:  # noqa: BLE001 - reported in the JSON, the other rows still count
@@ -227,6 +265,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fgd-steps", type=int, default=600)
     ap.add_argument("--p2t-steps", type=int, default=300,
                     help="training steps of the pose -> text back-translation model")
+    ap.add_argument("--no-raw", action="store_true",
+                    help="skip the `ours_raw` row (ours without the kinematic clean-up)")
+    ap.add_argument("--raw-ablations", action="store_true",
+                    help="score the ablation checkpoints without the clean-up (rows "
+                         "ablation_NAME_raw) instead of with it")
+    ap.add_argument("--no-checks", action="store_true",
+                    help="skip HSIC / channel swap of the ablation checkpoints (faster)")
     ap.add_argument("--reference", default=None,
                     help="method the paired t-tests compare against (default ours, else "
                          "ablation_full)")
@@ -278,22 +323,30 @@ def main(argv: list[str] | None = None) -> int:
             print(f"  trained PT baseline in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         methods["progressive_transformers"] = evaluate_generator("progressive_transformers", pt,
                                                                  test, fgd, bt)
-    methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test,
-                                          fgd, bt)
+    if args.checkpoint:
+        methods["ours"] = evaluate_checkpoint("ours", Path(args.checkpoint), args.backend, test,
+                                              fgd, bt)
+        if not args.no_raw:
+            methods["ours_raw"] = evaluate_checkpoint("ours_raw", Path(args.checkpoint),
+                                                      args.backend, test, fgd, bt, raw=True,
+                                                      checks=False)
     ablation_paths = _pairs(args.ablation_checkpoints, "--ablation-checkpoints")
     names = list(ABLATIONS) if args.ablations else []
     names += [n for n in ablation_paths if n not in names]  # e.g. full=... (same schedule)
     if names:
         for name in names:
             path = Path(ablation_paths.get(name, f"runs/ablations/{name}.pt"))
-            row = evaluate_checkpoint(f"ablation_{name}", path, args.backend, test, fgd, bt)
+            label = f"ablation_{name}" + ("_raw" if args.raw_ablations else "")
+            row = evaluate_checkpoint(label, path, args.backend, test, fgd, bt,
+                                      raw=args.raw_ablations, checks=not args.no_checks)
             if "missing checkpoint" in row.get("status", "") and name in ABLATIONS:
                 row["status"] += (f" (train: scripts/train.py --preset bundled "
                                   f"--{name.replace('_', '-')} --out {path})")
-            methods[f"ablation_{name}"] = row
+            methods[label] = row
 
     print_table(methods)
-    candidates = [args.reference] if args.reference else ["ours", "ablation_full"]
+    candidates = ([args.reference] if args.reference
+                  else ["ours", "ablation_full", "ablation_full_raw"])
     reference = next((n for n in candidates if "per_sequence" in methods.get(n, {})), None)
     stats = data.describe(corpus)
     payload = {

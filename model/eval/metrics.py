@@ -93,6 +93,26 @@ def kvr(joints: np.ndarray, mask: np.ndarray | None = None, limits: np.ndarray |
     return float(kals.kvr(np.asarray(joints, dtype=np.float64), mask, thresholds=thresholds))
 
 
+def bone_deviation_pct(joints: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Mean |bone length / its per-sequence median - 1| in %, over frames and seen bones (the
+    quantity KVR's 5 % bone rule thresholds; core.kals.check's bone_error)."""
+    result = kals.check(np.asarray(joints, dtype=np.float64), mask,
+                        thresholds=kals.KalsThresholds(torso_margin=None))
+    err = np.abs(result.bone_error)
+    return float(100.0 * np.nanmean(err)) if np.isfinite(err).any() else 0.0
+
+
+def angle_violation_pct(joints: np.ndarray, mask: np.ndarray | None = None,
+                        limits: np.ndarray | None = None) -> float:
+    """Share (%) of measured (frame, angle) pairs outside the limits (default: calibrated)."""
+    joints = np.asarray(joints, dtype=np.float64)
+    mask = np.ones(joints.shape[:2], bool) if mask is None else np.asarray(mask, bool)
+    limits = kals.calibrated_limits() if limits is None else limits
+    measured = kin.angle_mask(mask)
+    bad = kin.angle_violations(kin.joint_angles(joints), limits) > 0
+    return float(100.0 * (bad & measured).sum() / max(int(measured.sum()), 1))
+
+
 def pearson(a: np.ndarray, b: np.ndarray) -> float:
     a = np.asarray(a, dtype=np.float64).ravel()
     b = np.asarray(b, dtype=np.float64).ravel()
