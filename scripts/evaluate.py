@@ -6,7 +6,8 @@
 
 Prints a table and writes JSON: {"methods": {name: {metric: value, ...}}, "metrics": [...],
 "paired_t_tests": {...}, "meta": {...}} with one entry per method (ground_truth, nearest_neighbour,
-progressive_transformers, ours, ours_raw = ours without the kinematic clean-up, ablation_*) and one key per metric:
+progressive_transformers, ours, ours_raw = ours without the kinematic clean-up,
+ablation_*) and one key per metric:
     dtw_mje    DTW mean joint error vs the test sequence (shoulder widths)
     fgd        Frechet distance of motion-autoencoder features vs the test set
     jerk_x1e2  mean third difference x 100 (per-frame units)

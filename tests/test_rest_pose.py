@@ -23,9 +23,9 @@ def _lengths(seq) -> np.ndarray:
 def test_neutral_pose_hands_lowered_fingers_relaxed(phoenix):
     pose = rp.neutral_pose(_lengths(phoenix[0]))
     for side in sk.SIDES:
-        shoulder, _, wrist = sk.ARM_JOINTS[side]
-        # hands hang: the wrist is more than an upper arm + most of a forearm below the shoulder
-        assert pose[wrist, 1] < pose[shoulder, 1] - 1.2
+        shoulder, elbow, wrist = sk.ARM_JOINTS[side]
+        arm = np.linalg.norm(pose[elbow] - pose[shoulder]) + np.linalg.norm(pose[wrist] - pose[elbow])
+        assert pose[wrist, 1] < pose[shoulder, 1] - 0.9 * arm  # hands hang: the arm nearly straight down
     angles = kin.joint_angles(pose[None])[0]
     fingers = [i for i, n in enumerate(kin.ANGLE_NAMES) if "_mcp" in n or "_pip" in n or "_dip" in n]
     assert (angles[fingers] < 40.0).all() and (angles[fingers] > 2.0).all()  # curled, not fists
