@@ -6,7 +6,8 @@ Default checkpoint: ours=model/assets/bundled.pt. Held-out clips: the test split
 sentences (model.data.load_corpus), and every 10th fingerspelled letter and lexicon sign
 (model.pose_clips, never trained on by scripts/train.py). Prints one table row per
 checkpoint and kind: joint error (shoulder widths) and finger-angle error per hand (degrees);
-the JSON also has the error per finger joint.
+the JSON also has the error per finger joint. First row: the baseline that knows no clip, the
+mean training pose (3-D sentences + training clips) held still.
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ import torch  # noqa: E402
 
 from signgen.model.checkpoint import load_checkpoint, model_from_payload  # noqa: E402
 from signgen.model.data import load_corpus  # noqa: E402
-from signgen.model.eval.reconstruction import summarise  # noqa: E402
+from signgen.model.eval.reconstruction import mean_pose, summarise  # noqa: E402
 from signgen.model.pose_clips import load_pose_clips  # noqa: E402
 
 
@@ -47,10 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     print("| checkpoint | held-out clips | n | joint error (sw) | left fingers (deg) "
           "| right fingers (deg) |")
     print("|---|---|---|---|---|---|")
-    for item in args.checkpoints:
+    baseline = mean_pose([s for s in corpus["train"] if not s.meta.get("is_2d")] + clips.train)
+    for item in ["training mean pose (held still)="] + list(args.checkpoints):
         name, _, path = item.partition("=")
-        path = path or name
-        model = model_from_payload(load_checkpoint(Path(path)), Path(path)).eval()
+        model = (model_from_payload(load_checkpoint(Path(path)), Path(path)).eval() if path
+                 else baseline)
         rows = {}
         for kind, seqs in kinds.items():
             rows[kind] = summarise(model, seqs)

@@ -55,9 +55,20 @@ def clip_errors(pred: np.ndarray, seq: KeypointSequence) -> dict[str, Any]:
     return out
 
 
+def mean_pose(seqs: Sequence[KeypointSequence]) -> np.ndarray:
+    """(50, 3) the mean detected pose: the baseline that knows no clip (a held-still pose)."""
+    joints = np.concatenate([s.joints for s in seqs]).astype(np.float64)
+    seen = np.concatenate([s.mask for s in seqs])[..., None]
+    return (joints * seen).sum(0) / np.maximum(seen.sum(0), 1)
+
+
 def summarise(model: Any, clips: Sequence[KeypointSequence]) -> dict[str, Any]:
-    """Means over clips (NaN-skipping: a hand never seen in a clip does not count)."""
-    rows = [clip_errors(reconstruct(model, s), s) for s in clips]
+    """Means over clips (NaN-skipping: a hand never seen in a clip does not count). `model`
+    may be a (50, 3) pose instead: that pose held still is scored (the baseline)."""
+    if isinstance(model, np.ndarray):
+        rows = [clip_errors(np.broadcast_to(model, s.joints.shape), s) for s in clips]
+    else:
+        rows = [clip_errors(reconstruct(model, s), s) for s in clips]
     out: dict[str, Any] = {"clips": len(rows), "frames": int(sum(s.num_frames for s in clips))}
     for key in ("joint_error", "left_finger_deg", "right_finger_deg"):
         vals = np.array([r[key] for r in rows], float)
@@ -73,4 +84,4 @@ def summarise(model: Any, clips: Sequence[KeypointSequence]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["reconstruct", "clip_errors", "summarise", "FINGER_ANGLES"]
+__all__ = ["reconstruct", "clip_errors", "summarise", "mean_pose", "FINGER_ANGLES"]
