@@ -261,7 +261,9 @@ class Generator:
         dphi_all = np.concatenate(dphis)[: joints.shape[0]]
         lead = tail = 0
         if rest:
+            # re-scaled after: the eased frames move the take's median shoulder width a little
             joints, ends = ease_to_rest(joints)
+            joints = canonical_scale(joints)
             lead, tail = ends.lead, ends.tail
             bounds = [(a + lead, b + lead) for a, b in bounds]
             dphi_all = np.concatenate([np.zeros(lead), dphi_all, np.zeros(tail)])

@@ -65,7 +65,11 @@ def test_generated_takes_rest_at_both_ends(unseen_sentences):
         _speed_ok(j, lead, tail)
         assert len(seq.meta["phase_speed"]) == seq.num_frames
         raw = gen.generate(text, language="de", seed=0, rest=False)
-        np.testing.assert_allclose(j[lead:j.shape[0] - tail], raw.joints, atol=1e-5)
+        inner = j[lead:j.shape[0] - tail]  # the same frames, re-scaled to median width 1
+        scale = np.linalg.norm(inner[:, sk.L_SHOULDER] - inner[:, sk.R_SHOULDER], axis=-1).mean() / \
+            np.linalg.norm(raw.joints[:, sk.L_SHOULDER] - raw.joints[:, sk.R_SHOULDER], axis=-1).mean()
+        assert abs(scale - 1.0) < 0.02
+        np.testing.assert_allclose(inner, raw.joints * scale, atol=1e-4)
 
 
 @pytest.mark.parametrize("text,language,kinds", [
