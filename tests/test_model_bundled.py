@@ -32,7 +32,8 @@ def test_default_load_is_onnx_and_reports_its_training() -> None:
 def test_memorised_training_sentence_has_its_length(shared_data) -> None:
     seq = read_skels(shared_data / "phoenix14t_pt50" / "train.skels")[0]
     out = Generator.load().generate(seq.text, language="de")
-    assert abs(out.num_frames - seq.num_frames) <= 0.2 * seq.num_frames
+    signing = out.num_frames - sum(out.meta["rest_frames"])  # without the eased rest ends
+    assert abs(signing - seq.num_frames) <= 0.2 * seq.num_frames
     assert np.isfinite(out.joints).all()
 
 

@@ -93,7 +93,8 @@ def test_generated_phrases_are_the_generators_motion(signed, lexicon: Lexicon):
         for item in seq.meta["plan"]:
             if item["kind"] != "generated":
                 continue
-            direct = generator.generate(item["text"], language="de", seed=seed, speed=1.0)
+            direct = generator.generate(item["text"], language="de", seed=seed, speed=1.0,
+                                        rest=False)  # the planner eases the whole plan
             fitted, _ = joins.fit_to_reference(direct)
             assert item["stop"] - item["start"] == fitted.num_frames, (name, item["text"])
             shown = seq.joints[item["start"]:item["stop"]]
