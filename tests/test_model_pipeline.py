@@ -156,14 +156,14 @@ def test_unicode_and_unknown_characters_are_reported(trained) -> None:
 
 def test_speed_scales_the_length(trained) -> None:
     gen = Generator.load(trained[2])
-    slow = gen.generate("regen und schnee", speed=0.5).num_frames
-    fast = gen.generate("regen und schnee", speed=2.0).num_frames
-    assert slow > 2.5 * fast
+    slow = gen.generate("regen und schnee", speed=0.5, rest=False).num_frames
+    fast = gen.generate("regen und schnee", speed=2.0, rest=False).num_frames
+    assert slow > 2.5 * fast  # the signing; the rest ends follow the take's own speed
 
 
 def test_long_text_is_split_and_joined_continuously(trained) -> None:
     gen = Generator.load(trained[2])
-    seq = gen.generate(LONG, seed=5, cleanup=False)
+    seq = gen.generate(LONG, seed=5, cleanup=False, rest=False)  # the phrases alone
     phrases = seq.meta["phrases"]
     assert len(phrases) == 4 and phrases[0].endswith(",")  # cut at , . ; .
     # the output is exactly the cross-faded phrases, each generated on its own
