@@ -3,7 +3,7 @@
 They have no sentence, so they cannot train text -> codes, but they are the best hand-shape
 data in ../shared/data (626 letters in 20 sign languages, 16,183 frames, against 2,168 frames
 of training sentences). Each `index.csv` row (path, start/end ms; end 0 = to the file's end)
-is read with the corpus readers (`model.data._load_keypoints`) and preprocessed like the
+is read with the corpus readers (`core.io.load_keypoints`) and preprocessed like the
 sentences (25 fps, canonical frame, bone-preserving Savitzky-Golay).
 
 Held out for evaluation: every `holdout_every`-th row of each index (rows in file order,
@@ -21,7 +21,8 @@ from typing import Sequence
 
 from ..core.sequence import KeypointError, KeypointSequence
 from ..core.skeleton import LEFT_HAND_START, NUM_JOINTS, mirror_confidence, mirror_sagittal
-from .data import _load_keypoints, default_shared_root, preprocess
+from ..core.io import load_keypoints
+from .data import default_shared_root, preprocess
 
 POSE_SOURCES: tuple[str, ...] = ("fingerspelling", "lexicon_sgg")
 MIN_FRAMES = 8
@@ -53,7 +54,7 @@ def mirrored(seq: KeypointSequence) -> KeypointSequence:
 
 def _read_row(folder: Path, row: dict[str, str]) -> KeypointSequence:
     path = folder / row["path"]
-    seq = _load_keypoints(path)[0]
+    seq = load_keypoints(path)[0]
     start_ms, end_ms = int(row.get("start") or 0), int(row.get("end") or 0)
     start = int(round(start_ms / 1000.0 * seq.fps))
     stop = seq.num_frames if end_ms == 0 else min(int(round(end_ms / 1000.0 * seq.fps)),

@@ -14,13 +14,17 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from signgen.core import kals  # noqa: E402
+from signgen.core import kals, roles  # noqa: E402
 from signgen.core import kinematics as kin  # noqa: E402
 from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
                                    R_WRIST, RIGHT_HAND)
-from signgen.operators import kals_layers, pipeline  # noqa: E402
-from signgen.rigs import actions as act  # noqa: E402
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.errors import SignGenError  # noqa: E402
+from signgen.app.keypoints import stored_sequence  # noqa: E402
+from signgen.operators.common import show_take, take_options  # noqa: E402
+from signgen.app.blender import kals_layers  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -110,14 +114,20 @@ def test_injection_is_what_it_says(clips):
     np.testing.assert_allclose(injected[untouched], original[untouched], atol=1e-6)
 
 
-def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> bpy.types.Object:
+def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> tuple:
+    """Import with the operator, bake as Retarget & Bake does; returns (rig, take). The take's
+    raw KALS spans are what is measured here (the panel's list merges them into rows)."""
     rig = _open(rig_blend)
-    settings = bpy.context.scene.signgen
+    scene = bpy.context.scene
+    settings = scene.signgen
     settings.target_rig, settings.kals_limits = rig, limits
     settings.fps_mode, settings.start_frame = 'SET', START
-    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=True,
+    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=False,
                                             preview=False) == {'FINISHED'}
-    return rig
+    take = pipeline.retarget_and_bake(bpy.context, rig, stored_sequence(scene),
+                                      take_options(bpy.context))
+    show_take(settings, take)  # what the Retarget & Bake operator does with it
+    return rig, take
 
 
 def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
@@ -129,10 +139,11 @@ def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
     return out
 
 
-def _scene_rows() -> list[dict]:
-    return [{"layer": v.layer, "rule": v.rule, "joint": v.joint, "bone": v.bone,
-             "frame_start": v.frame_start, "frame_end": v.frame_end}
-            for v in bpy.context.scene.signgen.violations]
+def _scene_rows(take) -> list[dict]:
+    """The take's raw KALS spans in scene frames (1 scene frame per keypoint frame here)."""
+    bones = roles.bone_for_joint(take.match.bone_map)
+    return [{"layer": s.layer, "rule": s.rule, "joint": s.joint, "bone": bones.get(s.joint, ""),
+             "frame_start": START + s.start, "frame_end": START + s.end} for s in take.spans]
 
 
 def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tuple[float, float]:
@@ -146,12 +157,12 @@ def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tupl
 @pytest.fixture(scope="module")
 def baked(rig_blend, clips) -> dict:
     """Violation rows of the unmodified and the injected clip (one bake each)."""
-    _bake(rig_blend, clips["original"])
-    original = _scene_rows()
-    rig = _bake(rig_blend, clips["injected"])
-    injected = _scene_rows()
+    original = _scene_rows(_bake(rig_blend, clips["original"])[1])
+    rig, take = _bake(rig_blend, clips["injected"])
+    injected = _scene_rows(take)
+    assert len(bpy.context.scene.signgen.violations) == len(take.violations) < len(take.spans)
     markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
-    from signgen.signgen_addon.highlight import highlighted_bones
+    from signgen.app.blender.highlight import highlighted_bones
     return {"original": original, "injected": injected, "markers": markers,
             "bones": set(highlighted_bones(rig)), "rig": rig.name}
 
@@ -201,8 +212,8 @@ def test_limits_choice_reaches_the_check(addon):
     settings = bpy.context.scene.signgen
     assert settings.kals_limits == 'CALIBRATED'
     settings.kals_limits = 'ANATOMICAL'
-    assert pipeline.TakeOptions.from_settings(settings).kals_limits == 'ANATOMICAL'
-    with pytest.raises(pipeline.SignGenError, match="KALS limits"):
+    assert take_options(bpy.context).kals_limits == 'ANATOMICAL'
+    with pytest.raises(SignGenError, match="KALS limits"):
         pipeline.kals_thresholds(pipeline.TakeOptions(kals_limits="bogus"))
 
 
@@ -219,7 +230,7 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     match = take.match
     fitted = retarget(seq, match.rig, match.bone_map,
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     scene.frame_set(3)
     world, mask = kals_layers.evaluate_joints(scene, rig, points,
                                               START + np.arange(seq.num_frames, dtype=float))
@@ -239,8 +250,15 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
                                atol=1e-6)
     assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
     settings = scene.signgen
+    # The application layer writes no UI state; the operators show the take (show_take).
+    assert (settings.last_action, settings.last_kvr, len(settings.violations)) == ("", -1.0, 0)
+    show_take(settings, take)
+    assert settings.last_action == take.action.name
     assert (settings.last_kvr, settings.last_kvr_source, settings.last_kvr_rig) == pytest.approx(
         (take.kals.kvr, take.kals.source.kvr, rig_layer.kvr))
+    # the list holds the merged rows (core.violations), which account for every raw span
+    assert len(settings.violations) == len(take.violations) > 0
+    assert sum(item.num_spans for item in settings.violations) == len(take.spans)
     assert 0 < rig_layer.kvr <= 1 and rig_layer.frame_valid.shape == (seq.num_frames,)
 
 
@@ -300,7 +318,7 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
     match = take.match
     fitted = retarget(seq, match.rig, match.bone_map,
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
     assert frames[1] - frames[0] == pytest.approx(fps / 25)
     world, mask = kals_layers.evaluate_joints(scene, rig, points, frames)
@@ -313,3 +331,18 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
     assert close[on_key].max() < 1e-3, close[on_key].max()
     assert not (~on_key).any() or np.median(close[~on_key]) < 0.05
     assert not [s for s in take.kals.rig.spans if s.rule == "bone_length"]
+
+
+def test_default_tolerances_are_read_from_one_place(addon):
+    """The take options, the panel and the rig-layer check start from core.kals' defaults."""
+    d = kals.DEFAULT_THRESHOLDS
+    want = (d.bone_tolerance, d.symmetry_tolerance, d.torso_margin)
+    assert want == (0.05, 0.25, 0.05)
+    options = pipeline.TakeOptions()
+    assert (options.bone_tolerance, options.symmetry_tolerance, options.torso_margin) == want
+    made = kals_layers.thresholds()
+    assert (made.bone_tolerance, made.symmetry_tolerance, made.torso_margin) == want
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    assert (settings.bone_tolerance, settings.symmetry_tolerance,
+            settings.torso_margin) == pytest.approx(want)

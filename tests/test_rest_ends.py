@@ -11,7 +11,7 @@ import pytest
 from signgen.core import kinematics as kin
 from signgen.core import rest_pose as rp
 from signgen.core import skeleton as sk
-from signgen.model import joins, planner
+from signgen.planner import joins, planner
 from signgen.model.data import load_corpus
 from signgen.model.inference import Generator
 from signgen.model.text import normalize_text

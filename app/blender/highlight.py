@@ -9,7 +9,8 @@
   * optionally a small red sphere parented to each violating bone whose viewport and render
     visibility are keyed to the violating frames (for batch renders, where bone colours are
     not drawn);
-  * a JSON report with every span (rule, joint, bone, keypoint and scene frames, peak).
+  * a JSON report with every span (rule, joint, bone, keypoint and scene frames, peak), and,
+    when given, the merged rows of core.violations with their severities and a per-rule summary.
 `clear_highlights(obj)` restores the rig exactly: markers, custom properties, colours, F-curves,
 objects, meshes, materials, actions and the collection it created are removed or put back.
 
@@ -32,8 +33,8 @@ import bmesh
 import bpy
 import numpy as np
 
-from ..core.skeleton import FPS
-from ..rigs import actions as act
+from ...core.skeleton import FPS
+from . import actions as act
 
 RECORD_KEY = "signgen_highlight"
 PROP = "signgen_kals"
@@ -64,7 +65,7 @@ def _color_path(bone: str, field: str) -> str:
 def take_timing(obj: Any, start_frame: int | None, scene_fps: float | None,
                 source_fps: float | None, action: Any = None) -> tuple[int, float, float]:
     """(start frame, scene fps, keypoint fps) of the take: arguments first, then what
-    `rigs.bake.bake_result` stored on the take's action (`action`, else the active one),
+    `app.blender.bake.bake_result` stored on the take's action (`action`, else the active one),
     then scene / 25 fps defaults."""
     if action is None:
         action = obj.animation_data.action if obj.animation_data else None
@@ -191,15 +192,18 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
                      start_frame: int | None = None, scene_fps: float | None = None,
                      source_fps: float | None = None, markers: bool = True,
                      spheres: bool = False, report_path: str | Path | None = None,
-                     action: Any = None) -> dict:
+                     action: Any = None, violations: list | None = None) -> dict:
     """Highlight `kals_result.spans` on armature `obj` (joint name -> bone via `bone_for_joint`);
     returns the report dict (also written to `report_path` as JSON when given).
 
     Frames: keypoint frame i is scene frame `start + i * scene_fps / source_fps`, with the
-    timing of the take `rigs.bake.bake_result` made unless given. The keyed highlight curves go
+    timing of the take `app.blender.bake.bake_result` made unless given. The keyed highlight curves go
     into `action` (the take, e.g. when it plays from an NLA strip) or else the rig's active
     action (a new "SignGen KALS" action when it has none). Earlier highlights on `obj` are
-    cleared first."""
+    cleared first.
+
+    `violations`: core.violations rows of the same spans (merged, with severities); the report
+    then holds them as "violations" (scene frames, worst first) and a per-rule "summary"."""
     if obj is None or getattr(obj, "type", None) != "ARMATURE":
         raise HighlightError(f"{getattr(obj, 'name', obj)!r} is not an armature object")
     if obj.library is not None or obj.override_library is not None:
@@ -296,6 +300,10 @@ def apply_highlights(obj: Any, kals_result: Any, bone_for_joint: Mapping[str, st
               "kvr": float(getattr(kals_result, "kvr", float("nan"))),
               "num_spans": len(entries), "violating_bones": sorted(per_bone),
               "unmapped_joints": sorted(unmapped), "spans": entries}
+    if violations is not None:
+        from ...core import violations as viol
+        report["violations"] = viol.records(violations, start, ratio)
+        report["summary"] = [s.to_dict() for s in viol.summarize(violations)]
     if report_path is not None:
         Path(report_path).write_text(json.dumps(report, indent=2), encoding="utf-8")
     return report

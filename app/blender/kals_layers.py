@@ -3,12 +3,15 @@ evaluates it.
 
 source  `core.kals.check` on the clip's canonical joints and mask: bone lengths against the
         clip's own per-sequence median, angles, symmetry (gated by the text), torso.
-rig     after baking, the rig is evaluated through the depsgraph on the take's frames; the
-        pose-bone heads (finger tips: the tip bone's head, else the last finger bone's tail)
-        give the 50 joints, which are put into the canonical frame by the inverse of the
-        solver's canonical -> world placement and checked with reference bone lengths from
-        the rig's rest pose. A stretched source bone cannot show here (rig bones keep their
-        length); a bend the rig copied does.
+rig     after baking, the rig is evaluated on the take's frames (forward kinematics in numpy
+        from the baked channels, checked against the depsgraph on one frame; the depsgraph on
+        every frame where the FK model cannot follow the rig, e.g. an NLA take, see
+        `rig_joints`); the bone ends core.roles.joint_points names (finger tips: the tip
+        bone's head, else the last finger bone's tail; no neck, see core.roles) give the 50
+        joints, which are put into the canonical frame by the inverse of the solver's
+        canonical -> world placement and checked with reference bone lengths from the rig's
+        rest pose. A stretched source bone cannot show here (rig bones keep their length); a
+        bend the rig copied does.
 
 `LayeredKals` is the union the highlights and the violations list show: every span carries
 its `layer`, frames are keypoint frames of the clip on both layers.
@@ -20,16 +23,18 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..core import kals
-from ..core import kinematics as kin
-from ..core.skeleton import ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START, NUM_JOINTS, SIDES
+from ...core import kals, roles
+from ...core import kinematics as kin
+from ...core.skeleton import NUM_JOINTS
 
 LAYERS: tuple[str, ...] = ("source", "rig")
 LIMIT_CHOICES: tuple[str, ...] = ("CALIBRATED", "ANATOMICAL")
 
 
-def thresholds(limits: str = "CALIBRATED", *, bone_tolerance: float = 0.05,
-               symmetry_tolerance: float = 0.25, torso_margin: float | None = 0.05
+def thresholds(limits: str = "CALIBRATED", *,
+               bone_tolerance: float = kals.DEFAULT_THRESHOLDS.bone_tolerance,
+               symmetry_tolerance: float = kals.DEFAULT_THRESHOLDS.symmetry_tolerance,
+               torso_margin: float | None = kals.DEFAULT_THRESHOLDS.torso_margin
                ) -> kals.KalsThresholds:
     """The KALS thresholds of a take: 'CALIBRATED' (core.kals' default: anatomical limits
     widened to the training percentiles) or 'ANATOMICAL' (the strict textbook ranges)."""
@@ -101,63 +106,24 @@ def combine(source: kals.KalsResult, rig: kals.KalsResult | None) -> LayeredKals
 
 # ---------------------------------------------------------------------------- rig joints
 
-def joint_points(bone_map: Mapping[str, str]) -> dict[int, tuple[str, str]]:
-    """Joint index -> (bone, 'head' | 'tail') giving that joint on the rig (joints the rig has
-    no bone for, such as the nose and the neck, are left out: unmeasured on the rig layer).
-    A joint is the head of the bone that starts there (the elbow: the forearm's head); a
-    finger tip is the head of the tip bone, else the tail of the last finger bone (as the
-    solver places it)."""
-    # No neck: no rig point is rigidly tied to both shoulders the way the canonical neck is
-    # (the clavicles turn about their own heads), so neck->shoulder would "stretch" on every
-    # shrug; left unmeasured, the arm, hand, torso and symmetry rules are unaffected.
-    out: dict[int, tuple[str, str]] = {}
-    for side in SIDES:
-        shoulder, elbow, wrist = ARM_JOINTS[side]
-        root = HAND_START[side]
-        for joint, role in ((shoulder, "upper_arm"), (elbow, "forearm"), (wrist, "hand"),
-                            (root, "hand")):
-            if f"{side}_{role}" in bone_map:
-                out[joint] = (bone_map[f"{side}_{role}"], "head")
-        if f"{side}_hand" not in bone_map and f"{side}_forearm" in bone_map:
-            out[wrist] = out[root] = (bone_map[f"{side}_forearm"], "tail")
-        for finger in FINGERS:
-            chain = [root + k for k in FINGER_CHAINS[finger]]
-            for k in range(3):
-                role = f"{side}_{finger}_{k + 1}"
-                if role in bone_map:
-                    out[chain[k]] = (bone_map[role], "head")
-            tip, last = f"{side}_{finger}_4", f"{side}_{finger}_3"
-            if tip in bone_map:
-                out[chain[3]] = (bone_map[tip], "head")
-            elif last in bone_map:
-                out[chain[3]] = (bone_map[last], "tail")
-    return out
-
-
 def canonical_transform(rig: Any, bone_map: Mapping[str, str], fitted: np.ndarray | None,
                         source: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(A, origin) with canonical = (world - origin) @ A: the inverse of the solver's placement
-    (rigs.solver: canonical direction -> armature by its left/up/forward axes from the rest
-    upper-arm heads and the world up, neck at their midpoint, one shoulder width = the rig's).
+    (core.roles.shoulder_frame on the rest upper-arm heads and the world up, in armature space,
+    then the armature object's world matrix).
 
     A rig without both upper arms (a hand rig): a similarity fitted once between the solver's
     fitted world joints and the canonical source joints."""
-    world = np.asarray(rig.world_matrix, dtype=np.float64)
     if "left_upper_arm" in bone_map and "right_upper_arm" in bone_map:
-        hl = rig.bones[bone_map["left_upper_arm"]].head
-        hr = rig.bones[bone_map["right_upper_arm"]].head
-        width = float(np.linalg.norm(hl - hr))
-        if width > 1e-9:
-            left = (hl - hr) / width
-            up = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
-            up = up - np.dot(up, left) * left
-            up /= max(float(np.linalg.norm(up)), 1e-12)
-            axes = np.stack([left, up, np.cross(left, up)], axis=-1)  # canonical -> armature
-            linear = world[:3, :3]
-            # world = W (centre + width * axes @ c) + t  =>  c = (world - origin) @ A
-            origin = linear @ ((hl + hr) / 2) + world[:3, 3]
-            forward = linear @ axes * width                             # canonical -> world
-            return np.linalg.inv(forward).T, origin
+        try:
+            frame = roles.shoulder_frame(rig.bones[bone_map["left_upper_arm"]].head,
+                                         rig.bones[bone_map["right_upper_arm"]].head,
+                                         rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
+        except ValueError:
+            pass  # coinciding shoulders: fit the frame as for a hand rig
+        else:
+            world = frame.transformed(rig.world_matrix)
+            return np.linalg.inv(world.linear).T, world.origin
     if fitted is None:
         raise ValueError("the rig has no upper arms and the retargeter gave no fitted joints")
     return _similarity(np.asarray(fitted, float).reshape(-1, 3),
@@ -190,11 +156,11 @@ def rest_joints(obj: Any, points: Mapping[int, tuple[str, str]]) -> tuple[np.nda
 
 
 def evaluate_joints(scene: Any, obj: Any, points: Mapping[int, tuple[str, str]],
-                    frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                    frames: np.ndarray, restore: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """(T, 50, 3) world joints of the EVALUATED rig at scene `frames` (float: subframes for a
     retimed take) and the (50,) mask of the joints it has. One depsgraph evaluation per frame
     (`frame_set`); the pose is read in two bulk `foreach_get` calls; the current frame is put
-    back afterwards."""
+    back afterwards (unless `restore=False`)."""
     bones = obj.pose.bones
     index = {pb.name: i for i, pb in enumerate(bones)}
     joints = np.array(sorted(points), dtype=int)
@@ -217,8 +183,84 @@ def evaluate_joints(scene: Any, obj: Any, points: Mapping[int, tuple[str, str]],
             matrix = np.array(obj.matrix_world, dtype=np.float64)
             out[t, joints] = arm @ matrix[:3, :3].T + matrix[:3, 3]
     finally:
-        scene.frame_set(current, subframe=subframe)
+        if restore:  # restore=False: the caller evaluated the current frame itself
+            scene.frame_set(current, subframe=subframe)
     return out, mask
+
+
+# How the rig layer gets the baked rig's joints: "auto" = forward kinematics in numpy from the
+# baked channels (`fk_joints`), checked against the depsgraph on one frame of the take and
+# replaced by the depsgraph route when the FK model cannot follow the rig (or disagrees);
+# "depsgraph" = always step the depsgraph (the reference, and the benchmark's baseline).
+RIG_EVALUATION = "auto"
+FK_TOLERANCE = 1e-4   # canonical units (shoulder widths): the agreement the FK route must have
+
+
+def fk_joints(obj: Any, rig: Any, points: Mapping[int, tuple[str, str]], frames: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """`evaluate_joints` by forward kinematics: the active action's channels at `frames`
+    (app.blender.baked_pose) posed through `Rig.pose` (rest matrices, parents, the copy
+    constraints it follows). Raises baked_pose.Unsupported when the action is beyond it."""
+    from .baked_pose import baked_basis
+    basis = baked_basis(obj, frames)
+    joints = np.array(sorted(points), dtype=int)
+    names = sorted({points[j][0] for j in joints})
+    posed = rig.pose(basis, names=names, frames=len(frames))
+    mask = np.zeros(NUM_JOINTS, bool)
+    mask[joints] = True
+    arm = np.zeros((len(frames), NUM_JOINTS, 3))
+    for j in joints:
+        bone, end = points[j]
+        m = posed[bone]
+        arm[:, j] = m[:, :3, 3] if end == "head" else \
+            m[:, :3, 3] + m[:, :3, 1] * rig.bones[bone].length
+    matrix = np.array(obj.matrix_world, dtype=np.float64)
+    return arm @ matrix[:3, :3].T + matrix[:3, 3], mask
+
+
+@dataclasses.dataclass
+class RigEvaluation:
+    """Which route gave the rig layer's joints, and why (shown in tests and the benchmark)."""
+
+    route: str            # "fk" | "depsgraph"
+    reason: str = ""
+    checked_error: float = float("nan")   # FK vs depsgraph on the checked frame, canonical units
+
+
+LAST_EVALUATION = RigEvaluation("none")
+
+
+def rig_joints(scene: Any, obj: Any, rig: Any, points: Mapping[int, tuple[str, str]],
+               frames: np.ndarray, transform: tuple[np.ndarray, np.ndarray]
+               ) -> tuple[np.ndarray, np.ndarray, RigEvaluation]:
+    """World joints of the baked rig at `frames`: FK when it follows the rig (checked against
+    one depsgraph evaluation in the middle of the take), else `evaluate_joints`."""
+    frames = np.asarray(frames, dtype=np.float64)
+    if RIG_EVALUATION == "depsgraph" or len(frames) == 0:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", "asked for")
+    from .baked_pose import Unsupported
+    # The check frame: the scene's current frame when it lies in the take (one evaluation,
+    # which also leaves the scene evaluated there, as the depsgraph route does), else the
+    # take's middle frame (and back: two).
+    current = scene.frame_current + scene.frame_subframe
+    inside = frames[0] - 1e-9 <= current <= frames[-1] + 1e-9
+    probe = current if inside else float(frames[len(frames) // 2])
+    try:
+        world, mask = fk_joints(obj, rig, points, np.append(frames, probe))
+    except (Unsupported, KeyError) as exc:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", f"FK cannot follow: {exc}")
+    world, at_probe = world[:-1], world[-1]
+    seen, _ = evaluate_joints(scene, obj, points, np.array([probe]), restore=not inside)
+    error = float(np.abs(to_canonical(seen[0, mask], transform)
+                         - to_canonical(at_probe[mask], transform)).max()) \
+        if mask.any() else 0.0
+    if not error <= FK_TOLERANCE:
+        world, mask = evaluate_joints(scene, obj, points, frames)
+        return world, mask, RigEvaluation("depsgraph", f"FK off by {error:.2g} on frame "
+                                          f"{probe:g}", error)
+    return world, mask, RigEvaluation("fk", f"checked on frame {probe:g}", error)
 
 
 def to_canonical(world: np.ndarray, transform: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
@@ -230,9 +272,10 @@ def rig_check(scene: Any, obj: Any, rig: Any, bone_map: Mapping[str, str],
               fitted: np.ndarray | None, source: np.ndarray, frames: np.ndarray,
               limits: kals.KalsThresholds, symmetric: bool | np.ndarray) -> kals.KalsResult:
     """KALS on the baked rig at scene `frames` (one per keypoint frame of the clip)."""
-    points = joint_points(bone_map)
+    points = roles.joint_points(bone_map)
     transform = canonical_transform(rig, bone_map, fitted, source)
-    world, mask = evaluate_joints(scene, obj, points, frames)
+    global LAST_EVALUATION
+    world, mask, LAST_EVALUATION = rig_joints(scene, obj, rig, points, frames, transform)
     rest, rest_mask = rest_joints(obj, points)
     joints = to_canonical(world, transform)
     rest_c = to_canonical(rest[None], transform)
