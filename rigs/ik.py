@@ -9,7 +9,7 @@ _EPS = 1e-9
 
 __all__ = ["unit", "frame", "rotation_between", "axis_angle_matrix", "scale_rotation",
            "matrix_to_quaternion", "quaternion_to_matrix", "continuous_quaternions",
-           "two_bone_ik", "matrix_to_euler_xyz", "euler_xyz_to_matrix", "rotation_angle"]
+           "two_bone_ik", "matrix_to_euler_xyz", "euler_xyz_to_matrix", "rotation_angle", "slerp"]
 
 
 def unit(v: np.ndarray) -> np.ndarray:
@@ -148,3 +148,20 @@ def euler_xyz_to_matrix(e: np.ndarray) -> np.ndarray:
     ry = axis_angle_matrix(ex + [0, 1.0, 0], e[..., 1])
     rz = axis_angle_matrix(ex + [0, 0, 1.0], e[..., 2])
     return rz @ ry @ rx
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(..., 4) spherical interpolation of unit wxyz quaternions, t (...) in [0, 1], along the
+    shorter arc (so an interpolated gap never turns the long way round)."""
+    q0 = np.asarray(q0, dtype=np.float64)
+    q1 = np.asarray(q1, dtype=np.float64)
+    t = np.asarray(t, dtype=np.float64)[..., None]
+    dot = np.sum(q0 * q1, axis=-1, keepdims=True)
+    q1 = np.where(dot < 0, -q1, q1)
+    dot = np.abs(dot)
+    angle = np.arccos(np.clip(dot, -1.0, 1.0))
+    s = np.sin(angle)
+    near = s < 1e-6
+    w0 = np.where(near, 1.0 - t, np.sin((1.0 - t) * angle) / np.where(near, 1.0, s))
+    w1 = np.where(near, t, np.sin(t * angle) / np.where(near, 1.0, s))
+    return unit(w0 * q0 + w1 * q1)

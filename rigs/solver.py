@@ -28,6 +28,7 @@ from ..core.kinematics import palm_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
+from .gaps import apply_plan, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
@@ -39,15 +40,29 @@ _DEG = np.pi / 180.0
 _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(torso=True)
 
 
+ARM_MODES = ("place", "direction", "reach")
+DEFAULT_NOSE_HEIGHT = 0.58   # MPFB human: nose tip above the shoulder line, shoulder widths
+
+
 @dataclasses.dataclass
 class RetargetOptions:
-    """arm_mode: "direction" (bone directions from the data: best direction accuracy) or
-    "reach" (wrist placed where the signer's is relative to the shoulders, scaled by shoulder
-    width: keeps hand-to-body placement when the rig's arms are longer or shorter).
+    """arm_mode: "place" (default: the wrist goes where the signer's is relative to the body,
+    mapped into the rig's proportions: lateral and below the shoulders in shoulder widths,
+    above them in nose heights, depth in arm lengths; the elbow from the signer's pole),
+    "direction" (bone directions copied from the data: best direction accuracy, but the hand
+    lands wherever the rig's arm lengths take it) or "reach" (the wrist relative to the
+    shoulders scaled by shoulder width only).
+    rig_nose_height: the rig's nose above its shoulder line in its shoulder widths (measured
+    from its mesh where the caller can; default 0.58, the MPFB human's).
+    short_gap_s / ease_s: untracked hands (see rigs.gaps): gaps up to short_gap_s are
+    interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
     keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
 
-    arm_mode: str = "direction"
+    arm_mode: str = "place"
+    rig_nose_height: float | None = None
+    short_gap_s: float = 0.3
+    ease_s: float = 0.25
     clavicles: bool = True
     torso: bool = False              # turn the chest with the signer's shoulder line
     max_torso_deg: float = 20.0
@@ -66,8 +81,10 @@ class RetargetOptions:
     #                     roll about wrist->middle MCP (forearm twist); the pointing is kept
 
     def __post_init__(self) -> None:
-        if self.arm_mode not in ("direction", "reach"):
-            raise ValueError(f"arm_mode must be 'direction' or 'reach', got {self.arm_mode!r}")
+        if self.arm_mode not in ARM_MODES:
+            raise ValueError(f"arm_mode must be one of {ARM_MODES}, got {self.arm_mode!r}")
+        if self.rig_nose_height is not None and not self.rig_nose_height > 0:
+            raise ValueError(f"rig_nose_height must be positive, got {self.rig_nose_height!r}")
         if self.palm_roll_smoothing is not None and not self.palm_roll_smoothing > 0:
             raise ValueError("palm_roll_smoothing must be a positive number of frames or None, "
                              f"got {self.palm_roll_smoothing!r}")
@@ -79,7 +96,10 @@ class RetargetResult:
     sign-continuous; locations: bone -> (T, 3) matrix_basis translation, only for bones whose
     parent does not carry them (flat rigs such as the WebXR hand); bone_properties: custom
     properties the baker must set on pose bones (Rigify: IK_FK = 1 so the FK controls drive
-    the mesh); fitted_joints: (T, 50, 3) the rig's joints in Blender WORLD space."""
+    the mesh); fitted_joints: (T, 50, 3) the rig's joints in Blender WORLD space;
+    untracked: (T, 2) True where the source does not track the left / right hand (those
+    frames are interpolated or eased to the rest hand, rigs.gaps: report them, never score
+    them as errors)."""
 
     rotations: dict[str, np.ndarray]
     root_location: np.ndarray | None
@@ -89,6 +109,7 @@ class RetargetResult:
     locations: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     bone_properties: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     bone_map: dict[str, str] = dataclasses.field(default_factory=dict)
+    untracked: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), bool))
 
     @property
     def num_frames(self) -> int:
@@ -139,6 +160,11 @@ class _Solver:
         self.T = seq.num_frames
         mask = seq.mask & ~_collapsed_joints(seq.joints)
         self.J, self.seen = fill_masked(seq.joints, mask)
+        fps = float(seq.fps) if seq.fps and seq.fps > 0 else 25.0
+        self.tracked = hands_tracked(mask)
+        self.plans = {side: plan_gaps(self.tracked[:, i], int(round(options.short_gap_s * fps)),
+                                      max(1, int(round(options.ease_s * fps))))
+                      for i, side in enumerate(SIDES)}
         hidden = int((~mask).sum())
         if hidden:
             self.report.append(f"{hidden} masked keypoints interpolated between good frames")
@@ -166,6 +192,7 @@ class _Solver:
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
         self.clamped_wrists = 0
+        self._sign_space: tuple[float, float] | None = None
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -196,6 +223,7 @@ class _Solver:
         up_world = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
         sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
         data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
+        self.data_width = max(data_width, 1e-6)
         if "left_upper_arm" in m and "right_upper_arm" in m:
             hl, hr = rig.bones[m["left_upper_arm"]].head, rig.bones[m["right_upper_arm"]].head
             left = unit(hl - hr)
@@ -404,6 +432,14 @@ class _Solver:
         `palm_roll_smoothing` the radial axis is smoothed over time (see `smooth_palm_roll`)."""
         if side not in self._palms:
             along, radial, palmar = palm_frame(self.J, side)
+            plan = self.plans[side]
+            if plan.untracked.any() and not plan.untracked.all():
+                # Untracked frames: the palm turns smoothly between the tracked ones instead
+                # of following interpolated points (which can collapse and flip it).
+                q = apply_plan(matrix_to_quaternion(frame(along, radial)), plan, neutral=False)
+                m = quaternion_to_matrix(q)
+                along, radial = m[..., 0], m[..., 1]
+                palmar = cross(radial, along) if side == "right" else cross(along, radial)
             if self.opt.palm_roll_smoothing is not None and self.T > 1:
                 radial = smooth_palm_roll(along, radial, self.opt.palm_roll_smoothing)
                 palmar = cross(radial, along) if side == "right" else cross(along, radial)
@@ -447,6 +483,28 @@ class _Solver:
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
         return e0, f0, n0, l1, l2
 
+    def place_target(self, joint: int, consts: list[tuple]) -> np.ndarray:
+        """(T, 3) armature-space target of keypoint `joint` in "place" mode: its position
+        relative to the signer's mid-shoulders, in the signer's shoulder widths, mapped into
+        the rig's sign space (lateral and below the shoulder line in shoulder widths, above it
+        in nose heights, depth in arm lengths), put on the rig's rest mid-shoulders."""
+        J = self.J
+        mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
+        q = (J[:, joint] - mid) / self.data_width
+        if self._sign_space is None:
+            body = (J - mid[:, None]) / self.data_width
+            arms = [np.median(np.linalg.norm(body[:, e] - body[:, s], axis=-1)
+                              + np.linalg.norm(body[:, w] - body[:, e], axis=-1))
+                    for s, e, w in ARM_JOINTS.values()]
+            src_nose = float(np.median(body[:, NOSE, 1])) if self.seen[NOSE] else DEFAULT_NOSE_HEIGHT
+            rig_arm = float(np.mean([c[3] + c[4] for c in consts])) / self.width
+            rig_nose = self.opt.rig_nose_height or DEFAULT_NOSE_HEIGHT
+            self._sign_space = (rig_nose / max(src_nose, 0.1), rig_arm / max(float(np.mean(arms)), 1e-6))
+        up_scale, depth_scale = self._sign_space
+        q = q * np.array([1.0, 1.0, depth_scale])
+        q[:, 1] = np.where(q[:, 1] > 0, q[:, 1] * up_scale, q[:, 1])
+        return self.centre + (q @ self.M.T) * self.width
+
     def _solve_arm_group(self, sides: list[str], wrist_targets: dict[str, np.ndarray] | None
                          ) -> None:
         """Upper arms and forearms of `sides`, arrays stacked (S, T, ...) over the sides."""
@@ -465,11 +523,16 @@ class _Solver:
         s_j, e_j, w_j = joints.T
         source_u = unit(self.JM[e_j] - self.JM[s_j])
         source_f = unit(self.JM[w_j] - self.JM[e_j])
-        if self.opt.arm_mode == "reach" or wrist_targets is not None:
+        if self.opt.arm_mode != "direction" or wrist_targets is not None:
             u, f = [], []
             for i, side in enumerate(sides):
                 sh = shoulder[i]
-                target = (sh + self.vec(s_j[i], w_j[i])) if wrist_targets is None else wrist_targets[side]
+                if wrist_targets is not None:
+                    target = wrist_targets[side]
+                elif self.opt.arm_mode == "place":
+                    target = self.place_target(w_j[i], consts)
+                else:
+                    target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
                 elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=0.3)
                 u.append(unit(elbow - sh))
@@ -646,6 +709,43 @@ class _Solver:
         self.report.append(f"hand contact kept in {int((weight[:, 0] > 0).sum())} frames")
         return out
 
+    # ---- untracked hands ----
+    def apply_gap_policy(self) -> None:
+        """Hand and finger bones in frames where the hand is untracked: interpolated across
+        short gaps, eased to the rest hand in long ones (rigs.gaps); poses re-evaluated."""
+        for side in SIDES:
+            plan = self.plans[side]
+            n = int(plan.untracked.sum())
+            if not n:
+                continue
+            if plan.untracked.all():
+                self.report.append(f"{side} hand untracked in all {self.T} frames")
+                continue
+            self.report.append(f"{side} hand untracked in {n} of {self.T} frames: "
+                               f"{plan.short_gaps} short gaps interpolated, {plan.long_gaps} "
+                               "eased to the rest hand")
+            roles = [r for r in self.map if r in self.delta and r.startswith(f"{side}_")
+                     and r.split("_")[1] in ("hand",) + FINGERS]
+            if not roles:
+                continue
+            names = [self.map[r] for r in roles]
+            basis = np.stack([self.basis[b] for b in names])                 # (B, T, 4, 4)
+            flat = bool(np.abs(basis[..., :3, 3]).max() > 1e-5 * max(self.width, 1e-6))
+            q = apply_plan(matrix_to_quaternion(basis[..., :3, :3]), plan, neutral=not flat)
+            new = basis.copy()
+            new[..., :3, :3] = quaternion_to_matrix(q)
+            if flat:   # flat rigs carry locations too: interpolate them the same way
+                gap = plan.untracked
+                a, b = basis[:, plan.prev[gap], :3, 3], basis[:, plan.next[gap], :3, 3]
+                new[:, gap, :3, 3] = a + plan.alpha[gap][None, :, None] * (b - a)
+            for name, m in zip(names, new):
+                self.basis[name] = m
+                self.fk.invalidate(name)
+            for role, name in zip(roles, names):
+                posed = self.fk.matrix(name)
+                self.delta[role] = posed[:, :3, :3] @ self.rest_rotation(name).T
+                self.head[role] = posed[:, :3, 3]
+
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
         """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
@@ -707,6 +807,7 @@ class _Solver:
             if targets is not None:
                 self.solve_arms(wrist_targets=targets)
                 self.solve_fingers()
+        self.apply_gap_policy()
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
         if self.clamped_wrists:
@@ -742,7 +843,7 @@ class _Solver:
         fitted = self.rig.to_world(self.fitted_joints())
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
-                              bone_map=dict(self.map))
+                              bone_map=dict(self.map), untracked=~self.tracked)
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:

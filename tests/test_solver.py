@@ -102,7 +102,7 @@ def direction_errors(rig, bone_map, seq, result):
 def test_bone_directions_match_the_data_exactly(phoenix):
     rig, bone_map = synthetic_rig()
     for seq in phoenix:
-        result = retarget(seq, rig, bone_map)
+        result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
         err = direction_errors(rig, bone_map, seq, result)
         assert np.median(err) < 0.5 and np.percentile(err, 95) < 2.0, (np.median(err), err.max())
         assert result.fitted_joints.shape == (seq.num_frames, 50, 3)
@@ -370,8 +370,9 @@ def test_wrist_bend_guidance(phoenix):
             out.append(np.degrees(np.arccos(np.clip(np.sum(along * f, -1), -1, 1))))
         return np.concatenate(out)
 
-    free = retarget(seq, rig, bone_map)
-    limited = retarget(seq, rig, bone_map, options=RetargetOptions(max_wrist_bend_deg=80.0))
+    free = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+    limited = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction",
+                                                                   max_wrist_bend_deg=80.0))
     # The rig's own palm sits a little off its forearm axis at rest: allow that offset.
     rest_offset = np.degrees(np.arccos(np.clip(np.dot(
         rig.effective_direction("farm.R", "hand.R"),
@@ -402,7 +403,7 @@ def test_torso_turns_with_the_shoulders(phoenix):
     bone_map = dict(bone_map, chest="chest")
     seq = phoenix[1]
     plain = retarget(seq, rig, bone_map)
-    turned = retarget(seq, rig, bone_map, options=RetargetOptions(torso=True))
+    turned = retarget(seq, rig, bone_map, options=RetargetOptions(torso=True, arm_mode="direction"))
     assert "chest" not in plain.rotations and "chest" in turned.rotations
     angle = np.degrees(rotation_angle(quaternion_to_matrix(turned.rotations["chest"])))
     assert 0.5 < angle.max() <= 20.0 + 1e-6

@@ -1,0 +1,280 @@
+"""How faithfully a posed rig reproduces the signer: targets computed from the source
+keypoints and the rig's measured proportions ONLY (this module never imports the solver), and
+the errors of a posed rig against them. Pure numpy, no bpy.
+
+Everything is in BODY coordinates: origin at the mid-point of the shoulders, axes the body's
+left / up / forward, unit = that body's own shoulder width. The source's body frame is taken
+per frame from its shoulder keypoints (the canonical axes); the rig's from its rest shoulders
+(the caller converts Blender-evaluated joints with `to_body`).
+
+Sign-space mapping (what "the hand is where the signer's is, in the rig's proportions" means
+here): a source point q (body coords) maps to
+    x' = x                               lateral, shoulder widths
+    y' = y * (h_rig / h_src)  if y > 0   above the shoulder line: in units of the nose height
+    y' = y                    otherwise  (so a hand at the chin lands at the rig's chin)
+    z' = z * (A_rig / A_src)             depth: in arm lengths (reach is kept)
+then, for the wrist, pulled back towards the rig's shoulder where it lies beyond 0.98 of the
+rig's arm (a point the rig cannot reach is no target).
+
+Metrics (`evaluate`), over frames where the source tracks the part only:
+  wrist_err_sw    |posed wrist - mapped source wrist|, rig shoulder widths
+  handshape_deg   |rig - source| per finger joint angle (MCP flexion and abduction in the
+                  palm frame, PIP, DIP), on the joints the rig has (a 2-bone finger has no DIP)
+  thumb_deg       the same for the thumb: CMC flexion (out of the palm plane: opposition),
+                  CMC abduction, MCP, IP
+  palm_deg        angle between the rig's and the source's palm normals
+  contacts        hand-hand, hand-face (nose) and hand-chest: precision / recall / F1 with a
+                  tolerance band (`CONTACT_BAND`)
+  untracked_share the share of (frame, hand) slots the source does not track
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START,
+                             L_SHOULDER, NOSE, R_SHOULDER, SIDES)
+
+# Palm points (wrist, index/middle/ring/pinky MCP): a hand is tracked when all are seen.
+PALM_POINTS = (0, 5, 9, 13, 17)
+# Points a hand touches with (wrist, MCPs, thumb and finger tips).
+CONTACT_POINTS = (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)
+# Contact thresholds in each body's own shoulder widths.
+CONTACT_THRESHOLDS = {"hand_hand": 0.12, "hand_face": 0.30, "hand_chest": 0.30}
+CONTACT_BAND = 0.05      # a rig distance within threshold +- band counts as agreeing
+CHEST = np.array([0.0, -0.5, 0.1])   # body coords: the sternum, half a shoulder width down
+REACH = 0.98
+
+
+@dataclasses.dataclass
+class BodyMeasures:
+    """One body's proportions in its own shoulder widths: arm = upper arm + forearm (mean of
+    the sides), nose_height = nose above the shoulder line."""
+
+    arm: float
+    nose_height: float
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+def to_body(points: np.ndarray, centre: np.ndarray, left: np.ndarray, up: np.ndarray,
+            width: float) -> np.ndarray:
+    """(..., 3) points in body coordinates of a body at `centre` with `left`/`up` axes
+    (forward = left x up) and shoulder width `width` (all in the points' space)."""
+    left = _unit(np.asarray(left, float))
+    up = _unit(np.asarray(up, float) - np.dot(up, left) * left)
+    axes = np.stack([left, up, np.cross(left, up)], axis=-1)
+    return (np.asarray(points, float) - centre) @ axes / width
+
+
+def source_body(joints: np.ndarray) -> np.ndarray:
+    """(T, 50, 3) canonical joints in the source's body coordinates (per-frame mid-shoulder
+    origin, unit = the median shoulder width)."""
+    joints = np.asarray(joints, float)
+    mid = (joints[:, L_SHOULDER] + joints[:, R_SHOULDER]) / 2
+    width = np.median(np.linalg.norm(joints[:, L_SHOULDER] - joints[:, R_SHOULDER], axis=-1))
+    return (joints - mid[:, None]) / max(float(width), 1e-9)
+
+
+def source_measures(body: np.ndarray, mask: np.ndarray) -> BodyMeasures:
+    """Arm length and nose height (shoulder widths) of the source over its tracked frames."""
+    arms = []
+    for side in SIDES:
+        s, e, w = ARM_JOINTS[side]
+        ok = mask[:, [s, e, w]].all(axis=1)
+        if ok.any():
+            arms.append(np.median(np.linalg.norm(body[ok, e] - body[ok, s], axis=-1)
+                                  + np.linalg.norm(body[ok, w] - body[ok, e], axis=-1)))
+    ok = mask[:, NOSE]
+    nose = float(np.median(body[ok, NOSE, 1])) if ok.any() else 0.55
+    return BodyMeasures(arm=float(np.mean(arms)) if arms else 1.45, nose_height=max(nose, 0.1))
+
+
+def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
+    """Source body coordinates -> the rig's (see the module docstring)."""
+    out = np.array(q, dtype=float)
+    up = out[..., 1]
+    out[..., 1] = np.where(up > 0, up * rig.nose_height / src.nose_height, up)
+    out[..., 2] *= rig.arm / src.arm
+    return out
+
+
+def wrist_targets(body: np.ndarray, src: BodyMeasures, rig: BodyMeasures,
+                  rig_shoulders: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """side -> (T, 3) where the rig's wrist should be (rig body coords); `rig_shoulders`:
+    side -> (3,) the rig's upper-arm head in rig body coords."""
+    out = {}
+    for side in SIDES:
+        w = ARM_JOINTS[side][2]
+        target = map_points(body[:, w], src, rig)
+        sh = np.asarray(rig_shoulders[side], float)
+        d = target - sh
+        dist = np.linalg.norm(d, axis=-1, keepdims=True)
+        limit = REACH * rig.arm
+        out[side] = np.where(dist > limit, sh + d * (limit / np.maximum(dist, 1e-12)), target)
+    return out
+
+
+def tracked_hands(mask: np.ndarray) -> np.ndarray:
+    """(T, 2) True where the source sees the palm of the left / right hand."""
+    return np.stack([mask[:, [HAND_START[s] + k for k in PALM_POINTS]].all(axis=1)
+                     for s in SIDES], axis=-1)
+
+
+def palm_axes(hand: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(along, radial, palmar) of (T, 21, 3) hand points (wrist->middle MCP; pinky->index
+    MCP made orthogonal; out of the palm, either hand)."""
+    along = _unit(hand[:, 9] - hand[:, 0])
+    across = hand[:, 5] - hand[:, 17]
+    radial = _unit(across - np.sum(across * along, -1, keepdims=True) * along)
+    palmar = np.cross(radial, along) if side == "right" else np.cross(along, radial)
+    return along, radial, palmar
+
+
+def hand_angles(hand: np.ndarray, side: str, available: np.ndarray
+                ) -> dict[str, np.ndarray]:
+    """Per-joint angles (degrees, (T,)) of (T, 21, 3) hand points, on the `available` (21,)
+    points only (a rig's 2-bone finger has no DIP: its last segment runs PIP -> tip)."""
+    along, radial, palmar = palm_axes(hand, side)
+    out: dict[str, np.ndarray] = {}
+    for finger in FINGERS:
+        chain = [k for k in FINGER_CHAINS[finger] if available[k]]
+        if len(chain) < 2:
+            continue
+        seg = [_unit(hand[:, b] - hand[:, a]) for a, b in zip(chain[:-1], chain[1:])]
+        first = seg[0]
+        a, r, p = (np.sum(first * x, -1) for x in (along, radial, palmar))
+        if finger == "thumb":
+            # CMC: the metacarpal out of the palm plane (opposition) and away from `along`.
+            out["thumb_cmc_flex"] = np.degrees(np.arcsin(np.clip(p, -1, 1)))
+            out["thumb_cmc_abd"] = np.degrees(np.arctan2(r, a))
+            names = ["thumb_mcp", "thumb_ip"]
+        else:
+            out[f"{finger}_mcp_flex"] = np.degrees(np.arctan2(p, a))
+            out[f"{finger}_mcp_abd"] = np.degrees(np.arctan2(r, a))
+            names = [f"{finger}_pip", f"{finger}_dip"]
+        for name, (u, v) in zip(names, zip(seg[:-1], seg[1:])):
+            out[name] = np.degrees(np.arccos(np.clip(np.sum(u * v, -1), -1, 1)))
+    return out
+
+
+def _angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+def contact_distances(body: np.ndarray) -> dict[str, np.ndarray]:
+    """name -> (T,) distance (shoulder widths) of each contact pair in body coordinates:
+    hand_hand, {side}_hand_face (to the nose), {side}_hand_chest."""
+    pts = {s: body[:, [HAND_START[s] + k for k in CONTACT_POINTS]] for s in SIDES}
+    gap = np.linalg.norm(pts["left"][:, :, None] - pts["right"][:, None], axis=-1)
+    out = {"hand_hand": np.nanmin(gap.reshape(len(body), -1), axis=1)}
+    for s in SIDES:
+        out[f"{s}_hand_face"] = np.nanmin(np.linalg.norm(pts[s] - body[:, None, NOSE], axis=-1), axis=1)
+        out[f"{s}_hand_chest"] = np.nanmin(np.linalg.norm(pts[s] - CHEST, axis=-1), axis=1)
+    return out
+
+
+def _threshold(name: str) -> float:
+    return CONTACT_THRESHOLDS["hand_hand" if name == "hand_hand" else name.split("_", 1)[1]]
+
+
+def contact_scores(src: dict[str, np.ndarray], rig: dict[str, np.ndarray],
+                   valid: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Precision / recall / F1 of the rig's contacts against the source's. A source contact
+    (d < threshold) is kept when the rig's distance is < threshold + band; a rig contact
+    (d < threshold - band) where the source has none is a new one."""
+    tp = fn = fp = 0
+    for name, d_src in src.items():
+        ok = valid[name] & np.isfinite(d_src) & np.isfinite(rig[name])
+        th = _threshold(name)
+        s_on = d_src[ok] < th
+        tp += int((s_on & (rig[name][ok] < th + CONTACT_BAND)).sum())
+        fn += int((s_on & ~(rig[name][ok] < th + CONTACT_BAND)).sum())
+        fp += int((~s_on & (rig[name][ok] < th - CONTACT_BAND)).sum())
+    precision = tp / (tp + fp) if tp + fp else 1.0
+    recall = tp / (tp + fn) if tp + fn else 1.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall else 0.0
+    return {"contact_precision": precision, "contact_recall": recall, "contact_f1": f1,
+            "contact_source_frames": tp + fn, "contact_new_frames": fp}
+
+
+def _stats(prefix: str, values: list[np.ndarray]) -> dict[str, float]:
+    v = np.concatenate(values) if values else np.zeros(0)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return {}
+    return {f"{prefix}_median": float(np.median(v)), f"{prefix}_p95": float(np.percentile(v, 95)),
+            f"{prefix}_n": int(v.size)}
+
+
+def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
+             rig: BodyMeasures, rig_shoulders: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Errors of `posed` ((T, 50, 3) the rig's joints in rig body coordinates, NaN for joints
+    the rig has no bone for; joint NOSE = the rig's posed nose) against the targets built from
+    the source (canonical joints + mask). Returns flat metric names -> numbers."""
+    body = source_body(src_joints)
+    mask = np.asarray(src_mask, bool)
+    src = source_measures(body, mask)
+    hands = tracked_hands(mask)
+    out: dict[str, Any] = {"untracked_share": float(1.0 - hands.mean()) if hands.size else 0.0,
+                           "source_arm_sw": src.arm, "source_nose_sw": src.nose_height}
+    wrist_errs = []
+    targets = wrist_targets(body, src, rig, rig_shoulders)
+    for side in SIDES:
+        s, e, w = ARM_JOINTS[side]
+        ok = mask[:, [s, e, w]].all(axis=1) & np.isfinite(posed[:, w]).all(axis=1)
+        wrist_errs.append(np.linalg.norm(posed[ok, w] - targets[side][ok], axis=-1))
+    out.update(_stats("wrist_err_sw", wrist_errs))
+    shape, thumb, palm = [], [], []
+    per_joint: dict[str, list[np.ndarray]] = {}
+    for i, side in enumerate(SIDES):
+        hs = slice(HAND_START[side], HAND_START[side] + HAND_SIZE)
+        rig_hand, src_hand = posed[:, hs], body[:, hs]
+        available = np.isfinite(rig_hand).all(axis=(0, 2))
+        if not all(available[k] for k in PALM_POINTS):
+            continue
+        ok = hands[:, i]
+        a_src = hand_angles(src_hand[ok], side, available)
+        a_rig = hand_angles(rig_hand[ok], side, available)
+        for name, v in a_src.items():
+            err = _angle_diff(a_rig[name], v)
+            per_joint.setdefault(name.split("_", 1)[1] if not name.startswith("thumb") else name,
+                                 []).append(err)
+            (thumb if name.startswith("thumb") else shape).append(err)
+        n_src = palm_axes(src_hand[ok], side)[2]
+        n_rig = palm_axes(rig_hand[ok], side)[2]
+        palm.append(np.degrees(np.arccos(np.clip(np.sum(n_src * n_rig, -1), -1, 1))))
+    out.update(_stats("handshape_deg", shape))
+    out.update(_stats("thumb_deg", thumb))
+    out.update(_stats("palm_deg", palm))
+    out["per_joint_median_deg"] = {k: round(float(np.median(np.concatenate(v))), 2)
+                                   for k, v in per_joint.items() if np.concatenate(v).size}
+    d_src, d_rig = contact_distances(body), contact_distances(posed)
+    valid = {"hand_hand": hands.all(axis=1)}
+    for i, side in enumerate(SIDES):
+        valid[f"{side}_hand_face"] = hands[:, i] & mask[:, NOSE]
+        valid[f"{side}_hand_chest"] = hands[:, i]
+    out.update(contact_scores(d_src, d_rig, valid))
+    return out
+
+
+def max_turn_near_gaps(quaternions: dict[str, np.ndarray], untracked: np.ndarray,
+                       bones_by_side: dict[str, list[str]]) -> float:
+    """Largest rotation (degrees) between neighbouring frames of a hand's bones ((T, 4) wxyz
+    keys) where either frame is untracked for that hand ((T, 2) left/right mask): the jump
+    that missing data causes."""
+    worst = 0.0
+    for i, side in enumerate(SIDES):
+        near = untracked[1:, i] | untracked[:-1, i]
+        if not near.any():
+            continue
+        for bone in bones_by_side.get(side, []):
+            q = np.asarray(quaternions[bone], float)
+            dots = np.abs(np.sum(q[1:] * q[:-1], -1))
+            turn = np.degrees(2 * np.arccos(np.clip(dots, 0.0, 1.0)))
+            worst = max(worst, float(turn[near].max()))
+    return worst

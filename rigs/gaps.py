@@ -1,0 +1,93 @@
+"""What the retargeter does where a hand is not tracked (pure numpy).
+
+Policy, per hand: a gap of at most `short` frames is bridged by interpolating the hand's bone
+rotations between the tracked frames on either side (slerp, the shorter arc); a longer gap
+eases, over `ease` frames, from the last tracked pose to the rig's neutral (rest) hand, holds
+it, and eases back into the next tracked pose. Nothing is extrapolated from a missing or
+degenerate keypoint, so missing data can never cause a rotation jump: the largest step
+between neighbouring frames inside a gap is the interpolated one, or the ease.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..core.skeleton import HAND_START, SIDES
+from .ik import slerp
+
+# Wrist and the four finger MCPs: without them a hand has no palm frame.
+PALM_POINTS = (0, 5, 9, 13, 17)
+
+
+@dataclasses.dataclass
+class GapPlan:
+    """Per frame: the tracked frames to interpolate between (prev, next; both = t where
+    tracked), the blend between them (alpha) and the weight of the neutral pose (neutral)."""
+
+    prev: np.ndarray
+    next: np.ndarray
+    alpha: np.ndarray
+    neutral: np.ndarray
+    untracked: np.ndarray
+    short_gaps: int = 0
+    long_gaps: int = 0
+
+
+def hands_tracked(mask: np.ndarray) -> np.ndarray:
+    """(T, 2) True where the palm points of the left / right hand are all seen."""
+    mask = np.asarray(mask, dtype=bool)
+    return np.stack([mask[:, [HAND_START[s] + k for k in PALM_POINTS]].all(axis=1)
+                     for s in SIDES], axis=-1)
+
+
+def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
+    """The plan for one hand's (T,) tracked flags (see the module docstring)."""
+    tracked = np.asarray(tracked, dtype=bool)
+    T = len(tracked)
+    t = np.arange(T)
+    prev, nxt = t.copy(), t.copy()
+    alpha, neutral = np.zeros(T), np.zeros(T)
+    plan = GapPlan(prev, nxt, alpha, neutral, ~tracked)
+    if tracked.all() or not tracked.any():
+        return plan
+    edges = np.flatnonzero(np.diff(np.r_[0, (~tracked).astype(np.int8), 0]))
+    for a, b in zip(edges[::2], edges[1::2]):          # untracked frames a .. b-1
+        before = a - 1 if a > 0 else None
+        after = b if b < T else None
+        span = np.arange(a, b)
+        prev[span] = before if before is not None else after
+        nxt[span] = after if after is not None else before
+        if before is not None and after is not None:
+            alpha[span] = (span - before) / (after - before)
+        if b - a <= short and before is not None and after is not None:
+            plan.short_gaps += 1
+            continue
+        plan.long_gaps += 1
+        # Distance (frames) into the gap from its nearest tracked edge; open ends count as
+        # far from an edge only on the side that has one.
+        d_in = span - a + 1 if before is not None else np.full(len(span), ease)
+        d_out = b - span if after is not None else np.full(len(span), ease)
+        x = np.clip(np.minimum(d_in, d_out) / max(ease, 1), 0.0, 1.0)
+        neutral[span] = x * x * (3 - 2 * x)            # smoothstep: no kink at the edges
+    return plan
+
+
+def apply_plan(quats: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.ndarray:
+    """(..., T, 4) wxyz rotations with the plan applied: untracked frames interpolated
+    between their tracked neighbours, then blended towards identity (the rest pose) by
+    `plan.neutral` (skipped with neutral=False)."""
+    q = np.asarray(quats, dtype=np.float64)
+    gap = plan.untracked
+    if not gap.any():
+        return q
+    out = q.copy()
+    a = q[..., plan.prev[gap], :]
+    b = q[..., plan.next[gap], :]
+    mid = slerp(a, b, np.broadcast_to(plan.alpha[gap], a.shape[:-1]))
+    if neutral:
+        rest = np.zeros_like(mid)
+        rest[..., 0] = 1.0
+        mid = slerp(mid, rest, np.broadcast_to(plan.neutral[gap], mid.shape[:-1]))
+    out[..., gap, :] = mid
+    return out
