@@ -13,8 +13,12 @@ here): a source point q (body coords) maps to
     y' = y * (h_rig / h_src)  if y > 0   above the shoulder line: in units of the nose height
     y' = y                    otherwise  (so a hand at the chin lands at the rig's chin)
     z' = z * (A_rig / A_src)             depth: in arm lengths (reach is kept)
-then, for the wrist, pulled back towards the rig's shoulder where it lies beyond 0.98 of the
-rig's arm (a point the rig cannot reach is no target).
+plus a face anchor: a point near the signer's nose moves with the offset that takes the mapped
+nose onto the rig's nose (weight exp(-d^2 / 2 FACE_SIGMA^2), d = distance to the signer's nose),
+so a hand at the mouth lands at the rig's mouth whatever the two faces' depth and height.
+Then, for the wrist, pulled back towards the rig's shoulder where it lies beyond 0.98 of the
+rig's arm or nearer than 0.25 of it (an elbow folded past ~150 deg): a point the rig cannot
+reach is no target.
 
 Metrics (`evaluate`), over frames where the source tracks the part only:
   wrist_err_sw    |posed wrist - mapped source wrist|, rig shoulder widths
@@ -45,16 +49,18 @@ CONTACT_POINTS = (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)
 CONTACT_THRESHOLDS = {"hand_hand": 0.12, "hand_face": 0.30, "hand_chest": 0.30}
 CONTACT_BAND = 0.05      # a rig distance within threshold +- band counts as agreeing
 CHEST = np.array([0.0, -0.5, 0.1])   # body coords: the sternum, half a shoulder width down
-REACH = 0.98
+REACH = (0.25, 0.98)     # wrist distance from the shoulder, fractions of the arm
+FACE_SIGMA = 0.3         # shoulder widths
 
 
 @dataclasses.dataclass
 class BodyMeasures:
     """One body's proportions in its own shoulder widths: arm = upper arm + forearm (mean of
-    the sides), nose_height = nose above the shoulder line."""
+    the sides), nose_height = nose above the shoulder line, nose = the nose (body coords)."""
 
     arm: float
     nose_height: float
+    nose: np.ndarray | None = None
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -91,15 +97,25 @@ def source_measures(body: np.ndarray, mask: np.ndarray) -> BodyMeasures:
                                   + np.linalg.norm(body[ok, w] - body[ok, e], axis=-1)))
     ok = mask[:, NOSE]
     nose = float(np.median(body[ok, NOSE, 1])) if ok.any() else 0.55
-    return BodyMeasures(arm=float(np.mean(arms)) if arms else 1.45, nose_height=max(nose, 0.1))
+    return BodyMeasures(arm=float(np.mean(arms)) if arms else 1.45, nose_height=max(nose, 0.1),
+                        nose=body[:, NOSE] if ok.any() else None)
 
 
-def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
-    """Source body coordinates -> the rig's (see the module docstring)."""
+def _affine(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
     out = np.array(q, dtype=float)
     up = out[..., 1]
     out[..., 1] = np.where(up > 0, up * rig.nose_height / src.nose_height, up)
     out[..., 2] *= rig.arm / src.arm
+    return out
+
+
+def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
+    """(T, 3) source body coordinates -> the rig's (see the module docstring)."""
+    out = _affine(q, src, rig)
+    if src.nose is not None and rig.nose is not None:
+        d = np.linalg.norm(np.asarray(q, float) - src.nose, axis=-1, keepdims=True)
+        weight = np.exp(-0.5 * (d / FACE_SIGMA) ** 2)
+        out = out + weight * (rig.nose - _affine(src.nose, src, rig))
     return out
 
 
@@ -114,8 +130,8 @@ def wrist_targets(body: np.ndarray, src: BodyMeasures, rig: BodyMeasures,
         sh = np.asarray(rig_shoulders[side], float)
         d = target - sh
         dist = np.linalg.norm(d, axis=-1, keepdims=True)
-        limit = REACH * rig.arm
-        out[side] = np.where(dist > limit, sh + d * (limit / np.maximum(dist, 1e-12)), target)
+        reach = np.clip(dist, REACH[0] * rig.arm, REACH[1] * rig.arm)
+        out[side] = sh + d * (reach / np.maximum(dist, 1e-12))
     return out
 
 
@@ -278,3 +294,103 @@ def max_turn_near_gaps(quaternions: dict[str, np.ndarray], untracked: np.ndarray
             turn = np.degrees(2 * np.arccos(np.clip(dots, 0.0, 1.0)))
             worst = max(worst, float(turn[near].max()))
     return worst
+
+
+def rig_joints(posed: dict[str, np.ndarray], rig: Any, bone_map: dict[str, str],
+               nose_rest: np.ndarray | None = None) -> np.ndarray:
+    """(T, 50, 3) the posed rig's joints in the space of `posed` (bone -> (T, 4, 4) posed
+    matrices, e.g. Blender-evaluated world @ pose_bone.matrix), NaN where the rig has no bone:
+    shoulders/elbows/wrists = upper-arm/forearm/hand heads; finger points = phalanx heads
+    (thumb: CMC = thumb_1 head), the tip = the last bone's effective end; NOSE = `nose_rest`
+    (armature space) carried by the head bone (or the neck). `rig` is a rigs.rig_model.Rig."""
+    T = len(next(iter(posed.values())))
+    out = np.full((T, 50, 3), np.nan)
+
+    def carry(bone: str, point: np.ndarray) -> np.ndarray:
+        local = np.linalg.inv(rig.bones[bone].matrix) @ np.append(point, 1.0)
+        return (posed[bone] @ local)[:, :3]
+
+    def head(role: str) -> np.ndarray | None:
+        bone = bone_map.get(role)
+        return None if bone is None or bone not in posed else posed[bone][:, :3, 3]
+
+    for side in SIDES:
+        s, e, w = ARM_JOINTS[side]
+        for joint, role in ((s, "upper_arm"), (e, "forearm"), (w, "hand")):
+            h = head(f"{side}_{role}")
+            if h is not None:
+                out[:, joint] = h
+        root = HAND_START[side]
+        if head(f"{side}_hand") is not None:
+            out[:, root] = out[:, w] = head(f"{side}_hand")
+        for finger in FINGERS:
+            chain = FINGER_CHAINS[finger]
+            roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
+            have = [r for r in roles if head(r) is not None]
+            for k, role in enumerate(roles):
+                if head(role) is not None:
+                    out[:, root + chain[k]] = head(role)
+            if have:
+                last = bone_map[have[-1]]
+                tip = bone_map.get(f"{side}_{finger}_4")
+                out[:, root + chain[3]] = carry(last, rig.effective_end(last, tip))
+    anchor = next((bone_map[r] for r in ("head", "neck") if bone_map.get(r) in posed), None)
+    if anchor is not None and nose_rest is not None:
+        out[:, NOSE] = carry(anchor, np.asarray(nose_rest, float))
+    return out
+
+
+# Where a rig has no mesh to measure its nose on: the MPFB human's (shoulder widths above and
+# in front of the mid-shoulders, measured on its mesh).
+DEFAULT_NOSE = (0.58, 0.41)
+
+
+@dataclasses.dataclass
+class RigBody:
+    """The rig's body frame in WORLD space and its measures (see `rig_body`)."""
+
+    centre: np.ndarray
+    left: np.ndarray
+    up: np.ndarray
+    width: float
+    measures: BodyMeasures
+    shoulders: dict[str, np.ndarray]      # side -> upper-arm head, rig body coords
+    nose_rest: np.ndarray                 # armature space
+
+    def body(self, points: np.ndarray) -> np.ndarray:
+        return to_body(points, self.centre, self.left, self.up, self.width)
+
+
+def rig_body(rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None = None
+             ) -> RigBody:
+    """Body frame and measures of a rig at rest: centre = mid-point of the upper-arm heads,
+    left = right -> left head, up = world Z, width = their distance, arm = upper arm + forearm
+    (head -> next joint), nose = `nose_world` (e.g. measured on the mesh) or DEFAULT_NOSE."""
+    w = rig.world_matrix
+
+    def world(p: np.ndarray) -> np.ndarray:
+        return w[:3, :3] @ p + w[:3, 3]
+
+    heads = {s: world(rig.bones[bone_map[f"{s}_upper_arm"]].head) for s in SIDES}
+    centre = (heads["left"] + heads["right"]) / 2
+    left = heads["left"] - heads["right"]
+    width = float(np.linalg.norm(left))
+    up = np.array([0.0, 0.0, 1.0])
+    arms = []
+    for s in SIDES:
+        ua, fa, hand = (bone_map.get(f"{s}_{p}") for p in ("upper_arm", "forearm", "hand"))
+        if ua and fa:
+            elbow, wrist = world(rig.effective_end(ua, fa)), world(rig.effective_end(fa, hand))
+            arms.append(np.linalg.norm(elbow - heads[s]) + np.linalg.norm(wrist - elbow))
+    if nose_world is None:
+        l_ = _unit(left)
+        u_ = _unit(up - np.dot(up, l_) * l_)
+        nose_world = centre + width * (DEFAULT_NOSE[0] * u_ + DEFAULT_NOSE[1] * np.cross(l_, u_))
+    nose_world = np.asarray(nose_world, float)
+    nose_body = to_body(nose_world, centre, left, up, width)
+    inv = np.linalg.inv(w)
+    return RigBody(centre=centre, left=left, up=up, width=width,
+                   measures=BodyMeasures(arm=float(np.mean(arms)) / width if arms else 1.45,
+                                         nose_height=float(nose_body[1]), nose=nose_body),
+                   shoulders={s: to_body(heads[s], centre, left, up, width) for s in SIDES},
+                   nose_rest=inv[:3, :3] @ nose_world + inv[:3, 3])

@@ -41,7 +41,8 @@ _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(t
 
 
 ARM_MODES = ("place", "direction", "reach")
-DEFAULT_NOSE_HEIGHT = 0.58   # MPFB human: nose tip above the shoulder line, shoulder widths
+DEFAULT_NOSE = (0.58, 0.41)  # MPFB human's nose tip: above / in front of the mid-shoulders, sw
+_FACE_SIGMA = 0.3            # sw: how far from the signer's nose a hand is placed by the face
 
 
 @dataclasses.dataclass
@@ -52,15 +53,16 @@ class RetargetOptions:
     "direction" (bone directions copied from the data: best direction accuracy, but the hand
     lands wherever the rig's arm lengths take it) or "reach" (the wrist relative to the
     shoulders scaled by shoulder width only).
-    rig_nose_height: the rig's nose above its shoulder line in its shoulder widths (measured
-    from its mesh where the caller can; default 0.58, the MPFB human's).
+    rig_nose: the rig's nose tip (height above its shoulder line, distance in front of it) in
+    its shoulder widths, measured from its mesh where the caller can; default the MPFB
+    human's (0.58, 0.41). Hands near the signer's face are placed relative to it.
     short_gap_s / ease_s: untracked hands (see rigs.gaps): gaps up to short_gap_s are
     interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
     keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
 
     arm_mode: str = "place"
-    rig_nose_height: float | None = None
+    rig_nose: tuple[float, float] | None = None
     short_gap_s: float = 0.3
     ease_s: float = 0.25
     clavicles: bool = True
@@ -83,8 +85,8 @@ class RetargetOptions:
     def __post_init__(self) -> None:
         if self.arm_mode not in ARM_MODES:
             raise ValueError(f"arm_mode must be one of {ARM_MODES}, got {self.arm_mode!r}")
-        if self.rig_nose_height is not None and not self.rig_nose_height > 0:
-            raise ValueError(f"rig_nose_height must be positive, got {self.rig_nose_height!r}")
+        if self.rig_nose is not None and not (len(self.rig_nose) == 2 and self.rig_nose[0] > 0):
+            raise ValueError(f"rig_nose must be (height > 0, forward), got {self.rig_nose!r}")
         if self.palm_roll_smoothing is not None and not self.palm_roll_smoothing > 0:
             raise ValueError("palm_roll_smoothing must be a positive number of frames or None, "
                              f"got {self.palm_roll_smoothing!r}")
@@ -487,22 +489,28 @@ class _Solver:
         """(T, 3) armature-space target of keypoint `joint` in "place" mode: its position
         relative to the signer's mid-shoulders, in the signer's shoulder widths, mapped into
         the rig's sign space (lateral and below the shoulder line in shoulder widths, above it
-        in nose heights, depth in arm lengths), put on the rig's rest mid-shoulders."""
+        in nose heights, depth in arm lengths; near the signer's face, moved with the offset
+        that puts the signer's nose on the rig's), put on the rig's rest mid-shoulders."""
         J = self.J
         mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
-        q = (J[:, joint] - mid) / self.data_width
+        body = (J[:, [joint, NOSE]] - mid[:, None]) / self.data_width      # (T, 2, 3)
         if self._sign_space is None:
-            body = (J - mid[:, None]) / self.data_width
-            arms = [np.median(np.linalg.norm(body[:, e] - body[:, s], axis=-1)
-                              + np.linalg.norm(body[:, w] - body[:, e], axis=-1))
+            full = (J - mid[:, None]) / self.data_width
+            arms = [np.median(np.linalg.norm(full[:, e] - full[:, s], axis=-1)
+                              + np.linalg.norm(full[:, w] - full[:, e], axis=-1))
                     for s, e, w in ARM_JOINTS.values()]
-            src_nose = float(np.median(body[:, NOSE, 1])) if self.seen[NOSE] else DEFAULT_NOSE_HEIGHT
+            src_nose = float(np.median(full[:, NOSE, 1])) if self.seen[NOSE] else DEFAULT_NOSE[0]
             rig_arm = float(np.mean([c[3] + c[4] for c in consts])) / self.width
-            rig_nose = self.opt.rig_nose_height or DEFAULT_NOSE_HEIGHT
-            self._sign_space = (rig_nose / max(src_nose, 0.1), rig_arm / max(float(np.mean(arms)), 1e-6))
-        up_scale, depth_scale = self._sign_space
-        q = q * np.array([1.0, 1.0, depth_scale])
-        q[:, 1] = np.where(q[:, 1] > 0, q[:, 1] * up_scale, q[:, 1])
+            up, ahead = self.opt.rig_nose or DEFAULT_NOSE
+            self._sign_space = (up / max(src_nose, 0.1), rig_arm / max(float(np.mean(arms)), 1e-6),
+                                np.array([0.0, up, ahead]))
+        up_scale, depth_scale, rig_nose = self._sign_space
+        mapped = body * np.array([1.0, 1.0, depth_scale])
+        mapped[..., 1] = np.where(mapped[..., 1] > 0, mapped[..., 1] * up_scale, mapped[..., 1])
+        q = mapped[:, 0]
+        if self.seen[NOSE]:
+            d = np.linalg.norm(body[:, 0] - body[:, 1], axis=-1)[:, None]
+            q = q + np.exp(-0.5 * (d / _FACE_SIGMA) ** 2) * (rig_nose - mapped[:, 1])
         return self.centre + (q @ self.M.T) * self.width
 
     def _solve_arm_group(self, sides: list[str], wrist_targets: dict[str, np.ndarray] | None
@@ -534,7 +542,9 @@ class _Solver:
                 else:
                     target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
-                elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=0.3)
+                # place: an elbow folds to ~150 deg (0.25 of the arm); reach keeps its 0.3
+                fold = 0.25 if self.opt.arm_mode == "place" and wrist_targets is None else 0.3
+                elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
             u, f = np.array(u), np.array(f)
