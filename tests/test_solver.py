@@ -238,12 +238,15 @@ def test_contacts_bring_hands_together(phoenix):
         joints[t, 29:50] += mid - [0.025, 0, 0] - joints[t, rw]
         joints[t, rw] = mid - [0.025, 0, 0]
     clap = seq.copy(joints=joints)
-    plain = retarget(clap, rig, bone_map)
-    kept = retarget(clap, rig, bone_map, options=RetargetOptions(keep_contacts=True))
+    plain = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+    kept = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction",
+                                                                 keep_contacts=True))
+    placed = retarget(clap, rig, bone_map)      # the default place mode keeps it by itself
     gap = lambda r: np.linalg.norm(r.fitted_joints[:, lw] - r.fitted_joints[:, rw], axis=-1)
     scale = np.linalg.norm(rig.bones["uarm.L"].head - rig.bones["uarm.R"].head)
     assert np.median(gap(kept)) < 0.06 * scale + 1e-3
     assert np.median(gap(kept)) < np.median(gap(plain))
+    assert np.median(gap(placed)) < 0.06 * scale + 1e-3
 
 
 def test_bad_bone_map_is_refused(phoenix):
