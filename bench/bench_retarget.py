@@ -9,10 +9,17 @@ blender: bench/blender_route.py (keypoints fitted to the rig's proportions, keye
          pole on the arms, Damped Track on clavicles, hands and fingers (to far aim targets),
          bpy.ops.nla.bake with visual keying)
 Both are timed from keypoints in memory to a baked action on a fresh copy of the rig (rig and
-keypoint loading not timed), and both are measured the same way: per-bone direction error
-(degrees) of the evaluated baked rig against the keypoints, over every mapped arm/hand/finger
-bone and frame. Default: PHOENIX14T dev sequence 1 on Blender's generated Rigify human.
-The last line is one JSON object.
+keypoint loading not timed), and both are measured the same way, after the timing, on the
+depsgraph-evaluated baked rig:
+  * sign fidelity (rigs.fidelity, targets from the keypoints and the rig's measured
+    proportions, tracked frames only): {ours,blender}_wrist_err_sw_median/_p95 (shoulder
+    widths), _handshape_deg_median/_p95, _thumb_deg_median, _palm_deg_median (degrees),
+    {ours,blender}_contact_f1, _missing_jump_max_deg; untracked_share (the source's);
+  * direction error: per-bone direction (degrees) against the keypoint segments, over every
+    mapped arm/hand/finger bone and frame ({ours,blender}_median_deg / _p95_deg). The Blender
+    route copies directions, so this is its own criterion, not where the hands land.
+Default: PHOENIX14T dev sequence 1 on Blender's generated Rigify human. --keypoints also
+takes a MediaPipe landmark JSON (asl_signs_mediapipe). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -33,7 +40,7 @@ import bpy  # noqa: E402
 import numpy as np  # noqa: E402
 
 import blender_route as route  # noqa: E402
-from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.rigs import fidelity  # noqa: E402
 from signgen.rigs.bake import bake_result  # noqa: E402
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
@@ -60,6 +67,29 @@ def stats(errors: np.ndarray) -> tuple[float, float]:
 STAGES: dict[str, list[float]] = {"read_rig": [], "detect": [], "retarget": [], "bake": []}
 
 
+def _measure_module():
+    """scripts/measure_retarget_accuracy.py (its key loader and mesh_nose)."""
+    import importlib.util
+    path = HERE.parent / "scripts" / "measure_retarget_accuracy.py"
+    spec = importlib.util.spec_from_file_location("measure_retarget_accuracy", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+MEASURE = _measure_module()
+FIDELITY: dict[str, dict] = {}
+
+
+def measure_fidelity(obj: bpy.types.Object, bone_map: dict, seq) -> dict:
+    """rigs.fidelity on the evaluated baked rig (every mapped bone, frame by frame)."""
+    rig = rig_from_armature(obj)
+    bones = sorted(set(bone_map.values()))
+    posed = route.evaluated_matrices(obj, bones, seq.num_frames)
+    return fidelity.fidelity_report(seq.joints, seq.mask, posed, rig, bone_map,
+                                    MEASURE.mesh_nose(obj, bone_map))
+
+
 def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[str], dict]:
     from signgen.rigs.solver import retarget
     obj = load_rig(rig_spec)
@@ -80,6 +110,8 @@ def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[
     for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
         STAGES[stage].append(dt)
     errors, roles = route.direction_errors(obj, detection.mapped, seq)
+    if "ours" not in FIDELITY:
+        FIDELITY["ours"] = measure_fidelity(obj, detection.mapped, seq)
     return elapsed, errors, roles, detection.mapped
 
 
@@ -91,6 +123,8 @@ def run_blender(rig_spec: str, seq, bone_map: dict
     route.blender_route(seq, obj, bone_map)
     elapsed = (time.perf_counter() - t0, time.process_time() - c0)
     errors, roles = route.direction_errors(obj, bone_map, seq)
+    if "blender" not in FIDELITY:
+        FIDELITY["blender"] = measure_fidelity(obj, bone_map, seq)
     return elapsed, errors, roles
 
 
@@ -105,7 +139,7 @@ def main(argv: list[str] | None = None) -> dict:
                         help="timed runs per route (the best is reported)")
     args = parser.parse_args(argv)
 
-    sequences = load_keypoints(args.keypoints)
+    sequences = MEASURE.load_sequences(Path(args.keypoints))
     if not 0 <= args.index < len(sequences):
         raise SystemExit(f"{args.keypoints}: has {len(sequences)} sequences, no --index "
                          f"{args.index}")
@@ -148,7 +182,28 @@ def main(argv: list[str] | None = None) -> dict:
                "blender_p95_deg": round(bp, 3), "rig": args.rig, "sequence": name,
                "frames": frames, "bones_measured": len(ours_roles), "ours_stage_ms": stage_ms,
                "baseline": "bpy.ops.nla.bake visual keying of IK(+pole)/Damped Track on "
-                           "keyed empties fitted to the rig"}
+                           "keyed empties fitted to the rig",
+               "direction_note": "*_median_deg/*_p95_deg: bone directions vs keypoint segments "
+                                 "(not hand placement)"}
+    keys = ("wrist_err_sw_median", "wrist_err_sw_p95", "handshape_deg_median", "handshape_deg_p95",
+            "thumb_deg_median", "palm_deg_median", "contact_f1", "missing_jump_max_deg")
+    for route_name in ("ours", "blender"):
+        fid = FIDELITY.get(route_name, {})
+        for key in keys:
+            if key in fid:
+                summary[f"{route_name}_{key}"] = round(float(fid[key]), 4)
+    summary["contact_f1"] = summary.get("ours_contact_f1", 1.0)
+    summary["untracked_share"] = round(float(FIDELITY.get("ours", {}).get("untracked_share", 0.0)), 4)
+    for route_name in ("ours", "blender"):
+        fid = FIDELITY.get(route_name, {})
+        if "wrist_err_sw_median" in fid:
+            print(f"{route_name:8s}: fidelity wrist {fid['wrist_err_sw_median']:.3f}/"
+                  f"{fid['wrist_err_sw_p95']:.3f} sw, hand shape "
+                  f"{fid.get('handshape_deg_median', float('nan')):.1f}/"
+                  f"{fid.get('handshape_deg_p95', float('nan')):.1f} deg, thumb "
+                  f"{fid.get('thumb_deg_median', float('nan')):.1f}, palm "
+                  f"{fid.get('palm_deg_median', float('nan')):.1f} deg, contact F1 "
+                  f"{fid['contact_f1']:.2f}, missing-data jump {fid['missing_jump_max_deg']:.0f} deg")
     print(json.dumps(summary))
     return summary
 

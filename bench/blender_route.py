@@ -366,3 +366,18 @@ def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, 
                 errors[t, r] = math.degrees(math.acos(np.clip(np.dot(have, want) / denom,
                                                               -1.0, 1.0)))
     return errors, [role for role, *_ in segs]
+
+
+def evaluated_matrices(obj: Any, bones: list[str], frames: int, *, start_frame: int = 1
+                       ) -> dict[str, np.ndarray]:
+    """bone -> (T, 4, 4) WORLD matrices of the depsgraph-evaluated pose bones, frame by frame
+    of the scene's action (what the fidelity measurement reads)."""
+    scene = bpy.context.scene
+    out = {b: np.empty((frames, 4, 4)) for b in bones}
+    for t in range(frames):
+        scene.frame_set(start_frame + t)
+        evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        world = np.array(evaluated.matrix_world)
+        for b in bones:
+            out[b][t] = world @ np.array(evaluated.pose.bones[b].matrix)
+    return out

@@ -278,22 +278,63 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
     return out
 
 
-def max_turn_near_gaps(quaternions: dict[str, np.ndarray], untracked: np.ndarray,
+def max_turn_near_gaps(local: dict[str, np.ndarray], untracked: np.ndarray,
                        bones_by_side: dict[str, list[str]]) -> float:
-    """Largest rotation (degrees) between neighbouring frames of a hand's bones ((T, 4) wxyz
-    keys) where either frame is untracked for that hand ((T, 2) left/right mask): the jump
-    that missing data causes."""
+    """Largest rotation (degrees) between neighbouring frames of a hand's bones where either
+    frame is untracked for that hand ((T, 2) left/right mask): the jump missing data causes.
+    `local`: bone -> (T, 3, 3) rotation relative to its parent (e.g. from evaluated
+    matrices, `local_rotations`)."""
     worst = 0.0
     for i, side in enumerate(SIDES):
         near = untracked[1:, i] | untracked[:-1, i]
         if not near.any():
             continue
         for bone in bones_by_side.get(side, []):
-            q = np.asarray(quaternions[bone], float)
-            dots = np.abs(np.sum(q[1:] * q[:-1], -1))
-            turn = np.degrees(2 * np.arccos(np.clip(dots, 0.0, 1.0)))
+            r = np.asarray(local[bone], float)
+            rel = np.swapaxes(r[:-1], -1, -2) @ r[1:]
+            cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
+            turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
             worst = max(worst, float(turn[near].max()))
     return worst
+
+
+def local_rotations(posed: dict[str, np.ndarray], parents: dict[str, str | None]
+                    ) -> dict[str, np.ndarray]:
+    """bone -> (T, 3, 3) posed rotation relative to its posed parent (world rotation where
+    the parent is not in `posed`), scale removed."""
+    def rot(m: np.ndarray) -> np.ndarray:
+        r = m[:, :3, :3]
+        return r / np.linalg.norm(r, axis=-2, keepdims=True)
+
+    out = {}
+    for bone, m in posed.items():
+        parent = parents.get(bone)
+        r = rot(m)
+        out[bone] = np.swapaxes(rot(posed[parent]), -1, -2) @ r if parent in posed else r
+    return out
+
+
+def hand_bones(bone_map: dict[str, str]) -> dict[str, list[str]]:
+    """side -> the bones of its hand and fingers (roles {side}_hand, {side}_{finger}_k)."""
+    return {s: [b for r, b in bone_map.items() if r.startswith(f"{s}_")
+                and r.split("_")[1] in ("hand",) + FINGERS] for s in SIDES}
+
+
+def fidelity_report(seq_joints: np.ndarray, seq_mask: np.ndarray, posed: dict[str, np.ndarray],
+                    rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None = None
+                    ) -> dict[str, Any]:
+    """`evaluate` on posed WORLD matrices (bone -> (T, 4, 4), every mapped bone) of `rig`,
+    plus missing_jump_max_deg over the source's untracked frames."""
+    body = rig_body(rig, bone_map, nose_world)
+    joints = body.body(rig_joints(posed, rig, bone_map, body.nose_rest))
+    out = evaluate(seq_joints, seq_mask, joints, body.measures, body.shoulders)
+    parents = {b: rig.bones[b].parent for b in posed}
+    untracked = ~tracked_hands(np.asarray(seq_mask, bool))
+    out["missing_jump_max_deg"] = max_turn_near_gaps(local_rotations(posed, parents), untracked,
+                                                     hand_bones(bone_map))
+    out["rig_nose_sw"] = [round(float(x), 3) for x in body.measures.nose]
+    out["rig_arm_sw"] = round(body.measures.arm, 3)
+    return out
 
 
 def rig_joints(posed: dict[str, np.ndarray], rig: Any, bone_map: dict[str, str],

@@ -8,7 +8,16 @@ For every rig (default: every .glb/.blend in ../shared/rigs and Blender's own ge
 Rigify human) and every keypoint file (default: PHOENIX14T dev .skels and two DGS .pose
 files), it detects the preset, retargets, applies the rotations to the pose bones frame by
 frame (or bakes them with rigs.bake with --bake), lets Blender evaluate the rig (constraints
-included) and compares with the source:
+included) and compares with the source.
+
+Sign fidelity (rigs.fidelity: targets built from the source keypoints and the rig's measured
+proportions, never from the solver; the rig's joints are the Blender-evaluated bone heads,
+its nose the most forward vertex of its head on the mesh), over tracked frames only:
+  * fid_wrist_err_sw_*: wrist location error in rig shoulder widths,
+  * fid_handshape_deg_* / fid_thumb_deg_*: per-joint finger / thumb angle error,
+  * fid_palm_deg_*: palm-normal error, fid_contact_*: contact precision / recall / F1,
+  * fid_untracked_share and missing_jump_max_deg (largest turn next to an untracked frame).
+What the old figures measured, still printed beside them and labelled "direction":
   * bone direction error (degrees) of every mapped arm and finger bone: the posed bone's
     head -> next joint in world space against the keypoint segment, mapped canonical ->
     Blender (core.skeleton.canonical_to_blender) and turned by the armature object's rotation;
@@ -16,6 +25,8 @@ included) and compares with the source:
     pinky root -> index root) against the keypoints' palm frame: the forearm/wrist twist;
   * wrist error: the posed wrist against shoulder + the source arm directions at the rig's
     bone lengths, relative to the arm length (upper arm + forearm).
+  Both are ~0 by construction in direction mode (they compare with what that solver builds)
+  and are no measure of where the hands land.
 The last line printed is one JSON object with the numbers per rig.
 """
 from __future__ import annotations
@@ -40,15 +51,24 @@ from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.sequence import KeypointSequence  # noqa: E402
 from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START,  # noqa: E402
                                    SIDES, canonical_to_blender)
+from signgen.rigs import fidelity  # noqa: E402
 from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
 from signgen.rigs.rig_model import RigError  # noqa: E402
-from signgen.rigs.solver import RetargetOptions, RetargetResult, retarget  # noqa: E402
+from signgen.rigs.solver import ARM_MODES, RetargetOptions, RetargetResult, retarget  # noqa: E402
 
 RIGS = signgen_bootstrap.SHARED / "rigs"
 DATA = signgen_bootstrap.SHARED / "data"
 DEFAULT_KEYPOINTS = [DATA / "phoenix14t_pt50" / "dev.skels"]
+
+
+def load_sequences(path: Path) -> list[KeypointSequence]:
+    """Any keypoint file core.io reads, or a MediaPipe landmark JSON (asl_signs_mediapipe)."""
+    if Path(path).suffix.lower() == ".json":
+        from signgen.core.io.mediapipe_json import read_mediapipe_json
+        return read_mediapipe_json(path)
+    return load_keypoints(path)
 
 
 def default_rigs() -> list[str]:
@@ -106,6 +126,60 @@ def apply_and_evaluate(obj: Any, result: RetargetResult, bake: bool = False
             bpy.context.view_layer.update()
         for n in out:
             out[n][t] = world @ np.array(pbs[n].matrix)
+    return out
+
+
+def mesh_nose(obj: Any, bone_map: dict[str, str]) -> np.ndarray | None:
+    """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
+    left x world up) above the head bone's head, over the meshes this armature deforms; None
+    without such a mesh (Blender's generated Rigify has none)."""
+    if "head" not in bone_map or "left_upper_arm" not in bone_map:
+        return None
+    world = np.array(obj.matrix_world)
+    bones = obj.data.bones
+
+    def w(p: Any) -> np.ndarray:
+        return world[:3, :3] @ np.array(p) + world[:3, 3]
+
+    left = w(bones[bone_map["left_upper_arm"]].head_local) - w(bones[bone_map["right_upper_arm"]].head_local)
+    left /= np.linalg.norm(left)
+    forward = np.cross(left, [0.0, 0.0, 1.0])
+    head_z = w(bones[bone_map["head"]].head_local)[2]
+    best = None
+    for mesh in bpy.data.objects:
+        if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
+                                          for m in mesh.modifiers):
+            continue
+        co = np.empty(len(mesh.data.vertices) * 3)
+        mesh.data.vertices.foreach_get("co", co)
+        mw = np.array(mesh.matrix_world)
+        pts = co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
+        pts = pts[pts[:, 2] > head_z]
+        if len(pts):
+            cand = pts[np.argmax(pts @ forward)]
+            if best is None or cand @ forward > best @ forward:
+                best = cand
+    return best
+
+
+def fidelity_metrics(obj: Any, rig: Any, bone_map: dict[str, str], seq: KeypointSequence,
+                     result: RetargetResult, posed: dict[str, np.ndarray]) -> dict[str, Any]:
+    """rigs.fidelity on the Blender-evaluated pose: metrics prefixed fid_ (see the module
+    docstring), plus missing_jump_max_deg."""
+    if not all(f"{s}_upper_arm" in bone_map for s in SIDES):
+        return {}
+    world = np.array(obj.matrix_world)
+    pbs = obj.pose.bones
+    full = dict(posed)
+    for bone in bone_map.values():         # mapped but unposed bones still carry joints
+        if bone not in full:
+            full[bone] = np.broadcast_to(world @ np.array(pbs[bone].matrix), (seq.num_frames, 4, 4))
+    report = fidelity.fidelity_report(seq.joints, seq.mask, full, rig, bone_map,
+                                      mesh_nose(obj, bone_map))
+    out = {f"fid_{k}": v for k, v in report.items()}
+    out["missing_jump_max_deg"] = out.pop("fid_missing_jump_max_deg")
+    # the solver's own account of the untracked frames must agree with the source's
+    out["solver_untracked_share"] = float(result.untracked.mean()) if result.untracked.size else 0.0
     return out
 
 
@@ -227,6 +301,7 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         summary["median_deg"] = round(float(np.median(v)), 4)
         summary["p95_deg"] = round(float(np.percentile(v, 95)), 4)
     summary["per_bone_median_deg"] = {k: round(v, 2) for k, v in per_bone.items()}
+    summary.update(fidelity_metrics(obj, rig, m, seq, result, posed))
     summary["fk_model_max_deg"] = fk_consistency(rig, result, posed, mw)
     deform = {n: posed[n] for n in posed if n.startswith("DEF-")}
     if deform and detection.preset.set_properties:
@@ -314,6 +389,12 @@ def plot_pose(obj: Any, result: RetargetResult, frame: int, path: Path) -> None:
     plt.close(fig)
 
 
+def _f(r: dict[str, Any], key: str) -> str:
+    if f"{key}_median" not in r:
+        return "-"
+    return f"{r[key + '_median']:.3g}/{r[key + '_p95']:.3g}"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rig", action="append", help="rig file (.glb/.blend) or 'rigify'")
@@ -321,13 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sequences", type=int, default=2, help="sequences per keypoint file")
     ap.add_argument("--bake", action="store_true", help="bake with rigs.bake and frame_set")
-    ap.add_argument("--arm-mode", default="direction", choices=("direction", "reach"))
+    ap.add_argument("--arm-mode", default="place", choices=ARM_MODES)
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--plot", type=Path, help="folder for a front/side plot per rig and sequence")
     args = ap.parse_args(argv)
     seqs: list[KeypointSequence] = []
     for path in args.keypoints or default_keypoints():
-        seqs += load_keypoints(path)[: args.sequences]
+        seqs += load_sequences(path)[: args.sequences]
     results: dict[str, Any] = {}
     for spec in args.rig or default_rigs():
         per_seq = []
@@ -342,11 +423,14 @@ def main(argv: list[str] | None = None) -> int:
                 plot_pose(obj, kept[0], kept[0].num_frames // 2, args.plot / name)
             r["sequence"] = str(seq.meta.get("id") or seq.meta.get("source"))
             per_seq.append(r)
-            print(f"{Path(spec).name:32s} {r['preset'][:28]:28s} {r['sequence'][-30:]:30s} "
+            print(f"{Path(spec).name:28s} {r['sequence'][-24:]:24s} direction: "
                   f"arm {r.get('arm_median_deg', '-')}/{r.get('arm_p95_deg', '-')} "
                   f"finger {r.get('finger_median_deg', '-')}/{r.get('finger_p95_deg', '-')} "
-                  f"palm {r.get('palm_median_deg', '-')}/{r.get('palm_p95_deg', '-')} "
-                  f"wrist {r.get('wrist_median_rel', '-')}", flush=True)
+                  f"| fidelity: wrist {_f(r, 'fid_wrist_err_sw')} sw, shape {_f(r, 'fid_handshape_deg')}, "
+                  f"thumb {_f(r, 'fid_thumb_deg')}, palm {_f(r, 'fid_palm_deg')} deg, contact F1 "
+                  f"{r.get('fid_contact_f1', float('nan')):.2f}, untracked "
+                  f"{r.get('fid_untracked_share', float('nan')):.2f}, missing-data jump "
+                  f"{r.get('missing_jump_max_deg', float('nan')):.0f} deg", flush=True)
         results[Path(spec).name] = per_seq
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
