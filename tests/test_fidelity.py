@@ -1,0 +1,172 @@
+"""rigs.fidelity: independent sign-fidelity targets and errors, on the synthetic rig (posed by
+the pure FK model from the solver's keyed rotations) with real PHOENIX14T and MediaPipe data;
+each metric is shown to catch a deliberately wrong pose."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from signgen.core.io import load_keypoints
+from signgen.core.io.mediapipe_json import read_mediapipe_json
+from signgen.rigs import fidelity as fd
+from signgen.rigs.gaps import apply_plan, plan_gaps
+from signgen.rigs.ik import matrix_to_quaternion, quaternion_to_matrix
+from signgen.rigs.rig_model import axis_angle_matrix
+from signgen.rigs.solver import RetargetOptions, retarget
+
+import importlib.util
+from pathlib import Path
+
+# the synthetic rig of test_solver (tests/ is no package)
+_spec = importlib.util.spec_from_file_location("test_solver_rig", Path(__file__).with_name("test_solver.py"))
+_solver_tests = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(_solver_tests)
+synthetic_rig = _solver_tests.synthetic_rig
+
+
+def posed_world(rig, result, tamper=None):
+    """bone -> (T, 4, 4) world matrices of the rig posed by the result's keys (FK model)."""
+    basis = {}
+    for name, q in result.rotations.items():
+        m = np.tile(np.eye(4), (len(q), 1, 1))
+        m[:, :3, :3] = quaternion_to_matrix(q)
+        if name in result.locations:
+            m[:, :3, 3] = result.locations[name]
+        basis[name] = m
+    if tamper:
+        tamper(basis)
+    model = rig.pose(basis, frames=result.num_frames)
+    return {n: rig.world_matrix @ m for n, m in model.items()}
+
+
+def report(seq, options=None, tamper=None):
+    rig, bone_map = synthetic_rig()
+    result = retarget(seq, rig, bone_map, options=options)
+    return fd.fidelity_report(seq.joints, seq.mask, posed_world(rig, result, tamper), rig, bone_map)
+
+
+@pytest.fixture(scope="module")
+def phoenix(shared_data):
+    return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:3]
+
+
+@pytest.fixture(scope="module")
+def asl(shared_data):
+    signs = shared_data / "asl_signs_mediapipe" / "signs"
+    return [read_mediapipe_json(signs / f"{name}.json")[0] for name in ("hello", "mother", "thank_you")]
+
+
+def test_place_mode_meets_the_targets_on_phoenix(phoenix):
+    """Measured (synthetic rig, 3 PHOENIX dev sentences): wrist median 0.000 / p95 <= 0.068,
+    hand shape, thumb, palm ~0 (directions copied in the hand), contact F1 0.69-0.93."""
+    for seq in phoenix:
+        r = report(seq)
+        assert r["wrist_err_sw_median"] < 0.01 and r["wrist_err_sw_p95"] < 0.09, r
+        assert r["handshape_deg_p95"] < 1.0 and r["thumb_deg_median"] < 1.0, r
+        assert r["palm_deg_median"] < 1.0, r
+        assert r["untracked_share"] == 0.0 and r["missing_jump_max_deg"] == 0.0
+
+
+def test_direction_mode_is_caught_by_the_wrist_metric(phoenix):
+    """Direction mode copies bone directions, so with the rig's arm/shoulder proportions the
+    hand lands elsewhere: 0.11-0.24 shoulder widths median (measured)."""
+    for seq in phoenix:
+        assert report(seq, RetargetOptions(arm_mode="direction"))["wrist_err_sw_median"] > 0.08
+
+
+def _turn(bone, axis, deg):
+    def tamper(basis):
+        rot = axis_angle_matrix(np.array(axis, float) / np.linalg.norm(axis), np.radians(deg))
+        basis[bone] = basis[bone].copy()
+        basis[bone][:, :3, :3] = basis[bone][:, :3, :3] @ rot
+    return tamper
+
+
+@pytest.mark.parametrize("bone,metric,threshold", [
+    ("farm.R", "wrist_err_sw_median", 0.1),         # elbow bent 30 deg more: wrist moves
+    ("index1.R", "handshape_deg_p95", 20.0),        # index curled 40 deg
+    ("thumb1.L", "thumb_deg_p95", 10.0),            # thumb metacarpal turned 40 deg
+    ("hand.L", "palm_deg_median", 20.0),            # hand twisted 40 deg
+])
+def test_each_metric_catches_a_wrong_pose(phoenix, bone, metric, threshold):
+    good = report(phoenix[0])
+    bad = report(phoenix[0], tamper=_turn(bone, (1.0, 0.0, 0.0) if bone != "hand.L" else (0.0, 1.0, 0.0), 40.0))
+    assert good[metric] < threshold / 4 and bad[metric] > threshold, (good[metric], bad[metric])
+
+
+def test_contacts_scored_and_broken_contacts_caught(phoenix):
+    """A clap (wrists 0.05 apart) is a source contact in every frame: kept in place mode,
+    lost when the right arm is swung away."""
+    seq = phoenix[0].slice_frames(0, 30)
+    joints = seq.joints.copy()
+    for t in range(30):   # both hand roots (and arm wrists) 0.05 apart
+        mid = (joints[t, 7] + joints[t, 4]) / 2
+        for wrist, root, dx in ((7, 8, 0.025), (4, 29, -0.025)):
+            joints[t, root:root + 21] += mid + [dx, 0, 0] - joints[t, root]
+            joints[t, wrist] = joints[t, root]
+    clap = seq.copy(joints=joints)
+    good = report(clap)
+    assert good["contact_source_frames"] >= 30 and good["contact_recall"] == 1.0, good
+    bad = report(clap, tamper=_turn("uarm.R", (0.0, 1.0, 0.0), 45.0))
+    assert bad["contact_recall"] < 0.5 and bad["contact_f1"] < good["contact_f1"], bad
+
+
+def test_no_contact_and_none_made_is_f1_one():
+    src = {"hand_hand": np.full(5, 1.0)}
+    assert fd.contact_scores(src, {"hand_hand": np.full(5, 0.9)}, {"hand_hand": np.ones(5, bool)}
+                             )["contact_f1"] == 1.0
+    new = fd.contact_scores(src, {"hand_hand": np.full(5, 0.01)}, {"hand_hand": np.ones(5, bool)})
+    assert new["contact_precision"] == 0.0 and new["contact_new_frames"] == 5
+
+
+def test_untracked_frames_are_reported_not_scored(phoenix):
+    """Mask the right hand in frames 10-29 and fill them with garbage: the untracked share
+    says so, the errors (tracked frames only) do not change, the solver reports the gap,
+    and no hand bone turns > 90 deg next to the gap."""
+    seq = phoenix[1]
+    joints, conf = seq.joints.copy(), seq.confidence.copy()
+    rng = np.random.default_rng(0)
+    joints[10:30, 29:50] = rng.normal(size=(20, 21, 3)) * 3
+    conf[10:30, 29:50] = 0.0
+    holed = seq.copy(joints=joints, confidence=conf)
+    rig, bone_map = synthetic_rig()
+    result = retarget(holed, rig, bone_map)
+    assert result.untracked[10:30, 1].all() and not result.untracked[:10].any()
+    assert any("right hand untracked in 20" in line for line in result.report), result.report
+    r = fd.fidelity_report(holed.joints, holed.mask, posed_world(rig, result), rig, bone_map)
+    assert np.isclose(r["untracked_share"], 20 / (2 * seq.num_frames))
+    assert r["palm_deg_median"] < 1.0 and r["handshape_deg_p95"] < 1.0, r
+    assert r["missing_jump_max_deg"] < 30.0, r
+    # the long gap eases to the rest hand: mid-gap the finger keys are the identity
+    mid = result.rotations["index2.R"][20]
+    assert abs(abs(mid[0]) - 1.0) < 1e-6
+
+
+def test_gap_plan_short_and_long():
+    tracked = np.ones(40, bool)
+    tracked[5:8] = False        # short: interpolated
+    tracked[15:35] = False      # long: eased to neutral and back
+    plan = plan_gaps(tracked, short=5, ease=4)
+    assert plan.short_gaps == 1 and plan.long_gaps == 1
+    assert (plan.neutral[5:8] == 0).all() and plan.neutral[25] == 1.0
+    assert 0 < plan.neutral[15] < plan.neutral[17] <= 1.0
+    # a 170 deg turn across the short gap is split into small steps, never a jump
+    q = np.zeros((40, 4))
+    q[:, 0] = 1
+    q[8:] = matrix_to_quaternion(axis_angle_matrix(np.array([0, 0, 1.0]), np.radians(170)))
+    out = apply_plan(q, plan)
+    steps = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(out[1:] * out[:-1], -1)), 0, 1)))
+    assert steps.max() < 60     # the 4-frame ease of 170 deg: smoothstep's steepest step
+
+
+def test_real_mediapipe_with_missing_hands(asl):
+    """Real MediaPipe signs with hands missing (one-handed signs: the other hand is never
+    detected): measured wrist median <= 0.03, hand shape p95 <= 6, palm median <= 2 deg,
+    no missing-data jump over 30 deg; the untracked share is what the file says."""
+    for seq in asl:
+        r = report(seq)
+        tracked = fd.tracked_hands(seq.mask)
+        assert np.isclose(r["untracked_share"], 1 - tracked.mean())
+        assert r["wrist_err_sw_median"] < 0.05 and r["wrist_err_sw_p95"] < 0.2, (seq.meta["id"], r)
+        assert r["handshape_deg_median"] < 3.0 and r["palm_deg_median"] < 3.0, (seq.meta["id"], r)
+        assert r["missing_jump_max_deg"] < 30.0, (seq.meta["id"], r)
