@@ -125,10 +125,12 @@ def test_fk_model_matches_blender(spec, shared_rigs):
 
 @pytest.mark.parametrize("spec", RIG_FILES + ["rigify"])
 def test_measured_accuracy(spec, shared_rigs, sequences):
-    """Applied in Blender and evaluated there: direction errors and wrist error."""
+    """Applied in Blender and evaluated there: direction errors and wrist error (direction
+    mode, where they are ~0 by construction: the solver and Blender agree)."""
+    from signgen.rigs.solver import RetargetOptions
     for seq in sequences:
         obj = load(spec, shared_rigs)
-        r = measure_mod.measure(obj, seq, frames=24)
+        r = measure_mod.measure(obj, seq, frames=24, options=RetargetOptions(arm_mode="direction"))
         directions = [r[k] for k in ("arm_median_deg", "finger_median_deg") if k in r]
         assert directions, r
         assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
@@ -142,6 +144,30 @@ def test_measured_accuracy(spec, shared_rigs, sequences):
         if spec in ("rigify", "mpfb_rigify.blend"):
             # the deform bones (what moves the mesh) follow the keyed FK controls
             assert r["deform_check"]["median_deg"] < 1.0, r["deform_check"]
+
+
+@pytest.mark.parametrize("spec", ["mpfb_game_engine.glb", "mpfb_mixamo.glb", "rigify"])
+def test_sign_fidelity_in_blender(spec, shared_rigs, sequences):
+    """Default place mode, measured by rigs.fidelity on the depsgraph-evaluated rig against
+    targets from the keypoints and the rig's measured proportions (its mesh nose).
+    Measured (24 frames, PHOENIX dev + DGS test_10): wrist median <= 0.02 sw, p95 <= 0.08,
+    hand shape p95 <= 6 deg, palm median <= 2 deg."""
+    for seq in sequences:
+        obj = load(spec, shared_rigs)
+        r = measure_mod.measure(obj, seq, frames=24)
+        assert r["fid_wrist_err_sw_median"] <= 0.05 and r["fid_wrist_err_sw_p95"] <= 0.12, r
+        assert r["fid_handshape_deg_median"] <= 3.0 and r["fid_handshape_deg_p95"] <= 10.0, r
+        assert r["fid_thumb_deg_median"] <= 5.0 and r["fid_palm_deg_median"] <= 5.0, r
+        assert r["missing_jump_max_deg"] <= 90.0, r
+
+
+def test_fidelity_sees_a_direction_mode_miss(shared_rigs, sequences):
+    """Direction mode copies directions: the wrist lands off the signer's place (the
+    issue measured 0.29 sw median on the MPFB rig), which the fidelity metric reports."""
+    from signgen.rigs.solver import RetargetOptions
+    obj = load("mpfb_game_engine.glb", shared_rigs)
+    r = measure_mod.measure(obj, sequences[0], frames=24, options=RetargetOptions(arm_mode="direction"))
+    assert r["fid_wrist_err_sw_median"] > 0.1, r
 
 
 def test_scaled_and_turned_object(shared_rigs, sequences):
@@ -159,14 +185,14 @@ def test_scaled_and_turned_object(shared_rigs, sequences):
     for name, q in ref.rotations.items():
         assert np.allclose(np.abs(np.sum(q * turned.rotations[name], axis=1)), 1, atol=1e-6)
     r = measure_mod.measure(obj, seq, frames=12)
-    assert r["median_deg"] <= 5.0 and r["wrist_p95_rel"] <= 0.05, r
+    assert r["fid_wrist_err_sw_p95"] <= 0.12 and r["fid_palm_deg_median"] <= 5.0, r
 
 
 def test_bake_module_reproduces_the_pose(shared_rigs, sequences):
     """Baked through rigs.bake (F-curves, frame_set) the rig shows the same pose."""
     obj = load("mpfb_mixamo.glb", shared_rigs)
     r = measure_mod.measure(obj, sequences[0], frames=12, bake=True)
-    assert r["median_deg"] <= 5.0 and r["p95_deg"] <= 15.0, r
+    assert r["finger_median_deg"] <= 5.0 and r["fid_wrist_err_sw_p95"] <= 0.12, r
 
 
 def test_the_measurement_sees_a_wrong_pose(shared_rigs, sequences):
@@ -181,6 +207,8 @@ def test_the_measurement_sees_a_wrong_pose(shared_rigs, sequences):
     assert r["per_bone_median_deg"]["right_forearm"] > 10
     assert r["palm_p95_deg"] > 10
     assert r["wrist_p95_rel"] > 0.05
+    # and the independent fidelity metrics see it too
+    assert r["fid_wrist_err_sw_median"] > 0.1 and r["fid_handshape_deg_p95"] > 20, r
 
 
 def test_fk_model_inherit_rotation_off():
