@@ -746,8 +746,10 @@ class _Solver:
             new[..., :3, :3] = quaternion_to_matrix(q)
             if flat:   # flat rigs carry locations too: interpolate them the same way
                 gap = plan.untracked
-                a, b = basis[:, plan.prev[gap], :3, 3], basis[:, plan.next[gap], :3, 3]
-                new[:, gap, :3, 3] = a + plan.alpha[gap][None, :, None] * (b - a)
+                loc = basis[..., :3, 3]                                      # (B, T, 3)
+                a, b = loc[:, plan.prev[gap]], loc[:, plan.next[gap]]
+                new_loc = new[..., :3, 3]                                    # a view
+                new_loc[:, gap] = a + plan.alpha[gap][None, :, None] * (b - a)
             for name, m in zip(names, new):
                 self.basis[name] = m
                 self.fk.invalidate(name)

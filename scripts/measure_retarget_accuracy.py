@@ -242,6 +242,8 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
     per_bone = {}
     for kind, role, nxt, a, b in segments():
         bone = m[role]
+        if bone not in posed:      # not animated (e.g. a hand never seen): no direction
+            continue
         end_rest = rig.effective_end(bone, m[nxt] if nxt else None)
         head = posed[bone][:, :3, 3]
         end = posed_point(bone, end_rest)
@@ -255,7 +257,7 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
     wrist_err = []
     for side in SIDES:
         ua, fa, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
-        if ua not in m or fa not in m:
+        if ua not in m or fa not in m or m[ua] not in posed or m[fa] not in posed:
             continue
         s, e, w = ARM_JOINTS[side]
         l1 = np.linalg.norm(rig.effective_end(m[ua], m[fa]) - rig.bones[m[ua]].head)
@@ -269,7 +271,7 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
     palm_err = []
     for side in SIDES:
         roles = [f"{side}_hand", f"{side}_middle_1", f"{side}_index_1", f"{side}_pinky_1"]
-        if not all(r in m for r in roles):
+        if not all(r in m and m[r] in posed for r in roles):
             continue
         h, mid, idx, pky = (posed[m[r]][:, :3, 3] for r in roles)
         got = _frame(mid - h, idx - pky)
@@ -337,7 +339,7 @@ def deform_check(rig: Any, posed: dict[str, np.ndarray], m: dict[str, str]) -> d
     for role, bone in m.items():
         base = bone.replace("_fk", "")
         partner = f"DEF-{base}"
-        if partner not in posed:
+        if partner not in posed or bone not in posed:
             continue
         a = _unit(posed[bone][:, :3, 1])
         b = _unit(posed[partner][:, :3, 1])
