@@ -150,7 +150,7 @@ OPTIONS = [RetargetOptions(),
 def test_pose_matches_the_per_frame_reference(phoenix, make_rig):
     rig, bone_map = make_rig()
     for seq in phoenix:
-        result = retarget(seq, rig, bone_map)
+        result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
         assert_fk_matches_reference(rig, result, seq.num_frames, step=7)
 
 
@@ -187,7 +187,7 @@ def test_directions_and_palms_are_exact_through_the_reference(phoenix, make_rig)
     """The synthetic rig faces -Y with Z up, so armature space is Blender's canonical frame."""
     rig, bone_map = make_rig()
     seq = phoenix[1]
-    result = retarget(seq, rig, bone_map)
+    result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
     basis = basis_of(result, seq.num_frames)
     src = canonical_to_blender(seq.joints)
     names = list(bone_map.values())
@@ -277,10 +277,10 @@ def test_palm_roll_smoothing_calms_the_forearm_and_keeps_directions(shared_data)
     palm's pointing stay exactly the data's."""
     seqs = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:12]
     rig, bone_map = synthetic_rig()
-    smooth = RetargetOptions(palm_roll_smoothing=2.0)
+    smooth = RetargetOptions(palm_roll_smoothing=2.0, arm_mode="direction")
     jumps = {None: [], 2.0: []}
     for seq in seqs:
-        for sigma, options in ((None, RetargetOptions()), (2.0, smooth)):
+        for sigma, options in ((None, RetargetOptions(arm_mode="direction")), (2.0, smooth)):
             result = retarget(seq, rig, bone_map, options=options)
             jumps[sigma].append(np.degrees(rotation_angle(quaternion_pairs(result.rotations["farm.R"]))))
         err = _solver_tests.direction_errors(rig, bone_map, seq, result)
