@@ -14,14 +14,18 @@ here): a source point q (body coords) maps to
     y' = y                    otherwise  (so a hand at the chin lands at the rig's chin)
     z' = z * (A_rig / A_src)             depth: in arm lengths (reach is kept)
 plus a face anchor: a point near the signer's nose moves with the offset that takes the mapped
-nose onto the rig's nose (weight exp(-d^2 / 2 FACE_SIGMA^2), d = distance to the signer's nose),
-so a hand at the mouth lands at the rig's mouth whatever the two faces' depth and height.
+nose onto the rig's nose (weight exp(-d^2 / 2 FACE_SIGMA^2), d = distance from the signer's
+nose to the nearest point of the hand: wrist, MCPs, tips; the wrist alone where the hand is
+untracked), so a hand at the mouth lands at the rig's mouth whatever the two faces' depth and
+height.
 Then, for the wrist, pulled back towards the rig's shoulder where it lies beyond 0.98 of the
 rig's arm or nearer than 0.25 of it (an elbow folded past ~150 deg): a point the rig cannot
 reach is no target.
 
 Metrics (`evaluate`), over frames where the source tracks the part only:
-  wrist_err_sw    |posed wrist - mapped source wrist|, rig shoulder widths
+  wrist_err_sw    |posed wrist - mapped source wrist|, rig shoulder widths (the source wrist:
+                  the hand's own root where the hand is tracked, else the arm's wrist; they
+                  differ by 0.10-0.17 sw in PHOENIX14T's lifted data)
   handshape_deg   |rig - source| per finger joint angle (MCP flexion and abduction in the
                   palm frame, PIP, DIP), on the joints the rig has (a 2-bone finger has no DIP)
   thumb_deg       the same for the thumb: CMC flexion (out of the palm plane: opposition),
@@ -109,24 +113,38 @@ def _affine(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
     return out
 
 
-def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures) -> np.ndarray:
-    """(T, 3) source body coordinates -> the rig's (see the module docstring)."""
+def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures,
+               face_distance: np.ndarray | None = None) -> np.ndarray:
+    """(T, 3) source body coordinates -> the rig's (see the module docstring);
+    face_distance: (T,) what decides the face anchor's weight (default |q - nose|)."""
     out = _affine(q, src, rig)
     if src.nose is not None and rig.nose is not None:
-        d = np.linalg.norm(np.asarray(q, float) - src.nose, axis=-1, keepdims=True)
+        d = (np.linalg.norm(np.asarray(q, float) - src.nose, axis=-1, keepdims=True)
+             if face_distance is None else np.asarray(face_distance, float)[:, None])
         weight = np.exp(-0.5 * (d / FACE_SIGMA) ** 2)
         out = out + weight * (rig.nose - _affine(src.nose, src, rig))
     return out
 
 
 def wrist_targets(body: np.ndarray, src: BodyMeasures, rig: BodyMeasures,
-                  rig_shoulders: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+                  rig_shoulders: dict[str, np.ndarray], hands: np.ndarray | None = None
+                  ) -> dict[str, np.ndarray]:
     """side -> (T, 3) where the rig's wrist should be (rig body coords); `rig_shoulders`:
-    side -> (3,) the rig's upper-arm head in rig body coords."""
+    side -> (3,) the rig's upper-arm head in rig body coords; `hands`: (T, 2) tracked."""
     out = {}
-    for side in SIDES:
+    for i, side in enumerate(SIDES):
         w = ARM_JOINTS[side][2]
-        target = map_points(body[:, w], src, rig)
+        wrist = body[:, w]
+        if hands is not None:   # the hand's own wrist where it is tracked: where the hand is
+            wrist = np.where(hands[:, i:i + 1], body[:, HAND_START[side]], wrist)
+        face = None
+        if src.nose is not None:
+            pts = body[:, [HAND_START[side] + k for k in CONTACT_POINTS]]
+            near = np.linalg.norm(pts - src.nose[:, None], axis=-1).min(axis=1)
+            face = np.linalg.norm(wrist - src.nose, axis=-1)
+            if hands is not None:
+                face = np.where(hands[:, i], near, face)
+        target = map_points(wrist, src, rig, face)
         sh = np.asarray(rig_shoulders[side], float)
         d = target - sh
         dist = np.linalg.norm(d, axis=-1, keepdims=True)
@@ -239,7 +257,7 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
     out: dict[str, Any] = {"untracked_share": float(1.0 - hands.mean()) if hands.size else 0.0,
                            "source_arm_sw": src.arm, "source_nose_sw": src.nose_height}
     wrist_errs = []
-    targets = wrist_targets(body, src, rig, rig_shoulders)
+    targets = wrist_targets(body, src, rig, rig_shoulders, hands)
     for side in SIDES:
         s, e, w = ARM_JOINTS[side]
         ok = mask[:, [s, e, w]].all(axis=1) & np.isfinite(posed[:, w]).all(axis=1)

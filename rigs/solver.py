@@ -493,7 +493,12 @@ class _Solver:
         that puts the signer's nose on the rig's), put on the rig's rest mid-shoulders."""
         J = self.J
         mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
-        body = (J[:, [joint, NOSE]] - mid[:, None]) / self.data_width      # (T, 2, 3)
+        side = next(s for s in SIDES if ARM_JOINTS[s][2] == joint)
+        root = HAND_START[side]
+        # Where the hand is tracked its own root is the wrist to place (PHOENIX's lifted hands
+        # sit 0.10-0.17 shoulder widths off the arm's wrist keypoint).
+        wrist = np.where(self.tracked[:, SIDES.index(side), None], J[:, root], J[:, joint])
+        body = (np.stack([wrist, J[:, NOSE]], axis=1) - mid[:, None]) / self.data_width  # (T, 2, 3)
         if self._sign_space is None:
             full = (J - mid[:, None]) / self.data_width
             arms = [np.median(np.linalg.norm(full[:, e] - full[:, s], axis=-1)
@@ -509,7 +514,12 @@ class _Solver:
         mapped[..., 1] = np.where(mapped[..., 1] > 0, mapped[..., 1] * up_scale, mapped[..., 1])
         q = mapped[:, 0]
         if self.seen[NOSE]:
-            d = np.linalg.norm(body[:, 0] - body[:, 1], axis=-1)[:, None]
+            # how near the hand is to the face: its nearest point (wrist, MCPs, tips), the
+            # wrist alone where the hand is untracked
+            pts = J[:, [root + k for k in (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)]]
+            near = np.linalg.norm(pts - J[:, NOSE:NOSE + 1], axis=-1).min(axis=1) / self.data_width
+            wrist = np.linalg.norm(body[:, 0] - body[:, 1], axis=-1)
+            d = np.where(self.tracked[:, SIDES.index(side)], near, wrist)[:, None]
             q = q + np.exp(-0.5 * (d / _FACE_SIGMA) ** 2) * (rig_nose - mapped[:, 1])
         return self.centre + (q @ self.M.T) * self.width
 

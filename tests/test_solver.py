@@ -230,13 +230,12 @@ def test_contacts_bring_hands_together(phoenix):
     seq = phoenix[0].slice_frames(0, 30)
     joints = seq.joints.copy()
     lw, rw = ARM_JOINTS["left"][2], ARM_JOINTS["right"][2]
-    # make the signer clap: wrists 0.05 apart in front of the chest
+    # make the signer clap: wrists (and the hands' roots) 0.05 apart in front of the chest
     for t in range(30):
         mid = (joints[t, lw] + joints[t, rw]) / 2
-        joints[t, 8:29] += mid + [0.025, 0, 0] - joints[t, lw]
-        joints[t, lw] = mid + [0.025, 0, 0]
-        joints[t, 29:50] += mid - [0.025, 0, 0] - joints[t, rw]
-        joints[t, rw] = mid - [0.025, 0, 0]
+        for wrist, root, dx in ((lw, 8, 0.025), (rw, 29, -0.025)):
+            joints[t, root:root + 21] += mid + [dx, 0, 0] - joints[t, root]
+            joints[t, wrist] = joints[t, root]
     clap = seq.copy(joints=joints)
     plain = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
     kept = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction",
@@ -332,8 +331,12 @@ def test_hand_flip_gate_removes_impossible_turns(phoenix):
     """PHOENIX's lifted 3-D hands flip now and then (palm turned > 90 deg in one frame);
     the optional gate re-fills such frames from their good neighbours."""
     rig, bone_map = synthetic_rig()
-    plain = [retarget(seq, rig, bone_map) for seq in phoenix]
-    gated = [retarget(seq, rig, bone_map, options=RetargetOptions(max_hand_turn_deg=60.0))
+    # direction mode: there the arms do not depend on the hand (place mode puts the wrist at
+    # the hand's root, which the gate re-fills)
+    plain = [retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+             for seq in phoenix]
+    gated = [retarget(seq, rig, bone_map, options=RetargetOptions(max_hand_turn_deg=60.0,
+                                                                  arm_mode="direction"))
              for seq in phoenix]
     before = np.concatenate([_palm_turns(r) for r in plain])
     after = np.concatenate([_palm_turns(r) for r in gated])
