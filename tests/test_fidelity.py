@@ -170,3 +170,63 @@ def test_real_mediapipe_with_missing_hands(asl):
         assert r["wrist_err_sw_median"] < 0.05 and r["wrist_err_sw_p95"] < 0.2, (seq.meta["id"], r)
         assert r["handshape_deg_median"] < 3.0 and r["palm_deg_median"] < 3.0, (seq.meta["id"], r)
         assert r["missing_jump_max_deg"] < 30.0, (seq.meta["id"], r)
+
+
+def _curled(rig, bone_map, degrees: float):
+    """The rig with every finger curled `degrees` per joint at rest (real characters' rest
+    hands are not flat): each phalanx after the first turned further about the palm's
+    radial axis, heads and tails rebuilt down the chain."""
+    data = rig.to_dict()
+    by_name = {b["name"]: b for b in data["bones"]}
+    for side in ("L", "R"):
+        for finger in ("index", "middle", "ring", "pinky", "thumb"):
+            names = [f"{finger}{j}.{side}" for j in (1, 2, 3)]
+            head = np.array(by_name[names[0]]["head"])
+            first = np.array(by_name[names[0]]["tail"]) - head
+            axis = np.cross(first, [0.0, 0.0, 1.0])
+            axis /= np.linalg.norm(axis)
+            for j, n in enumerate(names):
+                b = by_name[n]
+                length = np.linalg.norm(np.array(b["tail"]) - np.array(b["head"]))
+                d = axis_angle_matrix(axis, np.radians(degrees * j)) @ (first / np.linalg.norm(first))
+                b["head"], b["tail"] = head.tolist(), (head + length * d).tolist()
+                b.pop("matrix", None)
+                head = head + length * d
+    from signgen.rigs.rig_model import Rig
+    return Rig.from_dict(data), bone_map
+
+
+@pytest.mark.parametrize("variant", ["2-bone", "3-bone+metacarpals", "curled-rest-30deg"])
+def test_hand_shapes_on_finger_variants(phoenix, variant):
+    """Finger flexion/abduction and the thumb match the source's on rigs with 2-bone fingers
+    (thumb included: no IP/DIP), with metacarpals, and with a curled rest hand. Measured:
+    ~0 deg, except with metacarpals: aimed at the signer's knuckles with the rig's own
+    lengths they reshape the palm the angles are measured in (medians 0.3-0.45 deg, p95 9.3
+    hand shape / 10.0 thumb, palm normal 1.6 median; the WebXR hands show the same, docs/retargeting.md)."""
+    rig, bone_map = synthetic_rig()
+    if variant == "2-bone":
+        rig, bone_map = _solver_tests._finger_variant(rig, bone_map, 2, False)
+    elif variant.startswith("3-bone"):
+        rig, bone_map = _solver_tests._finger_variant(rig, bone_map, 3, True)
+    else:
+        rig, bone_map = _curled(rig, bone_map, 30.0)
+    seq = phoenix[0]
+    result = retarget(seq, rig, bone_map)
+    r = fd.fidelity_report(seq.joints, seq.mask, posed_world(rig, result), rig, bone_map)
+    if variant.startswith("3-bone"):
+        assert r["handshape_deg_median"] < 1.0 and r["handshape_deg_p95"] < 12.0, r
+        assert r["thumb_deg_median"] < 1.0 and r["thumb_deg_p95"] < 12.0, r
+    else:
+        assert r["handshape_deg_p95"] < 0.5 and r["thumb_deg_p95"] < 0.5, r
+    assert r["palm_deg_median"] < (2.0 if variant.startswith("3-bone") else 0.5), r   # 1.6 measured
+    if variant == "2-bone":
+        assert "dip" not in r["per_joint_median_deg"]     # measured on the joints it has
+    # and a rig left with its rest curl (fingers not animated) is caught
+    if variant.startswith("curled"):
+        def rest_fingers(basis):
+            for name in list(basis):
+                if name[:-2].rstrip("123") in ("index", "middle", "ring", "pinky", "thumb"):
+                    basis[name] = np.tile(np.eye(4), (len(basis[name]), 1, 1))
+        bad = fd.fidelity_report(seq.joints, seq.mask, posed_world(rig, result, rest_fingers),
+                                 rig, bone_map)
+        assert bad["handshape_deg_median"] > 10, bad
