@@ -246,7 +246,8 @@ def _stats(prefix: str, values: list[np.ndarray]) -> dict[str, float]:
 
 
 def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
-             rig: BodyMeasures, rig_shoulders: dict[str, np.ndarray]) -> dict[str, Any]:
+             rig: BodyMeasures | None, rig_shoulders: dict[str, np.ndarray] | None
+             ) -> dict[str, Any]:
     """Errors of `posed` ((T, 50, 3) the rig's joints in rig body coordinates, NaN for joints
     the rig has no bone for; joint NOSE = the rig's posed nose) against the targets built from
     the source (canonical joints + mask). Returns flat metric names -> numbers."""
@@ -257,8 +258,9 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
     out: dict[str, Any] = {"untracked_share": float(1.0 - hands.mean()) if hands.size else 0.0,
                            "source_arm_sw": src.arm, "source_nose_sw": src.nose_height}
     wrist_errs = []
-    targets = wrist_targets(body, src, rig, rig_shoulders, hands)
-    for side in SIDES:
+    body_frame = rig is not None    # hand-only rigs: hand shape and palm only
+    targets = wrist_targets(body, src, rig, rig_shoulders, hands) if body_frame else {}
+    for side in (SIDES if body_frame else ()):
         s, e, w = ARM_JOINTS[side]
         ok = mask[:, [s, e, w]].all(axis=1) & np.isfinite(posed[:, w]).all(axis=1)
         wrist_errs.append(np.linalg.norm(posed[ok, w] - targets[side][ok], axis=-1))
@@ -287,6 +289,8 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
     out.update(_stats("palm_deg", palm))
     out["per_joint_median_deg"] = {k: round(float(np.median(np.concatenate(v))), 2)
                                    for k, v in per_joint.items() if np.concatenate(v).size}
+    if not body_frame:
+        return out
     d_src, d_rig = contact_distances(body), contact_distances(posed)
     valid = {"hand_hand": hands.all(axis=1)}
     for i, side in enumerate(SIDES):
@@ -350,8 +354,9 @@ def fidelity_report(seq_joints: np.ndarray, seq_mask: np.ndarray, posed: dict[st
     untracked = ~tracked_hands(np.asarray(seq_mask, bool))
     out["missing_jump_max_deg"] = max_turn_near_gaps(local_rotations(posed, parents), untracked,
                                                      hand_bones(bone_map))
-    out["rig_nose_sw"] = [round(float(x), 3) for x in body.measures.nose]
-    out["rig_arm_sw"] = round(body.measures.arm, 3)
+    if body.measures is not None:
+        out["rig_nose_sw"] = [round(float(x), 3) for x in body.measures.nose]
+        out["rig_arm_sw"] = round(body.measures.arm, 3)
     return out
 
 
@@ -412,9 +417,9 @@ class RigBody:
     left: np.ndarray
     up: np.ndarray
     width: float
-    measures: BodyMeasures
-    shoulders: dict[str, np.ndarray]      # side -> upper-arm head, rig body coords
-    nose_rest: np.ndarray                 # armature space
+    measures: BodyMeasures | None         # None: a hand-only rig
+    shoulders: dict[str, np.ndarray] | None   # side -> upper-arm head, rig body coords
+    nose_rest: np.ndarray | None          # armature space
 
     def body(self, points: np.ndarray) -> np.ndarray:
         return to_body(points, self.centre, self.left, self.up, self.width)
@@ -430,6 +435,14 @@ def rig_body(rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None =
     def world(p: np.ndarray) -> np.ndarray:
         return w[:3, :3] @ p + w[:3, 3]
 
+    if not all(f"{s}_upper_arm" in bone_map for s in SIDES):
+        # A hand-only rig has no body frame: the object's own axes (its X = the signer's
+        # left, world Z up), so only frame-free hand shapes and the palm normal are compared.
+        u, _, vt = np.linalg.svd(w[:3, :3])
+        hand = next(bone_map[f"{s}_hand"] for s in SIDES if f"{s}_hand" in bone_map)
+        return RigBody(centre=world(rig.bones[hand].head), left=(u @ vt) @ np.array([1.0, 0, 0]),
+                       up=np.array([0.0, 0.0, 1.0]), width=1.0, measures=None, shoulders=None,
+                       nose_rest=None)
     heads = {s: world(rig.bones[bone_map[f"{s}_upper_arm"]].head) for s in SIDES}
     centre = (heads["left"] + heads["right"]) / 2
     left = heads["left"] - heads["right"]

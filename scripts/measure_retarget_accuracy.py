@@ -166,7 +166,7 @@ def fidelity_metrics(obj: Any, rig: Any, bone_map: dict[str, str], seq: Keypoint
                      result: RetargetResult, posed: dict[str, np.ndarray]) -> dict[str, Any]:
     """rigs.fidelity on the Blender-evaluated pose: metrics prefixed fid_ (see the module
     docstring), plus missing_jump_max_deg."""
-    if not all(f"{s}_upper_arm" in bone_map for s in SIDES):
+    if not any(f"{s}_hand" in bone_map for s in SIDES):
         return {}
     world = np.array(obj.matrix_world)
     pbs = obj.pose.bones
