@@ -732,7 +732,9 @@ class _Solver:
     # ---- untracked hands ----
     def apply_gap_policy(self) -> None:
         """Hand and finger bones in frames where the hand is untracked: interpolated across
-        short gaps, eased to the rest hand in long ones (rigs.gaps); poses re-evaluated."""
+        short gaps, eased to the rest hand in long ones (rigs.gaps); poses re-evaluated, both
+        hands at once, level by level (hands, then each phalanx level)."""
+        changed: list[str] = []
         for side in SIDES:
             plan = self.plans[side]
             n = int(plan.untracked.sum())
@@ -762,11 +764,32 @@ class _Solver:
                 new_loc[:, gap] = a + plan.alpha[gap][None, :, None] * (b - a)
             for name, m in zip(names, new):
                 self.basis[name] = m
-                self.fk.invalidate(name)
-            for role, name in zip(roles, names):
-                posed = self.fk.matrix(name)
-                self.delta[role] = posed[:, :3, :3] @ self.rest_rotation(name).T
-                self.head[role] = posed[:, :3, 3]
+            changed += roles
+        if not changed:
+            return
+        for role in changed:
+            self.fk.invalidate(self.map[role])
+        levels = [[r for r in changed if r.endswith("_hand")]]
+        levels += [[r for r in changed if not r.endswith("_hand") and r.endswith(f"_{k}")]
+                   for k in range(5)]
+        for level in levels:
+            if not level:
+                continue
+            if len(level) > 1 and self._coupled({self.map[r]: r for r in level}, down=True):
+                # a rig hanging one of these bones from another: one bone at a time
+                for role in level:
+                    name = self.map[role]
+                    posed = self.fk.unposed(name) @ self.basis[name]
+                    self.fk.remember(name, posed)
+                    self.delta[role] = posed[:, :3, :3] @ self.rest_rotation(name).T
+                    self.head[role] = posed[:, :3, 3]
+                continue
+            names = [self.map[r] for r in level]
+            posed = self.fk.unposed_many(names) @ np.stack([self.basis[n] for n in names])
+            for i, (role, name) in enumerate(zip(level, names)):
+                self.fk.remember(name, posed[i])
+                self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
+                self.head[role] = posed[i, :, :3, 3]
 
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
