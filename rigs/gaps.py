@@ -91,3 +91,20 @@ def apply_plan(quats: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.nda
         mid = slerp(mid, rest, np.broadcast_to(plan.neutral[gap], mid.shape[:-1]))
     out[..., gap, :] = mid
     return out
+
+
+def untracked_spans(untracked: np.ndarray, fps: float) -> list[dict]:
+    """The (T, 2) left/right untracked mask of a RetargetResult as spans for the KALS report
+    and panel's own "untracked" category: [{"category": "untracked", "side", "start",
+    "stop" (frames, stop exclusive), "start_s", "stop_s"}], in time order. Not errors: frames
+    the source did not see, shown so nobody reads the eased hand as the signer's."""
+    spans = []
+    untracked = np.asarray(untracked, dtype=bool)
+    for i, side in enumerate(SIDES):
+        if untracked.ndim != 2 or untracked.shape[1] != 2:
+            break
+        edges = np.flatnonzero(np.diff(np.r_[0, untracked[:, i].astype(np.int8), 0]))
+        for a, b in zip(edges[::2], edges[1::2]):
+            spans.append({"category": "untracked", "side": side, "start": int(a), "stop": int(b),
+                          "start_s": round(a / fps, 3), "stop_s": round(b / fps, 3)})
+    return sorted(spans, key=lambda s: (s["start"], s["side"]))

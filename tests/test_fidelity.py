@@ -230,3 +230,13 @@ def test_hand_shapes_on_finger_variants(phoenix, variant):
         bad = fd.fidelity_report(seq.joints, seq.mask, posed_world(rig, result, rest_fingers),
                                  rig, bone_map)
         assert bad["handshape_deg_median"] > 10, bad
+
+
+def test_untracked_spans_for_the_kals_panel():
+    from signgen.rigs.gaps import untracked_spans
+    mask = np.zeros((10, 2), bool)
+    mask[2:5, 0] = True
+    mask[7:, 1] = True
+    spans = untracked_spans(mask, fps=25.0)
+    assert [(s["side"], s["start"], s["stop"]) for s in spans] == [("left", 2, 5), ("right", 7, 10)]
+    assert spans[0]["category"] == "untracked" and spans[1]["stop_s"] == 0.4
