@@ -14,10 +14,11 @@ here): a source point q (body coords) maps to
     y' = y                    otherwise  (so a hand at the chin lands at the rig's chin)
     z' = z * (A_rig / A_src)             depth: in arm lengths (reach is kept)
 plus a face anchor: a point near the signer's nose moves with the offset that takes the mapped
-nose onto the rig's nose (weight exp(-d^2 / 2 FACE_SIGMA^2), d = distance from the signer's
-nose to the nearest point of the hand: wrist, MCPs, tips; the wrist alone where the hand is
-untracked), so a hand at the mouth lands at the rig's mouth whatever the two faces' depth and
-height.
+nose onto the rig's nose (weight 1 while d <= FACE_NEAR, easing (smoothstep) to 0 at FACE_FAR;
+d = distance from the signer's nose to the nearest point of the hand: wrist, MCPs, tips; the
+wrist alone where the hand is untracked), so a hand at the mouth lands at the rig's mouth
+whatever the two faces' depth and height, and a hand near the contact threshold keeps its
+distance to the face exactly.
 Then, for the wrist, pulled back towards the rig's shoulder where it lies beyond 0.98 of the
 rig's arm or nearer than 0.25 of it (an elbow folded past ~150 deg): a point the rig cannot
 reach is no target.
@@ -54,7 +55,7 @@ CONTACT_THRESHOLDS = {"hand_hand": 0.12, "hand_face": 0.30, "hand_chest": 0.30}
 CONTACT_BAND = 0.05      # a rig distance within threshold +- band counts as agreeing
 CHEST = np.array([0.0, -0.5, 0.1])   # body coords: the sternum, half a shoulder width down
 REACH = (0.25, 0.98)     # wrist distance from the shoulder, fractions of the arm
-FACE_SIGMA = 0.3         # shoulder widths
+FACE_NEAR, FACE_FAR = 0.35, 0.55  # shoulder widths: the face anchor's full / zero weight
 
 
 @dataclasses.dataclass
@@ -121,7 +122,8 @@ def map_points(q: np.ndarray, src: BodyMeasures, rig: BodyMeasures,
     if src.nose is not None and rig.nose is not None:
         d = (np.linalg.norm(np.asarray(q, float) - src.nose, axis=-1, keepdims=True)
              if face_distance is None else np.asarray(face_distance, float)[:, None])
-        weight = np.exp(-0.5 * (d / FACE_SIGMA) ** 2)
+        x = np.clip((d - FACE_NEAR) / (FACE_FAR - FACE_NEAR), 0.0, 1.0)
+        weight = 1.0 - x * x * (3 - 2 * x)
         out = out + weight * (rig.nose - _affine(src.nose, src, rig))
     return out
 

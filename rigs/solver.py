@@ -42,7 +42,8 @@ _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(t
 
 ARM_MODES = ("place", "direction", "reach")
 DEFAULT_NOSE = (0.58, 0.41)  # MPFB human's nose tip: above / in front of the mid-shoulders, sw
-_FACE_SIGMA = 0.3            # sw: how far from the signer's nose a hand is placed by the face
+_FACE_NEAR, _FACE_FAR = 0.35, 0.55   # sw from the signer's nose: a hand placed by the face
+#                                     fully / not at all (smoothstep between)
 
 
 @dataclasses.dataclass
@@ -520,7 +521,8 @@ class _Solver:
             near = np.linalg.norm(pts - J[:, NOSE:NOSE + 1], axis=-1).min(axis=1) / self.data_width
             wrist = np.linalg.norm(body[:, 0] - body[:, 1], axis=-1)
             d = np.where(self.tracked[:, SIDES.index(side)], near, wrist)[:, None]
-            q = q + np.exp(-0.5 * (d / _FACE_SIGMA) ** 2) * (rig_nose - mapped[:, 1])
+            x = np.clip((d - _FACE_NEAR) / (_FACE_FAR - _FACE_NEAR), 0.0, 1.0)
+            q = q + (1.0 - x * x * (3 - 2 * x)) * (rig_nose - mapped[:, 1])
         return self.centre + (q @ self.M.T) * self.width
 
     def _solve_arm_group(self, sides: list[str], wrist_targets: dict[str, np.ndarray] | None
