@@ -42,6 +42,8 @@ _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(t
 
 ARM_MODES = ("place", "direction", "reach")
 DEFAULT_NOSE = (0.58, 0.41)  # MPFB human's nose tip: above / in front of the mid-shoulders, sw
+_HAND_CONTACT = 0.12   # sw: the signer's hands touch when their nearest points are closer
+_CONTACT_POINTS = (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)   # wrist, MCPs, tips of a hand
 _FACE_NEAR, _FACE_FAR = 0.35, 0.55   # sw from the signer's nose: a hand placed by the face
 #                                     fully / not at all (smoothstep between)
 
@@ -75,6 +77,7 @@ class RetargetOptions:
     fingers: bool = True
     joint_limits: bool = False
     keep_contacts: bool = False
+    hand_contacts: bool = True       # place mode: keep the signer's hand-to-hand contacts
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
     max_hand_turn_deg: float | None = None   # e.g. 60: palm turns faster per frame are
     #                                          detector flips, re-filled from good frames
@@ -555,7 +558,7 @@ class _Solver:
                     target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
                 # place: an elbow folds to ~150 deg (0.25 of the arm); reach keeps its 0.3
-                fold = 0.25 if self.opt.arm_mode == "place" and wrist_targets is None else 0.3
+                fold = 0.25 if self.opt.arm_mode == "place" else 0.3
                 elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
@@ -793,6 +796,44 @@ class _Solver:
                 self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
                 self.head[role] = posed[i, :, :3, 3]
 
+    def hand_contact_targets(self) -> dict[str, np.ndarray] | None:
+        """Place mode: wrist targets that keep hand-to-hand contacts as the signer's. The rig's
+        hands differ in proportion (MPFB: palm 0.30 sw against the signers' ~0.24), so with the
+        wrists placed the nearest points of the two hands can be apart where the signer's
+        touch, or touch where the signer's do not. Where the signer's hands touch (nearest
+        wrist/MCP/tip points < _HAND_CONTACT sw) and the rig's are further apart, both wrists
+        move towards each other by half the difference; where they do not touch and the rig's
+        would, apart; smoothed over ~2 frames. None when nothing needs moving."""
+        if not all(f"{s}_hand" in self.head and f"{s}_upper_arm" in self.map for s in SIDES):
+            return None
+        both = self.tracked.all(axis=1)
+        if not both.any():
+            return None
+        idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
+        gap_src = np.linalg.norm(self.J[:, idx["left"], None] - self.J[:, None, idx["right"]], axis=-1)
+        d_src = gap_src.reshape(self.T, -1).min(axis=1) / self.data_width
+        near = both & (d_src < 3 * _HAND_CONTACT)
+        if not near.any():
+            return None
+        fitted = self.fitted_joints()                       # armature space, first pass
+        left, right = fitted[:, idx["left"]], fitted[:, idx["right"]]
+        pairs = np.linalg.norm(left[:, :, None] - right[:, None], axis=-1).reshape(self.T, -1)
+        k = pairs.argmin(axis=1)
+        d_rig = pairs[np.arange(self.T), k] / self.width
+        t = np.arange(self.T)
+        along = unit(right[t, k % len(_CONTACT_POINTS)] - left[t, k // len(_CONTACT_POINTS)])
+        goal = np.where(d_src < _HAND_CONTACT, np.minimum(d_rig, d_src),          # pull in
+                        np.maximum(d_rig, np.minimum(d_src, _HAND_CONTACT)))      # push out
+        move = np.where(near, d_rig - goal, 0.0) * self.width                    # (T,)
+        if not (np.abs(move) > 1e-6 * self.width).any():
+            return None
+        shift = along * move[:, None] / 2
+        kernel = np.array([0.25, 0.5, 0.25])
+        shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
+                          for c in range(3)], axis=-1)
+        self.report.append(f"hand-to-hand contact kept in {int((np.abs(move) > 1e-6 * self.width).sum())} frames")
+        return {"left": self.head["left_hand"] + shift, "right": self.head["right_hand"] - shift}
+
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
         """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
@@ -851,6 +892,11 @@ class _Solver:
         self.solve_fingers()
         if self.opt.keep_contacts:
             targets = self.contact_targets()
+            if targets is not None:
+                self.solve_arms(wrist_targets=targets)
+                self.solve_fingers()
+        elif self.opt.arm_mode == "place" and self.opt.hand_contacts:
+            targets = self.hand_contact_targets()
             if targets is not None:
                 self.solve_arms(wrist_targets=targets)
                 self.solve_fingers()

@@ -240,3 +240,16 @@ def test_untracked_spans_for_the_kals_panel():
     spans = untracked_spans(mask, fps=25.0)
     assert [(s["side"], s["start"], s["stop"]) for s in spans] == [("left", 2, 5), ("right", 7, 10)]
     assert spans[0]["category"] == "untracked" and spans[1]["stop_s"] == 0.4
+
+
+@pytest.mark.parametrize("sign", ["house", "when"])
+def test_hand_to_hand_contacts_kept(shared_data, sign):
+    """Real MediaPipe signs whose hands touch: the rig's longer palms keep them apart unless
+    place mode's hand-contact correction moves the wrists (measured on the synthetic rig:
+    F1 1.0 with it, 0.0 / 0.62 without; the wrists move <= 0.08 sw at p95)."""
+    seq = read_mediapipe_json(shared_data / "asl_signs_mediapipe" / "signs" / f"{sign}.json")[0]
+    kept = report(seq)
+    plain = report(seq, RetargetOptions(hand_contacts=False))
+    assert kept["contact_source_frames"] >= 9 and kept["contact_f1"] >= 0.95, kept
+    assert plain["contact_f1"] < 0.7, plain
+    assert kept["wrist_err_sw_p95"] < 0.12, kept
