@@ -198,7 +198,8 @@ class _Solver:
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
         self.clamped_wrists = 0
-        self._sign_space: tuple[float, float] | None = None
+        self._sign_space: tuple | None = None
+        self._place: dict[str, np.ndarray] | None = None
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -553,7 +554,7 @@ class _Solver:
                 if wrist_targets is not None:
                     target = wrist_targets[side]
                 elif self.opt.arm_mode == "place":
-                    target = self.place_target(w_j[i], consts)
+                    target = self.place_targets()[side]
                 else:
                     target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
@@ -796,18 +797,59 @@ class _Solver:
                 self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
                 self.head[role] = posed[i, :, :3, 3]
 
-    def hand_contact_targets(self) -> dict[str, np.ndarray] | None:
-        """Place mode: wrist targets that keep hand-to-hand contacts as the signer's. The rig's
-        hands differ in proportion (MPFB: palm 0.30 sw against the signers' ~0.24), so with the
-        wrists placed the nearest points of the two hands can be apart where the signer's
-        touch, or touch where the signer's do not. Where the signer's hands touch (nearest
-        wrist/MCP/tip points < _HAND_CONTACT sw) and the rig's are further apart, both wrists
-        move towards each other by half the difference; where they do not touch and the rig's
-        would, apart; smoothed over ~2 frames. None when nothing needs moving."""
-        if not all(f"{s}_hand" in self.head and f"{s}_upper_arm" in self.map for s in SIDES):
+    def _hand_offsets(self, side: str, frames: np.ndarray) -> np.ndarray | None:
+        """(F, 10, 3) where the rig's hand puts its wrist/MCP/tip points (_CONTACT_POINTS)
+        relative to its wrist in `frames`, armature space, predicted before solving: the rig's
+        palm turned by the hand's delta (as solve_hands sets it), each phalanx at the rig's
+        length along the data direction (as _solve_phalanges aims it). NaN for points
+        without bones."""
+        m, rig = self.map, self.rig
+        hand, palm = m.get(f"{side}_hand"), self.rest_palm(side)
+        if hand is None or palm is None or not self.hand_seen(side):
             return None
+        root, h0 = HAND_START[side], rig.bones[hand].head
+        bases, base_pts, seg_a, seg_b, seg_len, seg_finger = [], [], [], [], [], []
+        for f, finger in enumerate(FINGERS):
+            have = [f"{side}_{finger}_{k}" for k in (1, 2, 3) if f"{side}_{finger}_{k}" in m]
+            if not have:
+                continue
+            chain = [root + k for k in FINGER_CHAINS[finger]]
+            bases.append(rig.bones[m[have[0]]].head - h0)
+            base_pts.append(chain[0])
+            for i, role in enumerate(have):
+                bone, last = m[role], i + 1 == len(have)
+                end = (rig.effective_end(bone, m.get(f"{side}_{finger}_4")) if last
+                       else rig.bones[m[have[i + 1]]].head)
+                seg_a.append(chain[i])
+                seg_b.append(chain[3] if last else chain[i + 1])
+                seg_len.append(np.linalg.norm(end - rig.bones[bone].head))
+                seg_finger.append(len(bases) - 1)
+        along, radial, _ = self.palm(side)
+        delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
+        base = np.einsum("tij,bj->tbi", delta, np.array(bases))               # (F, B, 3)
+        jm = self.JM[:, frames]
+        steps = unit(jm[seg_b] - jm[seg_a]) * np.array(seg_len)[:, None, None]   # (S, F, 3)
+        out = np.full((len(frames), HAND_SIZE, 3), np.nan)
+        out[:, 0] = 0.0
+        out[:, np.array(base_pts) - root] = base
+        point = {}
+        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
+            start = base[:, f] if a == base_pts[f] else point[a]
+            point[b] = start + steps[s_i]
+            out[:, b - root] = point[b]
+        return out[:, list(_CONTACT_POINTS)]
+
+    def _contact_shift(self, targets: dict[str, np.ndarray]) -> np.ndarray | None:
+        """(T, 3) armature shift for the left wrist (the right gets minus it) that keeps
+        hand-to-hand contacts as the signer's. The rig's hands differ in proportion (MPFB: palm
+        0.30 sw against the signers' ~0.24), so with the wrists placed the nearest points of
+        the two hands can be apart where the signer's touch, or touch where the signer's do
+        not: where the signer's touch (nearest wrist/MCP/tip points < _HAND_CONTACT sw) and the
+        rig's would be further apart, both wrists move towards each other by half the
+        difference; where they do not touch and the rig's would, apart; smoothed over ~2
+        frames. None when nothing needs moving."""
         both = self.tracked.all(axis=1)
-        if not both.any():
+        if not (both.any() and all(s in targets for s in SIDES)):
             return None
         idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
         gap_src = np.linalg.norm(self.J[:, idx["left"], None] - self.J[:, None, idx["right"]], axis=-1)
@@ -815,24 +857,47 @@ class _Solver:
         near = both & (d_src < 3 * _HAND_CONTACT)
         if not near.any():
             return None
-        fitted = self.fitted_joints()                       # armature space, first pass
-        left, right = fitted[:, idx["left"]], fitted[:, idx["right"]]
-        pairs = np.linalg.norm(left[:, :, None] - right[:, None], axis=-1).reshape(self.T, -1)
-        k = pairs.argmin(axis=1)
-        d_rig = pairs[np.arange(self.T), k] / self.width
-        t = np.arange(self.T)
-        along = unit(right[t, k % len(_CONTACT_POINTS)] - left[t, k // len(_CONTACT_POINTS)])
-        goal = np.where(d_src < _HAND_CONTACT, np.minimum(d_rig, d_src),          # pull in
-                        np.maximum(d_rig, np.minimum(d_src, _HAND_CONTACT)))      # push out
-        move = np.where(near, d_rig - goal, 0.0) * self.width                    # (T,)
-        if not (np.abs(move) > 1e-6 * self.width).any():
+        frames = np.flatnonzero(near)
+        offsets = {s: self._hand_offsets(s, frames) for s in SIDES}
+        if any(o is None for o in offsets.values()):
             return None
-        shift = along * move[:, None] / 2
+        left = targets["left"][frames, None] + offsets["left"]
+        right = targets["right"][frames, None] + offsets["right"]
+        pairs = np.linalg.norm(left[:, :, None] - right[:, None], axis=-1).reshape(len(frames), -1)
+        pairs = np.where(np.isfinite(pairs), pairs, np.inf)
+        k = pairs.argmin(axis=1)
+        t = np.arange(len(frames))
+        d_rig = pairs[t, k] / self.width
+        n = len(_CONTACT_POINTS)
+        along = unit(right[t, k % n] - left[t, k // n])
+        d_near = d_src[frames]
+        goal = np.where(d_near < _HAND_CONTACT, np.minimum(d_rig, d_near),        # pull in
+                        np.maximum(d_rig, np.minimum(d_near, _HAND_CONTACT)))     # push out
+        move = np.where(np.isfinite(d_rig), d_rig - goal, 0.0) * self.width
+        moved = np.abs(move) > 1e-6 * self.width
+        if not moved.any():
+            return None
+        shift = np.zeros((self.T, 3))
+        shift[frames] = along * move[:, None] / 2
         kernel = np.array([0.25, 0.5, 0.25])
         shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
                           for c in range(3)], axis=-1)
-        self.report.append(f"hand-to-hand contact kept in {int((np.abs(move) > 1e-6 * self.width).sum())} frames")
-        return {"left": self.head["left_hand"] + shift, "right": self.head["right_hand"] - shift}
+        self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
+        return shift
+
+    def place_targets(self) -> dict[str, np.ndarray]:
+        """side -> (T, 3) wrist targets of place mode (`place_target`, then the hand-to-hand
+        contact shift), for every side with an arm; computed once."""
+        if self._place is None:
+            sides = [s for s in SIDES if f"{s}_upper_arm" in self.map and f"{s}_forearm" in self.map]
+            consts = [self._arm_constants(s) for s in sides]
+            targets = {s: self.place_target(ARM_JOINTS[s][2], consts) for s in sides}
+            if self.opt.hand_contacts:
+                shift = self._contact_shift(targets)
+                if shift is not None:
+                    targets = {"left": targets["left"] + shift, "right": targets["right"] - shift}
+            self._place = targets
+        return self._place
 
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
@@ -892,11 +957,6 @@ class _Solver:
         self.solve_fingers()
         if self.opt.keep_contacts:
             targets = self.contact_targets()
-            if targets is not None:
-                self.solve_arms(wrist_targets=targets)
-                self.solve_fingers()
-        elif self.opt.arm_mode == "place" and self.opt.hand_contacts:
-            targets = self.hand_contact_targets()
             if targets is not None:
                 self.solve_arms(wrist_targets=targets)
                 self.solve_fingers()
