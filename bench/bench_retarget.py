@@ -67,6 +67,14 @@ def stats(errors: np.ndarray) -> tuple[float, float]:
 STAGES: dict[str, list[float]] = {"read_rig": [], "detect": [], "retarget": [], "bake": []}
 
 
+def set_scene_fps(fps: float) -> None:
+    """The scene runs at the sequence's own rate (29.97 = 30 / 1.001), so both routes key one
+    frame per keypoint frame and the measurement reads them back frame for frame."""
+    render = bpy.context.scene.render
+    render.fps = max(1, int(round(fps)))
+    render.fps_base = render.fps / float(fps)
+
+
 def _measure_module():
     """scripts/measure_retarget_accuracy.py (its key loader and mesh_nose)."""
     import importlib.util
@@ -93,7 +101,7 @@ def measure_fidelity(obj: bpy.types.Object, bone_map: dict, seq) -> dict:
 def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[str], dict]:
     from signgen.rigs.solver import retarget
     obj = load_rig(rig_spec)
-    bpy.context.scene.render.fps = 25
+    set_scene_fps(seq.fps)
     t0, c0 = time.perf_counter(), time.process_time()
     rig = rig_from_armature(obj)
     t1 = time.perf_counter()
@@ -104,7 +112,7 @@ def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[
     result = retarget(seq, rig, detection.mapped,
                       bone_properties=detection.preset.set_properties)
     t3 = time.perf_counter()
-    bake_result(obj, result, action_name="bench ours", scene_fps=25.0)
+    bake_result(obj, result, action_name="bench ours", scene_fps=float(seq.fps))
     t4 = time.perf_counter()
     elapsed = (t4 - t0, time.process_time() - c0)
     for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
@@ -118,7 +126,7 @@ def run_ours(rig_spec: str, seq) -> tuple[tuple[float, float], np.ndarray, list[
 def run_blender(rig_spec: str, seq, bone_map: dict
                 ) -> tuple[tuple[float, float], np.ndarray, list[str]]:
     obj = load_rig(rig_spec)
-    bpy.context.scene.render.fps = 25
+    set_scene_fps(seq.fps)
     t0, c0 = time.perf_counter(), time.process_time()
     route.blender_route(seq, obj, bone_map)
     elapsed = (time.perf_counter() - t0, time.process_time() - c0)

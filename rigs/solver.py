@@ -136,13 +136,18 @@ def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     return joints, seen
 
 
+_BONE_INDEX = tuple(np.array(x) for x in zip(*BONES))   # (parents, children) of BONES
+
+
 def _collapsed_joints(joints: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
     """(T, 50) True where a joint sits on its parent (a bone of zero length has no direction:
     2-D footage and detector collapse produce them); such joints are treated as missing."""
     joints = np.asarray(joints, dtype=np.float64)
     collapsed = np.zeros(joints.shape[:2], dtype=bool)
-    for parent, child in BONES:
-        collapsed[:, child] |= np.linalg.norm(joints[:, child] - joints[:, parent], axis=-1) < tolerance
+    parents, children = _BONE_INDEX
+    seg = joints[:, children] - joints[:, parents]
+    # every joint is the child of one bone at most, so one fancy assignment suffices
+    collapsed[:, children] = np.einsum("tbi,tbi->tb", seg, seg) < tolerance * tolerance
     return collapsed
 
 
