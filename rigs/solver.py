@@ -205,6 +205,7 @@ class _Solver:
         self.clamped_wrists = 0
         self._sign_space: tuple | None = None
         self._place: dict[str, np.ndarray] | None = None
+        self._segments: dict[str, tuple] = {}
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -510,11 +511,12 @@ class _Solver:
         wrist = np.where(self.tracked[:, SIDES.index(side), None], J[:, root], J[:, joint])
         body = (np.stack([wrist, J[:, NOSE]], axis=1) - mid[:, None]) / self.data_width  # (T, 2, 3)
         if self._sign_space is None:
-            full = (J - mid[:, None]) / self.data_width
-            arms = [np.median(np.linalg.norm(full[:, e] - full[:, s], axis=-1)
-                              + np.linalg.norm(full[:, w] - full[:, e], axis=-1))
-                    for s, e, w in ARM_JOINTS.values()]
-            src_nose = float(np.median(full[:, NOSE, 1])) if self.seen[NOSE] else DEFAULT_NOSE[0]
+            s_j, e_j, w_j = (np.array(j) for j in zip(*ARM_JOINTS.values()))     # both sides
+            lengths = (np.linalg.norm(J[:, e_j] - J[:, s_j], axis=-1)
+                       + np.linalg.norm(J[:, w_j] - J[:, e_j], axis=-1)) / self.data_width
+            arms = np.median(lengths, axis=0)
+            src_nose = (float(np.median(J[:, NOSE, 1] - mid[:, 1])) / self.data_width
+                        if self.seen[NOSE] else DEFAULT_NOSE[0])
             rig_arm = float(np.mean([c[3] + c[4] for c in consts])) / self.width
             up, ahead = self.opt.rig_nose or DEFAULT_NOSE
             self._sign_space = (up / max(src_nose, 0.1), rig_arm / max(float(np.mean(arms)), 1e-6),
@@ -812,7 +814,31 @@ class _Solver:
         hand, palm = m.get(f"{side}_hand"), self.rest_palm(side)
         if hand is None or palm is None or not self.hand_seen(side):
             return None
-        root, h0 = HAND_START[side], rig.bones[hand].head
+        root = HAND_START[side]
+        bases, base_pts, seg_a, seg_b, seg_len, seg_finger = self._hand_segments(side)
+        along, radial, _ = self.palm(side)
+        delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
+        base = np.einsum("tij,bj->tbi", delta, bases)                         # (F, B, 3)
+        jm = self.JM[:, frames]
+        steps = unit(jm[seg_b] - jm[seg_a]) * seg_len[:, None, None]          # (S, F, 3)
+        out = np.full((len(frames), HAND_SIZE, 3), np.nan)
+        out[:, 0] = 0.0
+        out[:, np.array(base_pts) - root] = base
+        point = {}
+        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
+            start = base[:, f] if a == base_pts[f] else point[a]
+            point[b] = start + steps[s_i]
+            out[:, b - root] = point[b]
+        return out[:, list(_CONTACT_POINTS)]
+
+    def _hand_segments(self, side: str) -> tuple:
+        """The rig's hand as `_hand_offsets` walks it (cached): finger-base offsets from the
+        hand head (B, 3), their keypoints, and per phalanx its keypoints a -> b, rest length
+        and finger."""
+        if side in self._segments:
+            return self._segments[side]
+        m, rig = self.map, self.rig
+        root, h0 = HAND_START[side], rig.bones[m[f"{side}_hand"]].head
         bases, base_pts, seg_a, seg_b, seg_len, seg_finger = [], [], [], [], [], []
         for f, finger in enumerate(FINGERS):
             have = [f"{side}_{finger}_{k}" for k in (1, 2, 3) if f"{side}_{finger}_{k}" in m]
@@ -829,20 +855,9 @@ class _Solver:
                 seg_b.append(chain[3] if last else chain[i + 1])
                 seg_len.append(np.linalg.norm(end - rig.bones[bone].head))
                 seg_finger.append(len(bases) - 1)
-        along, radial, _ = self.palm(side)
-        delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
-        base = np.einsum("tij,bj->tbi", delta, np.array(bases))               # (F, B, 3)
-        jm = self.JM[:, frames]
-        steps = unit(jm[seg_b] - jm[seg_a]) * np.array(seg_len)[:, None, None]   # (S, F, 3)
-        out = np.full((len(frames), HAND_SIZE, 3), np.nan)
-        out[:, 0] = 0.0
-        out[:, np.array(base_pts) - root] = base
-        point = {}
-        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
-            start = base[:, f] if a == base_pts[f] else point[a]
-            point[b] = start + steps[s_i]
-            out[:, b - root] = point[b]
-        return out[:, list(_CONTACT_POINTS)]
+        self._segments[side] = (np.array(bases).reshape(-1, 3), base_pts, seg_a, seg_b,
+                                np.array(seg_len), seg_finger)
+        return self._segments[side]
 
     def _contact_shift(self, targets: dict[str, np.ndarray]) -> np.ndarray | None:
         """(T, 3) armature shift for the left wrist (the right gets minus it) that keeps
@@ -859,7 +874,7 @@ class _Solver:
         idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
         gap_src = np.linalg.norm(self.J[:, idx["left"], None] - self.J[:, None, idx["right"]], axis=-1)
         d_src = gap_src.reshape(self.T, -1).min(axis=1) / self.data_width
-        near = both & (d_src < 3 * _HAND_CONTACT)
+        near = both & (d_src < 2 * _HAND_CONTACT)   # the rig differs by < ~0.1 sw: no further
         if not near.any():
             return None
         frames = np.flatnonzero(near)
