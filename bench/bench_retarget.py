@@ -194,7 +194,8 @@ def main(argv: list[str] | None = None) -> dict:
                "direction_note": "*_median_deg/*_p95_deg: bone directions vs keypoint segments "
                                  "(not hand placement)"}
     keys = ("wrist_err_sw_median", "wrist_err_sw_p95", "handshape_deg_median", "handshape_deg_p95",
-            "thumb_deg_median", "palm_deg_median", "contact_f1", "missing_jump_max_deg")
+            "thumb_deg_median", "palm_deg_median", "contact_f1", "missing_jump_max_deg",
+            "tracked_jump_max_deg")
     for route_name in ("ours", "blender"):
         fid = FIDELITY.get(route_name, {})
         for key in keys:

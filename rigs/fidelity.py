@@ -35,6 +35,9 @@ Metrics (`evaluate`), over frames where the source tracks the part only:
   contacts        hand-hand, hand-face (nose) and hand-chest: precision / recall / F1 with a
                   tolerance band (`CONTACT_BAND`)
   untracked_share the share of (frame, hand) slots the source does not track
+  missing_jump_max_deg / tracked_jump_max_deg  the largest turn of a hand or finger bone
+                  (relative to its role parent) between neighbouring frames next to an
+                  untracked frame / between two tracked frames (the data's own flips)
 """
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ import numpy as np
 
 from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START,
                              L_SHOULDER, NOSE, R_SHOULDER, SIDES)
+from .presets import role_parent
 
 # Palm points (wrist, index/middle/ring/pinky MCP): a hand is tracked when all are seen.
 PALM_POINTS = (0, 5, 9, 13, 17)
@@ -303,23 +307,25 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
 
 
 def max_turn_near_gaps(local: dict[str, np.ndarray], untracked: np.ndarray,
-                       bones_by_side: dict[str, list[str]]) -> float:
-    """Largest rotation (degrees) between neighbouring frames of a hand's bones where either
-    frame is untracked for that hand ((T, 2) left/right mask): the jump missing data causes.
-    `local`: bone -> (T, 3, 3) rotation relative to its parent (e.g. from evaluated
-    matrices, `local_rotations`)."""
-    worst = 0.0
+                       bones_by_side: dict[str, list[str]]) -> tuple[float, float]:
+    """(near gaps, tracked) largest rotation (degrees) between neighbouring frames of a
+    hand's bones: where either frame is untracked for that hand ((T, 2) left/right mask),
+    the jump missing data can cause; and between two tracked frames, the data's own (a
+    detector flip between tracked frames is not missing data). `local`: bone -> (T, 3, 3)
+    rotation relative to its role parent (`local_rotations`)."""
+    near_gap, tracked = 0.0, 0.0
     for i, side in enumerate(SIDES):
         near = untracked[1:, i] | untracked[:-1, i]
-        if not near.any():
-            continue
         for bone in bones_by_side.get(side, []):
             r = np.asarray(local[bone], float)
             rel = np.swapaxes(r[:-1], -1, -2) @ r[1:]
             cos = (np.trace(rel, axis1=-2, axis2=-1) - 1) / 2
             turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-            worst = max(worst, float(turn[near].max()))
-    return worst
+            if near.any():
+                near_gap = max(near_gap, float(turn[near].max()))
+            if (~near).any():
+                tracked = max(tracked, float(turn[~near].max()))
+    return near_gap, tracked
 
 
 def local_rotations(posed: dict[str, np.ndarray], parents: dict[str, str | None]
@@ -352,10 +358,13 @@ def fidelity_report(seq_joints: np.ndarray, seq_mask: np.ndarray, posed: dict[st
     body = rig_body(rig, bone_map, nose_world)
     joints = body.body(rig_joints(posed, rig, bone_map, body.nose_rest))
     out = evaluate(seq_joints, seq_mask, joints, body.measures, body.shoulders)
-    parents = {b: rig.bones[b].parent for b in posed}
+    # each hand bone relative to its ROLE parent (finger -> hand -> forearm), whatever
+    # helper bones the rig puts between them (Rigify's MCH/ORG)
+    parents = {b: bone_map.get(role_parent(r, bone_map) or "") for r, b in bone_map.items()}
     untracked = ~tracked_hands(np.asarray(seq_mask, bool))
-    out["missing_jump_max_deg"] = max_turn_near_gaps(local_rotations(posed, parents), untracked,
-                                                     hand_bones(bone_map))
+    near_gap, tracked = max_turn_near_gaps(local_rotations(posed, parents), untracked,
+                                           hand_bones(bone_map))
+    out["missing_jump_max_deg"], out["tracked_jump_max_deg"] = near_gap, tracked
     if body.measures is not None:
         out["rig_nose_sw"] = [round(float(x), 3) for x in body.measures.nose]
         out["rig_arm_sw"] = round(body.measures.arm, 3)
