@@ -766,9 +766,12 @@ class _Solver:
             names = [self.map[r] for r in roles]
             basis = np.stack([self.basis[b] for b in names])                 # (B, T, 4, 4)
             flat = bool(np.abs(basis[..., :3, 3]).max() > 1e-5 * max(self.width, 1e-6))
-            q = apply_plan(matrix_to_quaternion(basis[..., :3, :3]), plan, neutral=not flat)
             new = basis.copy()
-            new[..., :3, :3] = quaternion_to_matrix(q)
+            if flat:
+                new[..., :3, :3] = self._flat_gap_rotations(roles, names, basis, plan)
+            else:
+                q = apply_plan(matrix_to_quaternion(basis[..., :3, :3]), plan, neutral=True)
+                new[..., :3, :3] = quaternion_to_matrix(q)
             if flat:   # flat rigs carry locations too: interpolate them the same way
                 gap = plan.untracked
                 loc = basis[..., :3, 3]                                      # (B, T, 3)
@@ -803,6 +806,28 @@ class _Solver:
                 self.fk.remember(name, posed[i])
                 self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
                 self.head[role] = posed[i, :, :3, 3]
+
+    def _flat_gap_rotations(self, roles: list[str], names: list[str], basis: np.ndarray,
+                            plan) -> np.ndarray:
+        """(B, T, 3, 3) gap-interpolated basis rotations of a flat rig's hand bones (all roots,
+        e.g. WebXR): each bone is interpolated RELATIVE TO ITS ROLE PARENT (finger -> hand),
+        then the chain is recomposed, so a finger cannot swing round its parent the way two
+        independently interpolated world rotations can."""
+        rest = np.stack([self.rest_rotation(n) for n in names])[:, None]          # (B, 1, 3, 3)
+        world = rest @ basis[..., :3, :3]                                          # armature
+        index = {r: i for i, r in enumerate(roles)}
+        parent = [index.get(self.role_parent(r)) for r in roles]
+        rel = np.array([world[i] if p is None else np.swapaxes(world[p], -1, -2) @ world[i]
+                        for i, p in enumerate(parent)])
+        rel = quaternion_to_matrix(apply_plan(matrix_to_quaternion(rel), plan, neutral=False))
+        new_world = np.empty_like(world)
+        done: set[int] = set()
+        while len(done) < len(roles):                      # parents first
+            for i, p in enumerate(parent):
+                if i not in done and (p is None or p in done):
+                    new_world[i] = rel[i] if p is None else new_world[p] @ rel[i]
+                    done.add(i)
+        return np.swapaxes(rest, -1, -2) @ new_world
 
     def _hand_offsets(self, side: str, frames: np.ndarray) -> np.ndarray | None:
         """(F, 10, 3) where the rig's hand puts its wrist/MCP/tip points (_CONTACT_POINTS)
