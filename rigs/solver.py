@@ -14,8 +14,15 @@ each finger phalanx by the smallest rotation that turns it onto the data directi
 parent's posed frame (so its twist is set by the palm), thumb as its own chain, clavicles from
 the shoulder keypoints, neck and head from the nose.
 
-Masked keypoints are interpolated between good frames (held at the ends) before solving, so a
-lost hand keeps its last pose or moves smoothly: never a wild rotation.
+Arms (RetargetOptions.arm_mode): "place" (default) puts each wrist where the signer's is
+relative to the body in the rig's sign space (`place_target`: shoulder widths, nose heights,
+arm lengths, a face anchor, hand-to-hand contacts kept) and reaches it by two-bone IK with the
+signer's elbow as pole; "direction" copies the arm directions instead.
+
+Masked keypoints are interpolated between good frames (held at the ends) before solving; a
+hand that is untracked (no palm keypoints) is interpolated across short gaps and eased to the
+rest hand across long ones in rotation space (rigs.gaps), reported and returned as
+`RetargetResult.untracked`: never a wild rotation from missing data.
 """
 from __future__ import annotations
 
