@@ -572,8 +572,9 @@ class _Solver:
                 else:
                     target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
-                # place: an elbow folds to ~150 deg (0.25 of the arm); reach keeps its 0.3
-                fold = 0.25 if self.opt.arm_mode == "place" else 0.3
+                # place: targets are clamped from the rest shoulder (place_targets); the IK
+                # only stops folds past ~157 deg (0.2) where the posed shoulder moved
+                fold = 0.2 if self.opt.arm_mode == "place" else 0.3
                 elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
@@ -944,6 +945,14 @@ class _Solver:
             sides = [s for s in SIDES if f"{s}_upper_arm" in self.map and f"{s}_forearm" in self.map]
             consts = [self._arm_constants(s) for s in sides]
             targets = {s: self.place_target(ARM_JOINTS[s][2], consts) for s in sides}
+            # What the rig can reach, from its REST shoulder (the clavicle moves the posed one
+            # a little): 0.25 (an elbow folded ~150 deg) to 0.98 of its arm.
+            for s, (_, _, _, l1, l2) in zip(sides, consts):
+                sh = self.rig.bones[self.map[f"{s}_upper_arm"]].head
+                d = targets[s] - sh
+                dist = np.linalg.norm(d, axis=-1, keepdims=True)
+                reach = np.clip(dist, 0.25 * (l1 + l2), 0.98 * (l1 + l2))
+                targets[s] = sh + d * (reach / np.maximum(dist, 1e-12))
             if self.opt.hand_contacts:
                 shift = self._contact_shift(targets)
                 if shift is not None:
