@@ -4,7 +4,9 @@ Fit first, then solve: bone DIRECTIONS come from the keypoints, bone LENGTHS fro
 the fitted skeleton has the rig's proportions exactly; the signer's shoulders sit on the rig's
 shoulders. Canonical directions map into armature space through the rig's own left/up/forward
 axes (taken from its shoulders and the world up of the armature object), so object scale,
-rotation and which way the rig faces do not matter.
+rotation and which way the rig faces do not matter. A rig whose spine lies more than 45 deg off
+world up (the armature object turned, e.g. a Z-up/Y-up mistake) is posed in its own frame and
+the report says it is not upright.
 
 Per bone we build a target orientation in armature space and convert it into what Blender calls
 `matrix_basis` (rest-relative, in the parent's posed frame) with a small FK model of the rig
@@ -32,6 +34,7 @@ from typing import Mapping
 import numpy as np
 
 from ..core.kinematics import palm_frame
+from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
@@ -40,7 +43,8 @@ from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
 from .presets import ROLES, role_parent
-from .rig_model import PoseEvaluator, Rig, RigError, cross, inverse3, nearest_rotations
+from .rig_model import (PoseEvaluator, Rig, RigError, affine_inverse, cross, inverse3,
+                        nearest_rotations)
 
 _DEG = np.pi / 180.0
 # Mapped for detection and for the baker's reference, never rotated: the data has no torso.
@@ -238,17 +242,49 @@ class _Solver:
         return bad
 
     # ---- fitting frame ----
+    def _body_up(self, up_world: np.ndarray) -> np.ndarray:
+        """Up for the fitting frame: the world's, unless the rig's own spine (hips/spine head
+        -> shoulders) points more than 45 deg away from it, i.e. the armature OBJECT is turned
+        (a Z-up/Y-up export mistake, a character lying down). Then the rig is posed in its own
+        frame: up is the armature axis nearest its spine (exactly what world up would be for
+        the same armature standing), so the pose relative to the body is right; the report
+        says the rig is not upright."""
+        rig, m = self.rig, self.map
+        low = next((m[r] for r in ("hips", "spine") if r in m), None)
+        if low is None or not ("left_upper_arm" in m and "right_upper_arm" in m):
+            return up_world
+        top = (rig.bones[m["left_upper_arm"]].head + rig.bones[m["right_upper_arm"]].head) / 2
+        spine = top - rig.bones[low].head
+        if np.linalg.norm(spine) < 1e-9:
+            return up_world
+        spine = spine / np.linalg.norm(spine)
+        tilt = float(np.degrees(np.arccos(np.clip(np.dot(spine, up_world), -1.0, 1.0))))
+        if tilt <= 45.0:
+            return up_world
+        axis = int(np.argmax(np.abs(spine)))
+        own = np.zeros(3)
+        own[axis] = np.sign(spine[axis])
+        self.report.append(f"rig is not upright: its spine points {tilt:.0f} deg away from world "
+                           "up (the armature object is rotated); posed in the rig's own frame. "
+                           "Clear the armature object's rotation (Object > Clear > Rotation) if "
+                           "the character should stand")
+        return own
+
     def _axes(self) -> None:
         rig, m = self.rig, self.map
-        up_world = rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))
+        up_world = self._body_up(rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
         sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
         data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
         self.data_width = max(data_width, 1e-6)
         if "left_upper_arm" in m and "right_upper_arm" in m:
-            hl, hr = rig.bones[m["left_upper_arm"]].head, rig.bones[m["right_upper_arm"]].head
-            left = unit(hl - hr)
-            self.width = float(np.linalg.norm(hl - hr))
-            self.centre = (hl + hr) / 2
+            # the canonical frame on the rig's shoulders (core.roles: the one definition)
+            try:
+                placed = shoulder_frame(rig.bones[m["left_upper_arm"]].head,
+                                        rig.bones[m["right_upper_arm"]].head, up_world)
+            except ValueError as exc:
+                raise RigError(f"rig {rig.name!r}: {exc}") from exc
+            self.M = placed.rotation                       # canonical direction -> armature
+            self.width, self.centre = placed.scale, placed.origin
             self.scale = self.width / max(data_width, 1e-6)   # data length -> armature length
         else:
             left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
@@ -256,9 +292,9 @@ class _Solver:
             self.centre = rig.bones[hand].head if hand else np.zeros(3)
             self.scale = self._hand_only_scale()
             self.width = self.scale * data_width
-        up = unit(up_world - np.dot(up_world, left) * left)
-        forward = np.cross(left, up)
-        self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
+            up = unit(up_world - np.dot(up_world, left) * left)
+            self.M = np.stack([left, up, np.cross(left, up)], axis=-1)
+        left, up, forward = (np.array(v) for v in self.M.T)
         # (50, T, 3) every keypoint in armature axes, joint-major so segments are contiguous.
         flat = self.J.reshape(-1, 3) @ self.M.T                 # 2-D: one BLAS call
         self.JM = np.ascontiguousarray(flat.reshape(self.J.shape).transpose(1, 0, 2))
@@ -962,7 +998,9 @@ class _Solver:
 
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
-        """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
+        """(T, 50, 3) armature-space joints of the posed rig: at the bone ends core.roles
+        names for them (the points the rig layer's KALS check measures), data-shaped where the
+        rig has no bone (the neck, the nose, hand points of a rig without fingers)."""
         heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
         anchor, joint = self.centre, NECK
@@ -974,39 +1012,27 @@ class _Solver:
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
         jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
         out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
+        points = joint_points(self.map)
 
-        def place(joint: int, role: str) -> None:
-            if role in heads:
-                out[:, joint] = heads[role]
+        def end(bone: str, which: str) -> np.ndarray:
+            posed = self.fk.matrix(bone)
+            if which == "head":
+                return posed[:, :3, 3]
+            rest = self.rig.bones[bone]      # the tail in the bone's own frame (closed form)
+            local = affine_inverse(rest.matrix) @ np.append(rest.tail, 1.0)
+            return (posed @ local)[:, :3]
 
         for side in SIDES:
-            s_j, e_j, w_j = ARM_JOINTS[side]
-            place(s_j, f"{side}_upper_arm")
-            place(e_j, f"{side}_forearm")
-            place(w_j, f"{side}_hand")
             root = HAND_START[side]
-            if f"{side}_hand" in heads:
-                out[:, root] = heads[f"{side}_hand"]
-            elif f"{side}_forearm" in heads and f"{side}_forearm" in self.delta:
-                fa = self.map[f"{side}_forearm"]
-                end = self.rig.effective_end(fa) - self.rig.bones[fa].head
-                out[:, w_j] = heads[f"{side}_forearm"] + np.einsum("tij,j->ti", self.delta[f"{side}_forearm"], end)
-                out[:, root] = out[:, w_j]
+            for j in ARM_JOINTS[side] + (root,):
+                if j in points:
+                    out[:, j] = end(*points[j])
             # Hand points without bones: the data's hand shape on the wrist.
             hand = slice(root + 1, root + HAND_SIZE)
             out[:, hand] = out[:, root:root + 1] + (jm[:, hand] - jm[:, root:root + 1]) * self.scale
-            for finger in FINGERS:
-                chain = [root + k for k in FINGER_CHAINS[finger]]
-                roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
-                for k, role in enumerate(roles):
-                    place(chain[k], role)
-                last = next((r for r in reversed(roles) if r in heads and r in self.delta), None)
-                if last is not None:
-                    b = self.map[last]
-                    tip = self.map.get(f"{side}_{finger}_4")
-                    end = self.rig.effective_end(b, tip) - self.rig.bones[b].head
-                    idx = roles.index(last) + 1
-                    out[:, chain[idx]] = heads[last] + np.einsum("tij,j->ti", self.delta[last], end)
+            for j in range(root + 1, root + HAND_SIZE):
+                if j in points:
+                    out[:, j] = end(*points[j])
         return out
 
     def run(self) -> RetargetResult:

@@ -7,7 +7,7 @@
 For every rig (default: every .glb/.blend in ../shared/rigs and Blender's own generated
 Rigify human) and every keypoint file (default: PHOENIX14T dev .skels and two DGS .pose
 files), it detects the preset, retargets, applies the rotations to the pose bones frame by
-frame (or bakes them with rigs.bake with --bake), lets Blender evaluate the rig (constraints
+frame (or bakes them with app.blender.bake with --bake), lets Blender evaluate the rig (constraints
 included) and compares with the source.
 
 Sign fidelity (rigs.fidelity: targets built from the source keypoints and the rig's measured
@@ -47,14 +47,16 @@ signgen_bootstrap.load_package()
 
 import bpy  # noqa: E402
 
-from signgen.core.io import load_keypoints  # noqa: E402
+from signgen.core import roles  # noqa: E402
+from signgen.core.io import detect_format, load_keypoints  # noqa: E402
 from signgen.core.sequence import KeypointSequence  # noqa: E402
-from signgen.core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_START,  # noqa: E402
-                                   SIDES, canonical_to_blender)
+from signgen.core.skeleton import (ARM_JOINTS, HAND_START, SIDES,  # noqa: E402
+                                   canonical_to_blender)
+from signgen.app.blender.blender_rig import rig_from_armature  # noqa: E402
+from signgen.app.blender.rig_measures import mesh_nose  # noqa: E402
 from signgen.rigs import fidelity  # noqa: E402
-from signgen.rigs.blender_rig import rig_from_armature  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
-from signgen.rigs.rig_files import load_rig_scene  # noqa: E402
+from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.rigs.rig_model import RigError  # noqa: E402
 from signgen.rigs.solver import ARM_MODES, RetargetOptions, RetargetResult, retarget  # noqa: E402
 
@@ -64,11 +66,11 @@ DEFAULT_KEYPOINTS = [DATA / "phoenix14t_pt50" / "dev.skels"]
 
 
 def load_sequences(path: Path) -> list[KeypointSequence]:
-    """Any keypoint file core.io reads, or a MediaPipe landmark JSON (asl_signs_mediapipe)."""
-    if Path(path).suffix.lower() == ".json":
-        from signgen.core.io.mediapipe_json import read_mediapipe_json
-        return read_mediapipe_json(path)
-    return load_keypoints(path)
+    """Any keypoint file core.io reads (load_keypoints). A MediaPipe landmark JSON
+    (asl_signs_mediapipe) is read without core's gap filling: its missing hands are what the
+    retargeter's untracked-hand policy (rigs.gaps) and the untracked metrics are about."""
+    landmarks = detect_format(path) == "mediapipe_json"
+    return load_keypoints(path, fill_gaps=not landmarks)
 
 
 def default_rigs() -> list[str]:
@@ -111,7 +113,7 @@ def apply_and_evaluate(obj: Any, result: RetargetResult, bake: bool = False
     for n in names:
         pbs[n].rotation_mode = "QUATERNION"
     if bake:
-        from signgen.rigs.bake import bake_result
+        from signgen.app.blender.bake import bake_result
         bpy.context.scene.render.fps = int(round(result.fps))
         bpy.context.scene.render.fps_base = 1.0
         bake_result(obj, result, action_name="measure", start_frame=1)
@@ -127,39 +129,6 @@ def apply_and_evaluate(obj: Any, result: RetargetResult, bake: bool = False
         for n in out:
             out[n][t] = world @ np.array(pbs[n].matrix)
     return out
-
-
-def mesh_nose(obj: Any, bone_map: dict[str, str]) -> np.ndarray | None:
-    """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
-    left x world up) above the head bone's head, over the meshes this armature deforms; None
-    without such a mesh (Blender's generated Rigify has none)."""
-    if "head" not in bone_map or "left_upper_arm" not in bone_map:
-        return None
-    world = np.array(obj.matrix_world)
-    bones = obj.data.bones
-
-    def w(p: Any) -> np.ndarray:
-        return world[:3, :3] @ np.array(p) + world[:3, 3]
-
-    left = w(bones[bone_map["left_upper_arm"]].head_local) - w(bones[bone_map["right_upper_arm"]].head_local)
-    left /= np.linalg.norm(left)
-    forward = np.cross(left, [0.0, 0.0, 1.0])
-    head_z = w(bones[bone_map["head"]].head_local)[2]
-    best = None
-    for mesh in bpy.data.objects:
-        if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
-                                          for m in mesh.modifiers):
-            continue
-        co = np.empty(len(mesh.data.vertices) * 3)
-        mesh.data.vertices.foreach_get("co", co)
-        mw = np.array(mesh.matrix_world)
-        pts = co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
-        pts = pts[pts[:, 2] > head_z]
-        if len(pts):
-            cand = pts[np.argmax(pts @ forward)]
-            if best is None or cand @ forward > best @ forward:
-                best = cand
-    return best
 
 
 def fidelity_metrics(obj: Any, rig: Any, bone_map: dict[str, str], seq: KeypointSequence,
@@ -221,26 +190,10 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         local = np.linalg.inv(rest) @ np.append(rest_point, 1.0)
         return (posed[bone] @ local)[:, :3]
 
-    def segments() -> list[tuple[str, str, str | None, int, int, str]]:
-        """(kind, role, next role or None, joint a, joint b) for every measured bone."""
-        segs = []
-        for side in SIDES:
-            s, e, w = ARM_JOINTS[side]
-            hand = f"{side}_hand" if f"{side}_hand" in m else None
-            segs.append(("arm", f"{side}_upper_arm", f"{side}_forearm", s, e))
-            segs.append(("arm", f"{side}_forearm", hand, e, w))
-            root = HAND_START[side]
-            for finger in FINGERS:
-                pts = [root] + [root + k for k in FINGER_CHAINS[finger]]
-                roles = [f"{side}_{finger}_{k}" for k in range(5)]
-                for k in range(4):
-                    nxt = next((r for r in roles[k + 1:] if r in m), None)
-                    segs.append(("finger", roles[k], nxt, pts[k], pts[k + 1]))
-        return [x for x in segs if x[1] in m]
-
     errors: dict[str, list[np.ndarray]] = {"arm": [], "finger": []}
     per_bone = {}
-    for kind, role, nxt, a, b in segments():
+    for role, nxt, a, b in roles.measured_segments(m):
+        kind = "arm" if role.endswith(("_upper_arm", "_forearm")) else "finger"
         bone = m[role]
         if bone not in posed:      # not animated (e.g. a hand never seen): no direction
             continue
@@ -270,10 +223,10 @@ def measure(obj: Any, seq: KeypointSequence, frames: int = 40, bake: bool = Fals
         wrist_err.append(np.linalg.norm(wrist - expect, axis=-1)[ok] / (scale * (l1 + l2)))
     palm_err = []
     for side in SIDES:
-        roles = [f"{side}_hand", f"{side}_middle_1", f"{side}_index_1", f"{side}_pinky_1"]
-        if not all(r in m and m[r] in posed for r in roles):
+        palm_roles = [f"{side}_hand", f"{side}_middle_1", f"{side}_index_1", f"{side}_pinky_1"]
+        if not all(r in m and m[r] in posed for r in palm_roles):
             continue
-        h, mid, idx, pky = (posed[m[r]][:, :3, 3] for r in roles)
+        h, mid, idx, pky = (posed[m[r]][:, :3, 3] for r in palm_roles)
         got = _frame(mid - h, idx - pky)
         root = HAND_START[side]
         want = _frame(src[:, root + 9] - src[:, root], src[:, root + 5] - src[:, root + 17])
@@ -403,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keypoints", action="append", type=Path, help="keypoint file")
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--sequences", type=int, default=2, help="sequences per keypoint file")
-    ap.add_argument("--bake", action="store_true", help="bake with rigs.bake and frame_set")
+    ap.add_argument("--bake", action="store_true", help="bake with app.blender.bake and frame_set")
     ap.add_argument("--arm-mode", default="place", choices=ARM_MODES)
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--plot", type=Path, help="folder for a front/side plot per rig and sequence")

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from signgen.core.io import load_keypoints
-from signgen.core.io.mediapipe_json import read_mediapipe_json
 from signgen.rigs import fidelity as fd
 from signgen.rigs.gaps import apply_plan, plan_gaps
 from signgen.rigs.ik import matrix_to_quaternion, quaternion_to_matrix
@@ -53,7 +52,9 @@ def phoenix(shared_data):
 @pytest.fixture(scope="module")
 def asl(shared_data):
     signs = shared_data / "asl_signs_mediapipe" / "signs"
-    return [read_mediapipe_json(signs / f"{name}.json")[0] for name in ("hello", "mother", "thank_you")]
+    # as read, missing hands kept missing (no core gap filling): the solver's gap policy is tested
+    return [load_keypoints(signs / f"{name}.json", fill_gaps=False)[0]
+            for name in ("hello", "mother", "thank_you")]
 
 
 def test_place_mode_meets_the_targets_on_phoenix(phoenix):
@@ -247,7 +248,8 @@ def test_hand_to_hand_contacts_kept(shared_data, sign):
     """Real MediaPipe signs whose hands touch: the rig's longer palms keep them apart unless
     place mode's hand-contact correction moves the wrists (measured on the synthetic rig:
     F1 1.0 with it, 0.0 / 0.62 without; the wrists move <= 0.08 sw at p95)."""
-    seq = read_mediapipe_json(shared_data / "asl_signs_mediapipe" / "signs" / f"{sign}.json")[0]
+    seq = load_keypoints(shared_data / "asl_signs_mediapipe" / "signs" / f"{sign}.json",
+                         fill_gaps=False)[0]
     kept = report(seq)
     plain = report(seq, RetargetOptions(hand_contacts=False))
     assert kept["contact_source_frames"] >= 9 and kept["contact_f1"] >= 0.95, kept

@@ -14,13 +14,16 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from signgen.core import kals  # noqa: E402
+from signgen.core import kals, roles  # noqa: E402
 from signgen.core import kinematics as kin  # noqa: E402
 from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER,  # noqa: E402
                                    R_WRIST, RIGHT_HAND)
-from signgen.operators import kals_layers, pipeline  # noqa: E402
-from signgen.rigs import actions as act  # noqa: E402
+from signgen.app import take as pipeline  # noqa: E402
+from signgen.app.errors import SignGenError  # noqa: E402
+from signgen.operators.common import show_take, take_options  # noqa: E402
+from signgen.app.blender import kals_layers  # noqa: E402
+from signgen.app.blender import actions as act  # noqa: E402
 
 pytestmark = pytest.mark.bpy
 
@@ -151,7 +154,7 @@ def baked(rig_blend, clips) -> dict:
     rig = _bake(rig_blend, clips["injected"])
     injected = _scene_rows()
     markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
-    from signgen.signgen_addon.highlight import highlighted_bones
+    from signgen.app.blender.highlight import highlighted_bones
     return {"original": original, "injected": injected, "markers": markers,
             "bones": set(highlighted_bones(rig)), "rig": rig.name}
 
@@ -205,8 +208,8 @@ def test_limits_choice_reaches_the_check(addon):
     settings = bpy.context.scene.signgen
     assert settings.kals_limits == 'CALIBRATED'
     settings.kals_limits = 'ANATOMICAL'
-    assert pipeline.TakeOptions.from_settings(settings).kals_limits == 'ANATOMICAL'
-    with pytest.raises(pipeline.SignGenError, match="KALS limits"):
+    assert take_options(bpy.context).kals_limits == 'ANATOMICAL'
+    with pytest.raises(SignGenError, match="KALS limits"):
         pipeline.kals_thresholds(pipeline.TakeOptions(kals_limits="bogus"))
 
 
@@ -221,9 +224,9 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     take = pipeline.retarget_and_bake(bpy.context, rig, seq, pipeline.TakeOptions(
         start_frame=START, kals_limits='ANATOMICAL'))
     match = take.match
-    fitted = retarget(seq, match.rig, match.bone_map,
+    fitted = retarget(seq, match.rig, match.bone_map, options=pipeline.retarget_options(rig, match),
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     scene.frame_set(3)
     world, mask = kals_layers.evaluate_joints(scene, rig, points,
                                               START + np.arange(seq.num_frames, dtype=float))
@@ -243,8 +246,13 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
                                atol=1e-6)
     assert take.kals.kvr <= min(take.kals.source.kvr, rig_layer.kvr)
     settings = scene.signgen
+    # The application layer writes no UI state; the operators show the take (show_take).
+    assert (settings.last_action, settings.last_kvr, len(settings.violations)) == ("", -1.0, 0)
+    show_take(settings, take)
+    assert settings.last_action == take.action.name
     assert (settings.last_kvr, settings.last_kvr_source, settings.last_kvr_rig) == pytest.approx(
         (take.kals.kvr, take.kals.source.kvr, rig_layer.kvr))
+    assert len(settings.violations) == len(take.spans) > 0
     # 0 is possible: in place mode an elbow never folds past ~150 deg, so a rig may not copy
     # the injected 165 deg fold at all (the default character does not: kvr 0 measured)
     assert 0 <= rig_layer.kvr <= 1 and rig_layer.frame_valid.shape == (seq.num_frames,)
@@ -306,9 +314,9 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
         assert rig.animation_data.action is None
         assert any("signgen_kals" in c.data_path for c in act.action_fcurves(take.action))
     match = take.match
-    fitted = retarget(seq, match.rig, match.bone_map,
+    fitted = retarget(seq, match.rig, match.bone_map, options=pipeline.retarget_options(rig, match),
                       bone_properties=match.bone_properties).fitted_joints
-    points = kals_layers.joint_points(match.bone_map)
+    points = roles.joint_points(match.bone_map)
     frames = pipeline.take_frames(START, seq.num_frames, fps, seq.fps)
     assert frames[1] - frames[0] == pytest.approx(fps / 25)
     world, mask = kals_layers.evaluate_joints(scene, rig, points, frames)
@@ -321,3 +329,46 @@ def test_rig_layer_follows_retimed_and_nla_takes(addon, rig_blend, clips, fps, o
     assert close[on_key].max() < 1e-3, close[on_key].max()
     assert not (~on_key).any() or np.median(close[~on_key]) < 0.05
     assert not [s for s in take.kals.rig.spans if s.rule == "bone_length"]
+
+
+def test_default_tolerances_are_read_from_one_place(addon):
+    """The take options, the panel and the rig-layer check start from core.kals' defaults."""
+    d = kals.DEFAULT_THRESHOLDS
+    want = (d.bone_tolerance, d.symmetry_tolerance, d.torso_margin)
+    assert want == (0.05, 0.25, 0.05)
+    options = pipeline.TakeOptions()
+    assert (options.bone_tolerance, options.symmetry_tolerance, options.torso_margin) == want
+    made = kals_layers.thresholds()
+    assert (made.bone_tolerance, made.symmetry_tolerance, made.torso_margin) == want
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    assert (settings.bone_tolerance, settings.symmetry_tolerance,
+            settings.torso_margin) == pytest.approx(want)
+
+
+def test_take_reports_untracked_hands_apart_from_violations(addon, rig_blend, clips):
+    """The right hand masked in clip frames 30-59: the take lists that one span in its own
+    "untracked" category (scene frames too), apart from the KALS spans; the rig's nose measured
+    on its mesh is what the solver was given (measured, sw above / in front of the
+    mid-shoulders: MPFB glTF 0.580 / 0.413; the default character's low-poly head, whose most
+    forward point is higher, 0.757 / 0.426)."""
+    from signgen.app.blender.rig_measures import rig_nose
+    seq = load_keypoints(clips["original"])[0]
+    rig = _open(rig_blend)
+    options = pipeline.TakeOptions(start_frame=START, highlight=False)
+    seen = pipeline.retarget_and_bake(bpy.context, rig, seq, options)
+    assert seen.untracked == []
+    confidence = seq.confidence.copy()
+    confidence[30:60, RIGHT_HAND.start:RIGHT_HAND.stop] = 0.0
+    gap = pipeline.retarget_and_bake(bpy.context, rig, seq.copy(confidence=confidence), options)
+    assert [(s["side"], s["start"], s["stop"], s["category"]) for s in gap.untracked] == [
+        ("right", 30, 60, "untracked")]
+    scale = gap.scene_fps / seq.fps          # the scene keeps its own rate: a retimed take
+    assert (gap.untracked[0]["scene_frame_start"], gap.untracked[0]["scene_frame_end"]) == (
+        START + round(30 * scale), START + round(59 * scale))
+    assert any("right hand untracked in 30" in line for line in gap.report), gap.report
+    assert all(s.rule != "untracked" for s in gap.spans)
+    nose = rig_nose(rig, gap.match.rig, gap.match.bone_map)
+    want = (0.757, 0.426) if rig.name == "SignGen Character" else (0.580, 0.413)
+    assert nose == pytest.approx(want, abs=0.01), nose
+    assert pipeline.retarget_options(rig, gap.match).rig_nose == nose

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from signgen.core import roles
 from signgen.core.io import load_keypoints
 from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
 from signgen.rigs.ik import matrix_to_euler_xyz, quaternion_to_matrix, rotation_angle, two_bone_ik
@@ -57,19 +58,6 @@ def phoenix(shared_data):
     return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:2]
 
 
-def _segments():
-    for side in ("left", "right"):
-        s, e, w = ARM_JOINTS[side]
-        yield f"{side}_upper_arm", f"{side}_forearm", s, e
-        yield f"{side}_forearm", f"{side}_hand", e, w
-        root = HAND_START[side]
-        for finger in FINGERS:
-            pts = [root + k for k in FINGER_CHAINS[finger]]
-            yield f"{side}_{finger}_1", f"{side}_{finger}_2", pts[0], pts[1]
-            yield f"{side}_{finger}_2", f"{side}_{finger}_3", pts[1], pts[2]
-            yield f"{side}_{finger}_3", None, pts[2], pts[3]
-
-
 def _basis(result, rig):
     out = {}
     for name, q in result.rotations.items():
@@ -86,7 +74,7 @@ def direction_errors(rig, bone_map, seq, result):
     posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
     src = canonical_to_blender(seq.joints)
     errs = []
-    for role, nxt, a, b in _segments():
+    for role, nxt, a, b in roles.measured_segments(bone_map):
         bone = bone_map[role]
         rest = rig.bones[bone]
         end_rest = rig.effective_end(bone, bone_map.get(nxt) if nxt else None)

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from signgen.core import roles
 from signgen.core.io import load_keypoints
 from signgen.core.kinematics import palm_frame
-from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
+from signgen.core.skeleton import canonical_to_blender
 from signgen.rigs import solver as solver_mod
 from signgen.rigs.ik import quaternion_to_matrix, rotation_angle
 from signgen.rigs.rig_model import Rig, affine_inverse, inverse3, nearest_rotations, orthonormalise
@@ -164,19 +165,6 @@ def test_batched_solving_equals_one_bone_at_a_time(phoenix, make_rig, monkeypatc
         same_results(a, b)
 
 
-def _segments():
-    for side in ("left", "right"):
-        s, e, w = ARM_JOINTS[side]
-        yield f"{side}_upper_arm", f"{side}_forearm", s, e
-        yield f"{side}_forearm", f"{side}_hand", e, w
-        root = HAND_START[side]
-        for finger in FINGERS:
-            pts = [root + k for k in FINGER_CHAINS[finger]]
-            yield f"{side}_{finger}_1", f"{side}_{finger}_2", pts[0], pts[1]
-            yield f"{side}_{finger}_2", f"{side}_{finger}_3", pts[1], pts[2]
-            yield f"{side}_{finger}_3", None, pts[2], pts[3]
-
-
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -194,7 +182,7 @@ def test_directions_and_palms_are_exact_through_the_reference(phoenix, make_rig)
     frames = range(0, seq.num_frames, 5)
     poses = [reference_pose(rig, basis, t, names) for t in frames]
     worst_dir = 0.0
-    for role, nxt, a, b in _segments():
+    for role, nxt, a, b in roles.measured_segments(bone_map):
         bone = bone_map[role]
         end = rig.effective_end(bone, bone_map.get(nxt) if nxt else None)
         local_end = np.linalg.inv(rig.bones[bone].matrix) @ np.append(end, 1.0)
@@ -246,7 +234,7 @@ def test_closed_form_inverses_and_rotations():
 
 def _load_armature(path: Path):
     pytest.importorskip("bpy")
-    from signgen.rigs.rig_files import load_rig_scene
+    from signgen.app.blender.rig_files import load_rig_scene
     return load_rig_scene(str(path))
 
 
@@ -254,7 +242,7 @@ def _load_armature(path: Path):
 def test_real_rigs_match_the_references(phoenix, shared_rigs, rig_file, monkeypatch):
     """Real rig structures (the Rigify file has COPY_TRANSFORMS chains and COPY_ROTATION)."""
     bpy = pytest.importorskip("bpy")
-    from signgen.rigs.blender_rig import rig_from_armature
+    from signgen.app.blender.blender_rig import rig_from_armature
     from signgen.rigs.presets import detect_preset
     try:
         rig = rig_from_armature(_load_armature(shared_rigs / rig_file))

@@ -24,6 +24,7 @@ from ..core import kals
 from ..core.cleaning import resample
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import FPS, HAND_START
+from ..model.inference import Generator
 from . import joins
 from .lexicon import Lexicon, LexiconEntry, LexiconError, match_key
 
@@ -61,7 +62,7 @@ class PlanItem:
 def _normalise_word(word: str, spoken: str) -> str:
     """Numbers spelled out (model.text.normalize_text) where the language is supported."""
     if spoken in _NORMALISABLE:
-        from .text import normalize_text
+        from ..model.text import normalize_text
         return normalize_text(word, spoken)
     return unicodedata.normalize("NFC", word).lower()
 
@@ -86,6 +87,13 @@ def _check_language(lexicon: Lexicon, sign_language: str) -> str:
         ) from None
 
 
+def check_sign_language(sign_language: str,
+                        lexicon_dirs: Sequence[str | os.PathLike] | None = None) -> str:
+    """The normalised code when SignGen can sign `sign_language` (a lexicon folder or the
+    generator), else LexiconError listing the available ones. For checking arguments early."""
+    return _check_language(_cached_lexicon(lexicon_dirs), sign_language)
+
+
 def _spell(lexicon: Lexicon, lang: str, word: str) -> list[LexiconEntry]:
     if not lexicon.folders:
         raise PlanError(f"cannot fingerspell {word!r}: no lexicon folders were found; name your "
@@ -105,7 +113,7 @@ def _spoken_language(lexicon: Lexicon, sign_language: str) -> str:
         for group in table.get(sign_language, {}).values():
             if group[0].spoken_language:
                 return group[0].spoken_language
-    from .text import resolve_language
+    from ..model.text import resolve_language
     return resolve_language(sign_language) if sign_language in ("gsg", "sgg", "ase") else ""
 
 
@@ -273,11 +281,6 @@ def _bundled_generator() -> Any:
     """The bundled generator, loaded once, lazily (only when a plan needs it)."""
     if "generator" not in _BUNDLED:
         try:
-            from .inference import Generator
-        except ImportError as exc:
-            raise PlanError(f"the neural generator (model/inference.py) is not available ({exc}); "
-                            "mark words #word to fingerspell them") from None
-        try:
             _BUNDLED["generator"] = Generator.load()
         except Exception as exc:  # GeneratorError, a missing or damaged bundled checkpoint
             raise PlanError(f"the bundled neural generator cannot be loaded ({exc}); "
@@ -290,7 +293,7 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
                       speed: float = 1.0, lexicon: Lexicon | None = None,
                       dominant_hand: str = "right") -> PlannedSigning:
     """Sign `text` in `sign_language`: lexicon signs, fingerspelling and generated phrases,
-    fitted to one signer and joined with generated in-betweens (model.joins).
+    fitted to one signer and joined with generated in-betweens (planner.joins).
 
     sequence.meta["plan"]: one dict per item {kind, text, words, start, stop (frames,
     [start, stop)), ...; fingerspelled items list their "letters" with their own ranges};
