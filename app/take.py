@@ -15,8 +15,9 @@ from typing import Any
 import bpy
 import numpy as np
 
-from ..core import kals, roles
+from ..core import kals, roles, violations
 from ..core.sequence import KeypointSequence
+from ..core.violations import Violation
 from ..rigs.presets import PresetError, detect_preset, load_presets
 from ..rigs.rig_model import RigError
 from ..rigs.gaps import untracked_spans
@@ -62,31 +63,18 @@ class RigMatch:
     bone_properties: dict = dataclasses.field(default_factory=dict)  # preset.set_properties
 
 
-@dataclasses.dataclass(frozen=True)
-class Violation:
-    """One KALS span of a take in scene frames, on one bone of the rig (a violations-list row)."""
-
-    layer: str
-    rule: str
-    joint: str
-    detail: str
-    bone: str                       # '' where the rig has no bone for the joint
-    rig: str                        # armature object name
-    frame_start: int
-    frame_end: int
-    peak: float
-
-
 @dataclasses.dataclass
 class TakeResult:
     action: Any
     match: RigMatch
     kals: Any                       # kals_layers.LayeredKals: .source, .rig and their union
     spans: list                     # kals_layers.LayeredSpan (with .layer), clip frames
-    violations: list[Violation]     # the same spans in scene frames, with their bones
+    violations: list[Violation]     # the spans merged into rows to act on, worst first
+    rig_name: str                   # the armature object the take was baked onto
     frame_start: int
     frame_end: int
     scene_fps: float
+    frame_scale: float              # scene frames per clip frame (scene fps / clip fps)
     report: list[str]
     # Frames whose hand the source did not track (rigs.gaps.untracked_spans, clip frames, stop
     # exclusive, plus scene_frame_start/_end): their own "untracked" category, never
@@ -104,6 +92,10 @@ class TakeResult:
     @property
     def kvr_rig(self) -> float | None:
         return float(self.kals.rig.kvr) if self.kals.rig is not None else None
+
+    def scene_frames(self, row: Violation) -> tuple[int, int]:
+        """A row's first and last scene frame (rows are merged in clip frames)."""
+        return violations.scene_frames(row.start, row.end, self.frame_start, self.frame_scale)
 
     @property
     def warnings(self) -> list[str]:
@@ -303,15 +295,14 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
             scene.frame_start, scene.frame_end = options.start_frame, max(last, options.start_frame)
         kals_result = check_take(context, obj, seq, match, result, options, fps, src_fps)
         bones = roles.bone_for_joint(match.bone_map)
-        violations = violation_rows(kals_result.spans, obj, bones, options.start_frame,
-                                    fps / src_fps)
+        rows = merged_violations(kals_result.spans, match.bone_map, options)
         if options.highlight:
             highlighted = True
             # Into the take itself: on an NLA strip it is not the active action (which is
             # the user's own, and must not get our curves).
             apply_highlights(obj, kals_result, bones, start_frame=options.start_frame,
                              scene_fps=fps, source_fps=src_fps,
-                             spheres=options.highlight_spheres, action=action)
+                             spheres=options.highlight_spheres, action=action, violations=rows)
     except BakeError as exc:
         before.restore(obj, scene, highlighted)
         raise SignGenError(str(exc)) from exc
@@ -320,13 +311,13 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         raise
     step(1.0)
     gaps = untracked_spans(getattr(result, "untracked", np.zeros((0, 2), bool)), src_fps)
-    for span in gaps:
-        span["scene_frame_start"] = options.start_frame + int(round(span["start"] * fps / src_fps))
-        span["scene_frame_end"] = options.start_frame + int(round((span["stop"] - 1) * fps / src_fps))
+    for span in gaps:  # scene frames as the violations list gives them (last frame inclusive)
+        span["scene_frame_start"], span["scene_frame_end"] = violations.scene_frames(
+            span["start"], span["stop"] - 1, options.start_frame, fps / src_fps)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
-                      violations=violations, frame_start=options.start_frame, frame_end=last,
-                      scene_fps=fps, report=list(getattr(result, "report", []) or []),
-                      untracked=gaps)
+                      violations=rows, rig_name=obj.name, frame_start=options.start_frame,
+                      frame_end=last, scene_fps=fps, frame_scale=fps / src_fps,
+                      report=list(getattr(result, "report", []) or []), untracked=gaps)
 
 
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int, had_action: bool) -> None:
@@ -354,15 +345,13 @@ def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int, had_action: bo
     anim.action = None
 
 
-def violation_rows(spans: list, obj: bpy.types.Object, bones: dict[str, str],
-                   start_frame: int, frame_scale: float) -> list[Violation]:
-    """`spans` (clip frames) as violations in scene frames, on the rig's bones."""
-    return [Violation(layer=getattr(span, "layer", ""), rule=span.rule, joint=span.joint,
-                      detail=span.detail, bone=bones.get(span.joint, ""), rig=obj.name,
-                      frame_start=start_frame + int(round(span.start * frame_scale)),
-                      frame_end=start_frame + int(round(span.end * frame_scale)),
-                      peak=float(span.peak))
-            for span in spans]
+def merged_violations(spans: list, bone_map: dict[str, str], options: TakeOptions
+                      ) -> list[Violation]:
+    """The take's KALS spans as rows to act on (core.violations: merged per layer, rule and
+    bone, with severities against the take's thresholds), worst first, in clip frames."""
+    role_for_bone = {bone: role for role, bone in bone_map.items()}
+    return violations.merge(spans, roles.bone_for_joint(bone_map), kals_thresholds(options),
+                            role_for_bone=role_for_bone)
 
 
 @dataclasses.dataclass

@@ -37,7 +37,8 @@ class SIGNGEN_OT_retarget_bake(SignGenOperatorMixin, bpy.types.Operator):
         show_take(settings_of(context), take)
         report_warnings(self, take)
         self.report({'INFO'}, f"Baked '{take.action.name}' onto '{obj.name}' (frames "
-                    f"{take.frame_start}-{take.frame_end}, {len(take.spans)} KALS violations)")
+                    f"{take.frame_start}-{take.frame_end}, {len(take.violations)} violations "
+                    f"from {len(take.spans)} KALS spans)")
         return {'FINISHED'}
 
 
@@ -94,6 +95,16 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
     index: IntProperty(name="Index", default=-1,
                        description="Row of the violations list; -1 = the selected row")
 
+    @classmethod
+    def description(cls, context, properties) -> str:
+        """The row in words: the violations list's tooltip."""
+        settings = getattr(context.scene, "signgen", None)
+        if settings is not None:
+            index = properties.index if properties.index >= 0 else settings.violation_index
+            if 0 <= index < len(settings.violations) and settings.violations[index].tooltip:
+                return settings.violations[index].tooltip
+        return cls.__doc__
+
     def run(self, context, progress) -> set[str]:
         settings = settings_of(context)
         index = self.index if self.index >= 0 else settings.violation_index
@@ -101,6 +112,7 @@ class SIGNGEN_OT_jump_to_violation(SignGenOperatorMixin, bpy.types.Operator):
             raise SignGenError(f"No violation number {index}: the list has "
                                f"{len(settings.violations)}")
         focus_violation(context, settings.violations[index])
+        settings["violation_index"] = index  # the detail box shows it (no second jump)
         return {'FINISHED'}
 
 

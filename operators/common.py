@@ -13,6 +13,7 @@ import bpy
 from ..app.blender.selection import focus
 from ..app.errors import SignGenError
 from ..app.take import RigMatch, TakeOptions, TakeResult, resolve_target
+from ..core.violations import describe, short_name
 
 # The extension's root package ("signgen" in tests, "bl_ext.<repo>.signgen" in Blender): the
 # name Blender files add-on preferences under.
@@ -146,17 +147,24 @@ def show_match(settings: Any, match: RigMatch) -> None:
 
 
 def show_take(settings: Any, take: TakeResult) -> None:
-    """The take in the panel: its preset, action, KVRs and the violations list."""
+    """The take in the panel: its preset, action, KVRs and the violations list (the take's
+    merged rows, worst first, in scene frames)."""
     show_match(settings, take.match)
     settings.last_action = take.action.name
     settings.last_kvr = take.kvr
     settings.last_kvr_source = take.kvr_source
     settings.last_kvr_rig = take.kvr_rig if take.kvr_rig is not None else -1.0
     settings.violations.clear()
-    for violation in take.violations:
+    for row in take.violations:
         item = settings.violations.add()
-        for field in dataclasses.fields(violation):
-            setattr(item, field.name, getattr(violation, field.name))
+        item.rule, item.joint, item.layer = row.rule, row.group, row.layer
+        item.detail = ", ".join(d.replace("_", " ") for d in row.details)[:200]
+        item.bone, item.rig, item.label = row.bone, take.rig_name, row.label
+        item.frame_start, item.frame_end = take.scene_frames(row)
+        item.peak, item.severity, item.unit = row.peak, row.severity, row.unit
+        item.score, item.num_spans = row.score, row.num_spans
+        item.joints_text = ", ".join(short_name(j) for j in row.joints)[:400]
+        item.tooltip = describe(row, item.frame_start, item.frame_end)[:800]
     # -1: nothing selected, so filling the list does not jump the playhead.
     settings["violation_index"] = -1
 

@@ -92,7 +92,7 @@ class SIGNGEN_OT_sign(SignGenOperatorMixin, bpy.types.Operator):
         report_warnings(self, take)
         self.report({'INFO'}, f"Signed onto '{obj.name}' as '{take.action.name}' "
                     f"(frames {take.frame_start}-{take.frame_end}, "
-                    f"{len(take.spans)} KALS violations)")
+                    f"{len(take.violations)} violations from {len(take.spans)} KALS spans)")
         return {'FINISHED'}
 
 

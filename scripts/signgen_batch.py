@@ -417,15 +417,20 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
         record["files"].append(f"{item.id}_holistic.pose")
 
     violations = out / f"{item.id}_violations.json"
-    scale = take.scene_fps / seq.fps
+    scale = take.frame_scale  # scene frames per clip frame, as the panel maps them
     spans = spans_to_json(take.spans)
     for span in spans:
         span["scene_frame_start"] = take.frame_start + int(round(span["start"] * scale))
         span["scene_frame_end"] = take.frame_start + int(round(span["end"] * scale))
+    from signgen.core import violations as viol
+    record["kals_violations"] = len(take.violations)  # merged rows, as the panel lists them
     write_json_atomic({"id": item.id, "rig": rig.name, "preset": take.match.preset_name,
                        "kals_limits": args.kals_limits, "kvr": record["kvr"],
                        "kvr_source": record["kvr_source"], "kvr_rig": record["kvr_rig"],
-                       "spans": spans, "untracked": take.untracked}, violations)
+                       "spans": spans,
+                       "violations": viol.records(take.violations, take.frame_start, scale),
+                       "summary": [s.to_dict() for s in viol.summarize(take.violations)],
+                       "untracked": take.untracked}, violations)
     record["files"].append(violations.name)
 
     for fmt in filter(None, (e.strip().lower() for e in args.export.split(","))):

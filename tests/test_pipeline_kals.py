@@ -21,6 +21,7 @@ from signgen.core.skeleton import (BONE_NAMES, L_SHOULDER, R_ELBOW, R_SHOULDER, 
                                    R_WRIST, RIGHT_HAND)
 from signgen.app import take as pipeline  # noqa: E402
 from signgen.app.errors import SignGenError  # noqa: E402
+from signgen.app.keypoints import stored_sequence  # noqa: E402
 from signgen.operators.common import show_take, take_options  # noqa: E402
 from signgen.app.blender import kals_layers  # noqa: E402
 from signgen.app.blender import actions as act  # noqa: E402
@@ -113,14 +114,20 @@ def test_injection_is_what_it_says(clips):
     np.testing.assert_allclose(injected[untouched], original[untouched], atol=1e-6)
 
 
-def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> bpy.types.Object:
+def _bake(rig_blend: Path, clip: Path, limits: str = 'ANATOMICAL') -> tuple:
+    """Import with the operator, bake as Retarget & Bake does; returns (rig, take). The take's
+    raw KALS spans are what is measured here (the panel's list merges them into rows)."""
     rig = _open(rig_blend)
-    settings = bpy.context.scene.signgen
+    scene = bpy.context.scene
+    settings = scene.signgen
     settings.target_rig, settings.kals_limits = rig, limits
     settings.fps_mode, settings.start_frame = 'SET', START
-    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=True,
+    assert bpy.ops.signgen.import_keypoints(filepath=str(clip), bake=False,
                                             preview=False) == {'FINISHED'}
-    return rig
+    take = pipeline.retarget_and_bake(bpy.context, rig, stored_sequence(scene),
+                                      take_options(bpy.context))
+    show_take(settings, take)  # what the Retarget & Bake operator does with it
+    return rig, take
 
 
 def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
@@ -132,10 +139,11 @@ def _flags(rows: list[dict], layer: str, rule: str, joint: str) -> set[int]:
     return out
 
 
-def _scene_rows() -> list[dict]:
-    return [{"layer": v.layer, "rule": v.rule, "joint": v.joint, "bone": v.bone,
-             "frame_start": v.frame_start, "frame_end": v.frame_end}
-            for v in bpy.context.scene.signgen.violations]
+def _scene_rows(take) -> list[dict]:
+    """The take's raw KALS spans in scene frames (1 scene frame per keypoint frame here)."""
+    bones = roles.bone_for_joint(take.match.bone_map)
+    return [{"layer": s.layer, "rule": s.rule, "joint": s.joint, "bone": bones.get(s.joint, ""),
+             "frame_start": START + s.start, "frame_end": START + s.end} for s in take.spans]
 
 
 def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tuple[float, float]:
@@ -149,10 +157,10 @@ def precision_recall(found: set[int], truth: set[int], ignore: set[int]) -> tupl
 @pytest.fixture(scope="module")
 def baked(rig_blend, clips) -> dict:
     """Violation rows of the unmodified and the injected clip (one bake each)."""
-    _bake(rig_blend, clips["original"])
-    original = _scene_rows()
-    rig = _bake(rig_blend, clips["injected"])
-    injected = _scene_rows()
+    original = _scene_rows(_bake(rig_blend, clips["original"])[1])
+    rig, take = _bake(rig_blend, clips["injected"])
+    injected = _scene_rows(take)
+    assert len(bpy.context.scene.signgen.violations) == len(take.violations) < len(take.spans)
     markers = sorted((m.name, m.frame) for m in bpy.context.scene.timeline_markers)
     from signgen.app.blender.highlight import highlighted_bones
     return {"original": original, "injected": injected, "markers": markers,
@@ -252,7 +260,9 @@ def test_rig_layer_measures_the_evaluated_rig(addon, rig_blend, clips):
     assert settings.last_action == take.action.name
     assert (settings.last_kvr, settings.last_kvr_source, settings.last_kvr_rig) == pytest.approx(
         (take.kals.kvr, take.kals.source.kvr, rig_layer.kvr))
-    assert len(settings.violations) == len(take.spans) > 0
+    # the list holds the merged rows (core.violations), which account for every raw span
+    assert len(settings.violations) == len(take.violations) > 0
+    assert sum(item.num_spans for item in settings.violations) == len(take.spans)
     # 0 is possible: in place mode an elbow never folds past ~150 deg, so a rig may not copy
     # the injected 165 deg fold at all (the default character does not: kvr 0 measured)
     assert 0 <= rig_layer.kvr <= 1 and rig_layer.frame_valid.shape == (seq.num_frames,)
