@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from signgen.core import roles
 from signgen.core.io import load_keypoints
 from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
 from signgen.rigs.ik import matrix_to_euler_xyz, quaternion_to_matrix, rotation_angle, two_bone_ik
@@ -57,19 +58,6 @@ def phoenix(shared_data):
     return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:2]
 
 
-def _segments():
-    for side in ("left", "right"):
-        s, e, w = ARM_JOINTS[side]
-        yield f"{side}_upper_arm", f"{side}_forearm", s, e
-        yield f"{side}_forearm", f"{side}_hand", e, w
-        root = HAND_START[side]
-        for finger in FINGERS:
-            pts = [root + k for k in FINGER_CHAINS[finger]]
-            yield f"{side}_{finger}_1", f"{side}_{finger}_2", pts[0], pts[1]
-            yield f"{side}_{finger}_2", f"{side}_{finger}_3", pts[1], pts[2]
-            yield f"{side}_{finger}_3", None, pts[2], pts[3]
-
-
 def _basis(result, rig):
     out = {}
     for name, q in result.rotations.items():
@@ -86,7 +74,7 @@ def direction_errors(rig, bone_map, seq, result):
     posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
     src = canonical_to_blender(seq.joints)
     errs = []
-    for role, nxt, a, b in _segments():
+    for role, nxt, a, b in roles.measured_segments(bone_map):
         bone = bone_map[role]
         rest = rig.bones[bone]
         end_rest = rig.effective_end(bone, bone_map.get(nxt) if nxt else None)
@@ -102,7 +90,7 @@ def direction_errors(rig, bone_map, seq, result):
 def test_bone_directions_match_the_data_exactly(phoenix):
     rig, bone_map = synthetic_rig()
     for seq in phoenix:
-        result = retarget(seq, rig, bone_map)
+        result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
         err = direction_errors(rig, bone_map, seq, result)
         assert np.median(err) < 0.5 and np.percentile(err, 95) < 2.0, (np.median(err), err.max())
         assert result.fitted_joints.shape == (seq.num_frames, 50, 3)
@@ -230,20 +218,22 @@ def test_contacts_bring_hands_together(phoenix):
     seq = phoenix[0].slice_frames(0, 30)
     joints = seq.joints.copy()
     lw, rw = ARM_JOINTS["left"][2], ARM_JOINTS["right"][2]
-    # make the signer clap: wrists 0.05 apart in front of the chest
+    # make the signer clap: wrists (and the hands' roots) 0.05 apart in front of the chest
     for t in range(30):
         mid = (joints[t, lw] + joints[t, rw]) / 2
-        joints[t, 8:29] += mid + [0.025, 0, 0] - joints[t, lw]
-        joints[t, lw] = mid + [0.025, 0, 0]
-        joints[t, 29:50] += mid - [0.025, 0, 0] - joints[t, rw]
-        joints[t, rw] = mid - [0.025, 0, 0]
+        for wrist, root, dx in ((lw, 8, 0.025), (rw, 29, -0.025)):
+            joints[t, root:root + 21] += mid + [dx, 0, 0] - joints[t, root]
+            joints[t, wrist] = joints[t, root]
     clap = seq.copy(joints=joints)
-    plain = retarget(clap, rig, bone_map)
-    kept = retarget(clap, rig, bone_map, options=RetargetOptions(keep_contacts=True))
+    plain = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+    kept = retarget(clap, rig, bone_map, options=RetargetOptions(arm_mode="direction",
+                                                                 keep_contacts=True))
+    placed = retarget(clap, rig, bone_map)      # the default place mode keeps it by itself
     gap = lambda r: np.linalg.norm(r.fitted_joints[:, lw] - r.fitted_joints[:, rw], axis=-1)
     scale = np.linalg.norm(rig.bones["uarm.L"].head - rig.bones["uarm.R"].head)
     assert np.median(gap(kept)) < 0.06 * scale + 1e-3
     assert np.median(gap(kept)) < np.median(gap(plain))
+    assert np.median(gap(placed)) < 0.06 * scale + 1e-3
 
 
 def test_bad_bone_map_is_refused(phoenix):
@@ -329,8 +319,12 @@ def test_hand_flip_gate_removes_impossible_turns(phoenix):
     """PHOENIX's lifted 3-D hands flip now and then (palm turned > 90 deg in one frame);
     the optional gate re-fills such frames from their good neighbours."""
     rig, bone_map = synthetic_rig()
-    plain = [retarget(seq, rig, bone_map) for seq in phoenix]
-    gated = [retarget(seq, rig, bone_map, options=RetargetOptions(max_hand_turn_deg=60.0))
+    # direction mode: there the arms do not depend on the hand (place mode puts the wrist at
+    # the hand's root, which the gate re-fills)
+    plain = [retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+             for seq in phoenix]
+    gated = [retarget(seq, rig, bone_map, options=RetargetOptions(max_hand_turn_deg=60.0,
+                                                                  arm_mode="direction"))
              for seq in phoenix]
     before = np.concatenate([_palm_turns(r) for r in plain])
     after = np.concatenate([_palm_turns(r) for r in gated])
@@ -370,8 +364,9 @@ def test_wrist_bend_guidance(phoenix):
             out.append(np.degrees(np.arccos(np.clip(np.sum(along * f, -1), -1, 1))))
         return np.concatenate(out)
 
-    free = retarget(seq, rig, bone_map)
-    limited = retarget(seq, rig, bone_map, options=RetargetOptions(max_wrist_bend_deg=80.0))
+    free = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
+    limited = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction",
+                                                                   max_wrist_bend_deg=80.0))
     # The rig's own palm sits a little off its forearm axis at rest: allow that offset.
     rest_offset = np.degrees(np.arccos(np.clip(np.dot(
         rig.effective_direction("farm.R", "hand.R"),
@@ -402,7 +397,7 @@ def test_torso_turns_with_the_shoulders(phoenix):
     bone_map = dict(bone_map, chest="chest")
     seq = phoenix[1]
     plain = retarget(seq, rig, bone_map)
-    turned = retarget(seq, rig, bone_map, options=RetargetOptions(torso=True))
+    turned = retarget(seq, rig, bone_map, options=RetargetOptions(torso=True, arm_mode="direction"))
     assert "chest" not in plain.rotations and "chest" in turned.rotations
     angle = np.degrees(rotation_angle(quaternion_to_matrix(turned.rotations["chest"])))
     assert 0.5 < angle.max() <= 20.0 + 1e-6

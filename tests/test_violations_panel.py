@@ -37,18 +37,18 @@ def take(addon):
 def test_rows_are_the_merged_spans_worst_first(take):
     rig, _seq, result = take
     items = bpy.context.scene.signgen.violations
-    # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative):
-    # 8 KALS spans, all joint_angle, 4 per layer (old checkpoint: 96 spans, torso first)
-    # -> 6 rows; each layer's two left-wrist spans fold into one row
-    assert 6 <= len(result.spans) <= 10 and len(items) == len(result.violations) <= 7
+    # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative) and
+    # main's place-mode retarget: 14 KALS spans (source 4 joint_angle; rig 9 joint_angle,
+    # 1 torso) -> 9 rows (old checkpoint, direction mode: 96 spans -> 15 rows, rig torso first)
+    assert 11 <= len(result.spans) <= 17 and len(items) == len(result.violations) <= 11
     assert len(items) < len(result.spans)
     scores = [it.score for it in items]
     assert scores == sorted(scores, reverse=True)
     assert sum(it.num_spans for it in items) == len(result.spans)
     top = items[0]
-    # measured: the left wrist's flexion, 16.5 deg past its limit, frames 56-59 (both layers)
-    assert (top.rule, top.label, top.num_spans) == ("joint_angle", "L hand", 2)
-    assert top.bone in rig.pose.bones and top.unit == "°" and 14.0 < top.severity < 19.0
+    # measured: the rig's right wrist flexion, 61.4 deg past its limit, frames 26-27
+    assert (top.layer, top.rule, top.label) == ("rig", "joint_angle", "R hand")
+    assert top.bone in rig.pose.bones and top.unit == "°" and 55.0 < top.severity < 68.0
     # every raw span's scene frames lie inside its row (same layer, rule, bone)
     bones = bone_for_joint(result.match.bone_map)
     for span in result.spans:

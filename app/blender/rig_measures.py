@@ -1,0 +1,87 @@
+"""Measures of a rig taken from its mesh in Blender (the pure rig model has no mesh).
+
+    mesh_nose(obj, bone_map)       world position of the rig's nose tip, or None
+    rig_nose(obj, rig, bone_map)   the same as RetargetOptions.rig_nose wants it: (height above
+                                   the shoulder line, distance in front of it) in the rig's
+                                   shoulder widths, or None (the solver's default is used)
+
+Place mode puts a hand near the signer's face relative to the rig's nose; a character with a
+longer neck or a flatter face than the default (the MPFB human's) would otherwise touch its
+face in the wrong place. rigs.fidelity measures its targets with the same nose.
+"""
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+import numpy as np
+
+from ...core.roles import shoulder_frame
+
+# A measured nose outside these (shoulder widths) is not a nose (a hat, a prop, a rig that
+# does not stand upright): the solver's default is used instead.
+_NOSE_HEIGHT = (0.2, 1.5)
+_NOSE_FORWARD = (-0.2, 1.2)
+_UPRIGHT_DEG = 45.0   # as the solver's upright check (rigs.solver._Solver._body_up)
+
+
+def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
+    """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
+    left x world up) above the head bone's head, over the meshes this armature deforms; None
+    without such a mesh (Blender's generated Rigify has none)."""
+    import bpy
+
+    if "head" not in bone_map or "left_upper_arm" not in bone_map \
+            or "right_upper_arm" not in bone_map:
+        return None
+    world = np.array(obj.matrix_world)
+    bones = obj.data.bones
+
+    def w(p: Any) -> np.ndarray:
+        return world[:3, :3] @ np.array(p) + world[:3, 3]
+
+    left = w(bones[bone_map["left_upper_arm"]].head_local) - w(bones[bone_map["right_upper_arm"]].head_local)
+    left /= max(float(np.linalg.norm(left)), 1e-12)
+    forward = np.cross(left, [0.0, 0.0, 1.0])
+    head_z = w(bones[bone_map["head"]].head_local)[2]
+    best = None
+    for mesh in bpy.data.objects:
+        if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
+                                          for m in mesh.modifiers):
+            continue
+        co = np.empty(len(mesh.data.vertices) * 3)
+        mesh.data.vertices.foreach_get("co", co)
+        mw = np.array(mesh.matrix_world)
+        pts = co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
+        pts = pts[pts[:, 2] > head_z]
+        if len(pts):
+            cand = pts[np.argmax(pts @ forward)]
+            if best is None or cand @ forward > best @ forward:
+                best = cand
+    return best
+
+
+def rig_nose(obj: Any, rig: Any, bone_map: Mapping[str, str]) -> tuple[float, float] | None:
+    """RetargetOptions.rig_nose measured on the rig's mesh (see the module docstring); None
+    without a mesh, for a rig not standing upright in the world, or for an implausible point."""
+    arms = [bone_map.get(f"{s}_upper_arm") for s in ("left", "right")]
+    low = next((bone_map[r] for r in ("hips", "spine") if r in bone_map), None)
+    if None in arms:
+        return None
+    wm = rig.world_matrix
+    left, right = (wm[:3, :3] @ rig.bones[b].head + wm[:3, 3] for b in arms)
+    if low is not None:   # mesh_nose looks along world up: only for a standing rig
+        spine = (left + right) / 2 - (wm[:3, :3] @ rig.bones[low].head + wm[:3, 3])
+        length = float(np.linalg.norm(spine))
+        if length > 1e-9 and spine[2] / length < np.cos(np.radians(_UPRIGHT_DEG)):
+            return None
+    nose = mesh_nose(obj, bone_map)
+    if nose is None:
+        return None
+    try:
+        frame = shoulder_frame(left, right, np.array([0.0, 0.0, 1.0]))
+    except ValueError:
+        return None
+    _, up, ahead = frame.to_canonical(nose)
+    if not (_NOSE_HEIGHT[0] < up < _NOSE_HEIGHT[1] and _NOSE_FORWARD[0] < ahead < _NOSE_FORWARD[1]):
+        return None
+    return float(up), float(ahead)
