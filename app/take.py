@@ -20,9 +20,11 @@ from ..core.sequence import KeypointSequence
 from ..core.violations import Violation
 from ..rigs.presets import PresetError, detect_preset, load_presets
 from ..rigs.rig_model import RigError
-from ..rigs.solver import retarget
+from ..rigs.gaps import untracked_spans
+from ..rigs.solver import RetargetOptions, retarget
 from .blender import actions as act
 from .blender import kals_layers
+from .blender.rig_measures import rig_nose
 from .blender.bake import SIGNGEN_TRACK_PREFIX, BakeError, bake_result, check_bakeable
 from .blender.blender_rig import rig_from_armature
 from .blender.highlight import apply_highlights, clear_highlights
@@ -74,6 +76,10 @@ class TakeResult:
     scene_fps: float
     frame_scale: float              # scene frames per clip frame (scene fps / clip fps)
     report: list[str]
+    # Frames whose hand the source did not track (rigs.gaps.untracked_spans, clip frames, stop
+    # exclusive, plus scene_frame_start/_end): their own "untracked" category, never
+    # violations and never in the KVR: the hand there is interpolated or eased to rest.
+    untracked: list[dict] = dataclasses.field(default_factory=list)
 
     @property
     def kvr(self) -> float:
@@ -194,20 +200,26 @@ def kals_thresholds(options: TakeOptions) -> Any:
         raise SignGenError(str(exc)) from exc
 
 
-def is_symmetric(text: str, gloss: str, options: TakeOptions) -> bool:
+def is_symmetric(text: str, gloss: str, options: TakeOptions, num_frames: int,
+                 plan: list[dict] | None = None, fps: float = 25.0) -> bool | np.ndarray:
+    """The symmetry gate: ON/OFF for the whole take, or AUTO = the per-frame indicator of
+    the listed symmetric signs (the plan's word ranges when the planner made the take)."""
     if options.symmetry_check == 'ON':
         return True
     if options.symmetry_check == 'OFF':
         return False
-    return kals.is_symmetric_text(text, gloss)
+    timings = [(" ".join(item.get("words") or [item.get("text", "")]), item["start"] / fps,
+                item["stop"] / fps) for item in plan or [] if "start" in item]
+    return kals.symmetric_frames(text, num_frames, gloss, timings or None, fps)
 
 
 def run_kals(joints: np.ndarray, mask: np.ndarray | None, text: str, gloss: str,
-             options: TakeOptions, reference_lengths: np.ndarray | None = None) -> Any:
+             options: TakeOptions, reference_lengths: np.ndarray | None = None,
+             plan: list[dict] | None = None, fps: float = 25.0) -> Any:
     """core.kals.check with the take's thresholds and symmetry gate."""
     return kals.check(joints, mask=mask, reference_lengths=reference_lengths,
                       thresholds=kals_thresholds(options),
-                      symmetric=is_symmetric(text, gloss, options))
+                      symmetric=is_symmetric(text, gloss, options, len(joints), plan, fps))
 
 
 def take_frames(start_frame: int, num_frames: int, scene_fps_: float, source_fps: float
@@ -223,13 +235,22 @@ def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointS
     (kals_layers.rig_joints: numpy FK from the baked channels, checked against one depsgraph
     frame; the depsgraph on every frame where FK cannot follow). Returns a
     kals_layers.LayeredKals."""
-    source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options)
+    plan = seq.meta.get("plan")
+    source = run_kals(seq.joints, seq.mask, seq.text, seq.gloss, options, plan=plan,
+                      fps=seq.fps)
     rig = kals_layers.rig_check(
         context.scene, obj, match.rig, getattr(result, "bone_map", None) or match.bone_map,
         getattr(result, "fitted_joints", None), seq.joints,
         take_frames(options.start_frame, seq.num_frames, fps, src_fps),
-        kals_thresholds(options), is_symmetric(seq.text, seq.gloss, options))
+        kals_thresholds(options),
+        is_symmetric(seq.text, seq.gloss, options, seq.num_frames, plan, seq.fps))
     return kals_layers.combine(source, rig)
+
+
+def retarget_options(obj: bpy.types.Object, match: RigMatch) -> RetargetOptions:
+    """The solver's options for this rig: place mode, hands near the face placed relative to
+    the rig's own nose where its mesh shows it (app.blender.rig_measures)."""
+    return RetargetOptions(rig_nose=rig_nose(obj, match.rig, match.bone_map))
 
 
 def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
@@ -257,7 +278,8 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     step = progress or (lambda _v: None)
     step(0.1)
     try:
-        result = retarget(seq, match.rig, match.bone_map, bone_properties=match.bone_properties)
+        result = retarget(seq, match.rig, match.bone_map, options=retarget_options(obj, match),
+                          bone_properties=match.bone_properties)
     except Exception as exc:  # noqa: BLE001 - the solver's own messages, in words
         raise SignGenError(f"Retargeting onto '{obj.name}' failed: {exc}") from exc
     step(0.6)
@@ -297,10 +319,14 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
         before.restore(obj, scene, highlighted)
         raise
     step(1.0)
+    gaps = untracked_spans(getattr(result, "untracked", np.zeros((0, 2), bool)), src_fps)
+    for span in gaps:  # scene frames as the violations list gives them (last frame inclusive)
+        span["scene_frame_start"], span["scene_frame_end"] = violations.scene_frames(
+            span["start"], span["stop"] - 1, options.start_frame, fps / src_fps)
     return TakeResult(action=action, match=match, kals=kals_result, spans=list(kals_result.spans),
                       violations=rows, rig_name=obj.name, frame_start=options.start_frame,
                       frame_end=last, scene_fps=fps, frame_scale=fps / src_fps,
-                      report=list(getattr(result, "report", []) or []))
+                      report=list(getattr(result, "report", []) or []), untracked=gaps)
 
 
 def _as_nla_strip(obj: bpy.types.Object, action: Any, start: int, had_action: bool) -> None:

@@ -16,8 +16,15 @@ each finger phalanx by the smallest rotation that turns it onto the data directi
 parent's posed frame (so its twist is set by the palm), thumb as its own chain, clavicles from
 the shoulder keypoints, neck and head from the nose.
 
-Masked keypoints are interpolated between good frames (held at the ends) before solving, so a
-lost hand keeps its last pose or moves smoothly: never a wild rotation.
+Arms (RetargetOptions.arm_mode): "place" (default) puts each wrist where the signer's is
+relative to the body in the rig's sign space (`place_target`: shoulder widths, nose heights,
+arm lengths, a face anchor, hand-to-hand contacts kept) and reaches it by two-bone IK with the
+signer's elbow as pole; "direction" copies the arm directions instead.
+
+Masked keypoints are interpolated between good frames (held at the ends) before solving; a
+hand that is untracked (no palm keypoints) is interpolated across short gaps and eased to the
+rest hand across long ones in rotation space (rigs.gaps), reported and returned as
+`RetargetResult.untracked`: never a wild rotation from missing data.
 """
 from __future__ import annotations
 
@@ -27,29 +34,51 @@ from typing import Mapping
 import numpy as np
 
 from ..core.kinematics import palm_frame
+from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
+from .gaps import apply_plan, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
 from .presets import ROLES, role_parent
-from .rig_model import PoseEvaluator, Rig, RigError, cross, inverse3, nearest_rotations
+from .rig_model import (PoseEvaluator, Rig, RigError, affine_inverse, cross, inverse3,
+                        nearest_rotations)
 
 _DEG = np.pi / 180.0
 # Mapped for detection and for the baker's reference, never rotated: the data has no torso.
 _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(torso=True)
 
 
+ARM_MODES = ("place", "direction", "reach")
+DEFAULT_NOSE = (0.58, 0.41)  # MPFB human's nose tip: above / in front of the mid-shoulders, sw
+_HAND_CONTACT = 0.12   # sw: the signer's hands touch when their nearest points are closer
+_CONTACT_POINTS = (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)   # wrist, MCPs, tips of a hand
+_FACE_NEAR, _FACE_FAR = 0.35, 0.55   # sw from the signer's nose: a hand placed by the face
+#                                     fully / not at all (smoothstep between)
+
+
 @dataclasses.dataclass
 class RetargetOptions:
-    """arm_mode: "direction" (bone directions from the data: best direction accuracy) or
-    "reach" (wrist placed where the signer's is relative to the shoulders, scaled by shoulder
-    width: keeps hand-to-body placement when the rig's arms are longer or shorter).
+    """arm_mode: "place" (default: the wrist goes where the signer's is relative to the body,
+    mapped into the rig's proportions: lateral and below the shoulders in shoulder widths,
+    above them in nose heights, depth in arm lengths; the elbow from the signer's pole),
+    "direction" (bone directions copied from the data: best direction accuracy, but the hand
+    lands wherever the rig's arm lengths take it) or "reach" (the wrist relative to the
+    shoulders scaled by shoulder width only).
+    rig_nose: the rig's nose tip (height above its shoulder line, distance in front of it) in
+    its shoulder widths, measured from its mesh where the caller can; default the MPFB
+    human's (0.58, 0.41). Hands near the signer's face are placed relative to it.
+    short_gap_s / ease_s: untracked hands (see rigs.gaps): gaps up to short_gap_s are
+    interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
     keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
 
-    arm_mode: str = "direction"
+    arm_mode: str = "place"
+    rig_nose: tuple[float, float] | None = None
+    short_gap_s: float = 0.3
+    ease_s: float = 0.25
     clavicles: bool = True
     torso: bool = False              # turn the chest with the signer's shoulder line
     max_torso_deg: float = 20.0
@@ -59,6 +88,7 @@ class RetargetOptions:
     fingers: bool = True
     joint_limits: bool = False
     keep_contacts: bool = False
+    hand_contacts: bool = True       # place mode: keep the signer's hand-to-hand contacts
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
     max_hand_turn_deg: float | None = None   # e.g. 60: palm turns faster per frame are
     #                                          detector flips, re-filled from good frames
@@ -68,8 +98,10 @@ class RetargetOptions:
     #                     roll about wrist->middle MCP (forearm twist); the pointing is kept
 
     def __post_init__(self) -> None:
-        if self.arm_mode not in ("direction", "reach"):
-            raise ValueError(f"arm_mode must be 'direction' or 'reach', got {self.arm_mode!r}")
+        if self.arm_mode not in ARM_MODES:
+            raise ValueError(f"arm_mode must be one of {ARM_MODES}, got {self.arm_mode!r}")
+        if self.rig_nose is not None and not (len(self.rig_nose) == 2 and self.rig_nose[0] > 0):
+            raise ValueError(f"rig_nose must be (height > 0, forward), got {self.rig_nose!r}")
         if self.palm_roll_smoothing is not None and not self.palm_roll_smoothing > 0:
             raise ValueError("palm_roll_smoothing must be a positive number of frames or None, "
                              f"got {self.palm_roll_smoothing!r}")
@@ -81,7 +113,10 @@ class RetargetResult:
     sign-continuous; locations: bone -> (T, 3) matrix_basis translation, only for bones whose
     parent does not carry them (flat rigs such as the WebXR hand); bone_properties: custom
     properties the baker must set on pose bones (Rigify: IK_FK = 1 so the FK controls drive
-    the mesh); fitted_joints: (T, 50, 3) the rig's joints in Blender WORLD space."""
+    the mesh); fitted_joints: (T, 50, 3) the rig's joints in Blender WORLD space;
+    untracked: (T, 2) True where the source does not track the left / right hand (those
+    frames are interpolated or eased to the rest hand, rigs.gaps: report them, never score
+    them as errors)."""
 
     rotations: dict[str, np.ndarray]
     root_location: np.ndarray | None
@@ -91,6 +126,7 @@ class RetargetResult:
     locations: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     bone_properties: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     bone_map: dict[str, str] = dataclasses.field(default_factory=dict)
+    untracked: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2), bool))
 
     @property
     def num_frames(self) -> int:
@@ -111,13 +147,18 @@ def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     return joints, seen
 
 
+_BONE_INDEX = tuple(np.array(x) for x in zip(*BONES))   # (parents, children) of BONES
+
+
 def _collapsed_joints(joints: np.ndarray, tolerance: float = 1e-6) -> np.ndarray:
     """(T, 50) True where a joint sits on its parent (a bone of zero length has no direction:
     2-D footage and detector collapse produce them); such joints are treated as missing."""
     joints = np.asarray(joints, dtype=np.float64)
     collapsed = np.zeros(joints.shape[:2], dtype=bool)
-    for parent, child in BONES:
-        collapsed[:, child] |= np.linalg.norm(joints[:, child] - joints[:, parent], axis=-1) < tolerance
+    parents, children = _BONE_INDEX
+    seg = joints[:, children] - joints[:, parents]
+    # every joint is the child of one bone at most, so one fancy assignment suffices
+    collapsed[:, children] = np.einsum("tbi,tbi->tb", seg, seg) < tolerance * tolerance
     return collapsed
 
 
@@ -141,6 +182,11 @@ class _Solver:
         self.T = seq.num_frames
         mask = seq.mask & ~_collapsed_joints(seq.joints)
         self.J, self.seen = fill_masked(seq.joints, mask)
+        fps = float(seq.fps) if seq.fps and seq.fps > 0 else 25.0
+        self.tracked = hands_tracked(mask)
+        self.plans = {side: plan_gaps(self.tracked[:, i], int(round(options.short_gap_s * fps)),
+                                      max(1, int(round(options.ease_s * fps))))
+                      for i, side in enumerate(SIDES)}
         hidden = int((~mask).sum())
         if hidden:
             self.report.append(f"{hidden} masked keypoints interpolated between good frames")
@@ -168,6 +214,9 @@ class _Solver:
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
         self.clamped_wrists = 0
+        self._sign_space: tuple | None = None
+        self._place: dict[str, np.ndarray] | None = None
+        self._segments: dict[str, tuple] = {}
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -226,11 +275,16 @@ class _Solver:
         up_world = self._body_up(rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
         sw = np.linalg.norm(self.J[:, L_SHOULDER] - self.J[:, R_SHOULDER], axis=-1)
         data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
+        self.data_width = max(data_width, 1e-6)
         if "left_upper_arm" in m and "right_upper_arm" in m:
-            hl, hr = rig.bones[m["left_upper_arm"]].head, rig.bones[m["right_upper_arm"]].head
-            left = unit(hl - hr)
-            self.width = float(np.linalg.norm(hl - hr))
-            self.centre = (hl + hr) / 2
+            # the canonical frame on the rig's shoulders (core.roles: the one definition)
+            try:
+                placed = shoulder_frame(rig.bones[m["left_upper_arm"]].head,
+                                        rig.bones[m["right_upper_arm"]].head, up_world)
+            except ValueError as exc:
+                raise RigError(f"rig {rig.name!r}: {exc}") from exc
+            self.M = placed.rotation                       # canonical direction -> armature
+            self.width, self.centre = placed.scale, placed.origin
             self.scale = self.width / max(data_width, 1e-6)   # data length -> armature length
         else:
             left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
@@ -238,9 +292,9 @@ class _Solver:
             self.centre = rig.bones[hand].head if hand else np.zeros(3)
             self.scale = self._hand_only_scale()
             self.width = self.scale * data_width
-        up = unit(up_world - np.dot(up_world, left) * left)
-        forward = np.cross(left, up)
-        self.M = np.stack([left, up, forward], axis=-1)   # canonical direction -> armature
+            up = unit(up_world - np.dot(up_world, left) * left)
+            self.M = np.stack([left, up, np.cross(left, up)], axis=-1)
+        left, up, forward = (np.array(v) for v in self.M.T)
         # (50, T, 3) every keypoint in armature axes, joint-major so segments are contiguous.
         flat = self.J.reshape(-1, 3) @ self.M.T                 # 2-D: one BLAS call
         self.JM = np.ascontiguousarray(flat.reshape(self.J.shape).transpose(1, 0, 2))
@@ -434,6 +488,14 @@ class _Solver:
         `palm_roll_smoothing` the radial axis is smoothed over time (see `smooth_palm_roll`)."""
         if side not in self._palms:
             along, radial, palmar = palm_frame(self.J, side)
+            plan = self.plans[side]
+            if plan.untracked.any() and not plan.untracked.all():
+                # Untracked frames: the palm turns smoothly between the tracked ones instead
+                # of following interpolated points (which can collapse and flip it).
+                q = apply_plan(matrix_to_quaternion(frame(along, radial)), plan, neutral=False)
+                m = quaternion_to_matrix(q)
+                along, radial = m[..., 0], m[..., 1]
+                palmar = cross(radial, along) if side == "right" else cross(along, radial)
             if self.opt.palm_roll_smoothing is not None and self.T > 1:
                 radial = smooth_palm_roll(along, radial, self.opt.palm_roll_smoothing)
                 palmar = cross(radial, along) if side == "right" else cross(along, radial)
@@ -477,6 +539,46 @@ class _Solver:
         n0 = unit(c0) if (np.linalg.norm(c0) > np.sin(5 * _DEG) and np.dot(c0, hinge) > 0) else unit(hinge)
         return e0, f0, n0, l1, l2
 
+    def place_target(self, joint: int, consts: list[tuple]) -> np.ndarray:
+        """(T, 3) armature-space target of keypoint `joint` in "place" mode: its position
+        relative to the signer's mid-shoulders, in the signer's shoulder widths, mapped into
+        the rig's sign space (lateral and below the shoulder line in shoulder widths, above it
+        in nose heights, depth in arm lengths; near the signer's face, moved with the offset
+        that puts the signer's nose on the rig's), put on the rig's rest mid-shoulders."""
+        J = self.J
+        mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
+        side = next(s for s in SIDES if ARM_JOINTS[s][2] == joint)
+        root = HAND_START[side]
+        # Where the hand is tracked its own root is the wrist to place (PHOENIX's lifted hands
+        # sit 0.10-0.17 shoulder widths off the arm's wrist keypoint).
+        wrist = np.where(self.tracked[:, SIDES.index(side), None], J[:, root], J[:, joint])
+        body = (np.stack([wrist, J[:, NOSE]], axis=1) - mid[:, None]) / self.data_width  # (T, 2, 3)
+        if self._sign_space is None:
+            s_j, e_j, w_j = (np.array(j) for j in zip(*ARM_JOINTS.values()))     # both sides
+            lengths = (np.linalg.norm(J[:, e_j] - J[:, s_j], axis=-1)
+                       + np.linalg.norm(J[:, w_j] - J[:, e_j], axis=-1)) / self.data_width
+            arms = np.median(lengths, axis=0)
+            src_nose = (float(np.median(J[:, NOSE, 1] - mid[:, 1])) / self.data_width
+                        if self.seen[NOSE] else DEFAULT_NOSE[0])
+            rig_arm = float(np.mean([c[3] + c[4] for c in consts])) / self.width
+            up, ahead = self.opt.rig_nose or DEFAULT_NOSE
+            self._sign_space = (up / max(src_nose, 0.1), rig_arm / max(float(np.mean(arms)), 1e-6),
+                                np.array([0.0, up, ahead]))
+        up_scale, depth_scale, rig_nose = self._sign_space
+        mapped = body * np.array([1.0, 1.0, depth_scale])
+        mapped[..., 1] = np.where(mapped[..., 1] > 0, mapped[..., 1] * up_scale, mapped[..., 1])
+        q = mapped[:, 0]
+        if self.seen[NOSE]:
+            # how near the hand is to the face: its nearest point (wrist, MCPs, tips), the
+            # wrist alone where the hand is untracked
+            pts = J[:, [root + k for k in (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)]]
+            near = np.linalg.norm(pts - J[:, NOSE:NOSE + 1], axis=-1).min(axis=1) / self.data_width
+            wrist = np.linalg.norm(body[:, 0] - body[:, 1], axis=-1)
+            d = np.where(self.tracked[:, SIDES.index(side)], near, wrist)[:, None]
+            x = np.clip((d - _FACE_NEAR) / (_FACE_FAR - _FACE_NEAR), 0.0, 1.0)
+            q = q + (1.0 - x * x * (3 - 2 * x)) * (rig_nose - mapped[:, 1])
+        return self.centre + (q @ self.M.T) * self.width
+
     def _solve_arm_group(self, sides: list[str], wrist_targets: dict[str, np.ndarray] | None
                          ) -> None:
         """Upper arms and forearms of `sides`, arrays stacked (S, T, ...) over the sides."""
@@ -495,13 +597,21 @@ class _Solver:
         s_j, e_j, w_j = joints.T
         source_u = unit(self.JM[e_j] - self.JM[s_j])
         source_f = unit(self.JM[w_j] - self.JM[e_j])
-        if self.opt.arm_mode == "reach" or wrist_targets is not None:
+        if self.opt.arm_mode != "direction" or wrist_targets is not None:
             u, f = [], []
             for i, side in enumerate(sides):
                 sh = shoulder[i]
-                target = (sh + self.vec(s_j[i], w_j[i])) if wrist_targets is None else wrist_targets[side]
+                if wrist_targets is not None:
+                    target = wrist_targets[side]
+                elif self.opt.arm_mode == "place":
+                    target = self.place_targets()[side]
+                else:
+                    target = sh + self.vec(s_j[i], w_j[i])
                 pole = sh + self.vec(s_j[i], e_j[i])
-                elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=0.3)
+                # place: targets are clamped from the rest shoulder (place_targets); the IK
+                # only stops folds past ~157 deg (0.2) where the posed shoulder moved
+                fold = 0.2 if self.opt.arm_mode == "place" else 0.3
+                elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
             u, f = np.array(u), np.array(f)
@@ -676,9 +786,221 @@ class _Solver:
         self.report.append(f"hand contact kept in {int((weight[:, 0] > 0).sum())} frames")
         return out
 
+    # ---- untracked hands ----
+    def apply_gap_policy(self) -> None:
+        """Hand and finger bones in frames where the hand is untracked: interpolated across
+        short gaps, eased to the rest hand in long ones (rigs.gaps); poses re-evaluated, both
+        hands at once, level by level (hands, then each phalanx level)."""
+        changed: list[str] = []
+        for side in SIDES:
+            plan = self.plans[side]
+            n = int(plan.untracked.sum())
+            if not n:
+                continue
+            if plan.untracked.all():
+                self.report.append(f"{side} hand untracked in all {self.T} frames")
+                continue
+            self.report.append(f"{side} hand untracked in {n} of {self.T} frames: "
+                               f"{plan.short_gaps} short gaps interpolated, {plan.long_gaps} "
+                               "eased to the rest hand")
+            roles = [r for r in self.map if r in self.delta and r.startswith(f"{side}_")
+                     and r.split("_")[1] in ("hand",) + FINGERS]
+            if not roles:
+                continue
+            names = [self.map[r] for r in roles]
+            basis = np.stack([self.basis[b] for b in names])                 # (B, T, 4, 4)
+            flat = bool(np.abs(basis[..., :3, 3]).max() > 1e-5 * max(self.width, 1e-6))
+            new = basis.copy()
+            if flat:
+                new[..., :3, :3] = self._flat_gap_rotations(roles, names, basis, plan)
+            else:
+                q = apply_plan(matrix_to_quaternion(basis[..., :3, :3]), plan, neutral=True)
+                new[..., :3, :3] = quaternion_to_matrix(q)
+            if flat:   # flat rigs carry locations too: interpolate them the same way
+                gap = plan.untracked
+                loc = basis[..., :3, 3]                                      # (B, T, 3)
+                a, b = loc[:, plan.prev[gap]], loc[:, plan.next[gap]]
+                new_loc = new[..., :3, 3]                                    # a view
+                new_loc[:, gap] = a + plan.alpha[gap][None, :, None] * (b - a)
+            for name, m in zip(names, new):
+                self.basis[name] = m
+            changed += roles
+        if not changed:
+            return
+        for role in changed:
+            self.fk.invalidate(self.map[role])
+        levels = [[r for r in changed if r.endswith("_hand")]]
+        levels += [[r for r in changed if not r.endswith("_hand") and r.endswith(f"_{k}")]
+                   for k in range(5)]
+        for level in levels:
+            if not level:
+                continue
+            if len(level) > 1 and self._coupled({self.map[r]: r for r in level}, down=True):
+                # a rig hanging one of these bones from another: one bone at a time
+                for role in level:
+                    name = self.map[role]
+                    posed = self.fk.unposed(name) @ self.basis[name]
+                    self.fk.remember(name, posed)
+                    self.delta[role] = posed[:, :3, :3] @ self.rest_rotation(name).T
+                    self.head[role] = posed[:, :3, 3]
+                continue
+            names = [self.map[r] for r in level]
+            posed = self.fk.unposed_many(names) @ np.stack([self.basis[n] for n in names])
+            for i, (role, name) in enumerate(zip(level, names)):
+                self.fk.remember(name, posed[i])
+                self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
+                self.head[role] = posed[i, :, :3, 3]
+
+    def _flat_gap_rotations(self, roles: list[str], names: list[str], basis: np.ndarray,
+                            plan) -> np.ndarray:
+        """(B, T, 3, 3) gap-interpolated basis rotations of a flat rig's hand bones (all roots,
+        e.g. WebXR): each bone is interpolated RELATIVE TO ITS ROLE PARENT (finger -> hand),
+        then the chain is recomposed, so a finger cannot swing round its parent the way two
+        independently interpolated world rotations can."""
+        rest = np.stack([self.rest_rotation(n) for n in names])[:, None]          # (B, 1, 3, 3)
+        world = rest @ basis[..., :3, :3]                                          # armature
+        index = {r: i for i, r in enumerate(roles)}
+        parent = [index.get(self.role_parent(r)) for r in roles]
+        rel = np.array([world[i] if p is None else np.swapaxes(world[p], -1, -2) @ world[i]
+                        for i, p in enumerate(parent)])
+        rel = quaternion_to_matrix(apply_plan(matrix_to_quaternion(rel), plan, neutral=False))
+        new_world = np.empty_like(world)
+        done: set[int] = set()
+        while len(done) < len(roles):                      # parents first
+            for i, p in enumerate(parent):
+                if i not in done and (p is None or p in done):
+                    new_world[i] = rel[i] if p is None else new_world[p] @ rel[i]
+                    done.add(i)
+        return np.swapaxes(rest, -1, -2) @ new_world
+
+    def _hand_offsets(self, side: str, frames: np.ndarray) -> np.ndarray | None:
+        """(F, 10, 3) where the rig's hand puts its wrist/MCP/tip points (_CONTACT_POINTS)
+        relative to its wrist in `frames`, armature space, predicted before solving: the rig's
+        palm turned by the hand's delta (as solve_hands sets it), each phalanx at the rig's
+        length along the data direction (as _solve_phalanges aims it). NaN for points
+        without bones."""
+        m, rig = self.map, self.rig
+        hand, palm = m.get(f"{side}_hand"), self.rest_palm(side)
+        if hand is None or palm is None or not self.hand_seen(side):
+            return None
+        root = HAND_START[side]
+        bases, base_pts, seg_a, seg_b, seg_len, seg_finger = self._hand_segments(side)
+        along, radial, _ = self.palm(side)
+        delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
+        base = np.einsum("tij,bj->tbi", delta, bases)                         # (F, B, 3)
+        jm = self.JM[:, frames]
+        steps = unit(jm[seg_b] - jm[seg_a]) * seg_len[:, None, None]          # (S, F, 3)
+        out = np.full((len(frames), HAND_SIZE, 3), np.nan)
+        out[:, 0] = 0.0
+        out[:, np.array(base_pts) - root] = base
+        point = {}
+        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
+            start = base[:, f] if a == base_pts[f] else point[a]
+            point[b] = start + steps[s_i]
+            out[:, b - root] = point[b]
+        return out[:, list(_CONTACT_POINTS)]
+
+    def _hand_segments(self, side: str) -> tuple:
+        """The rig's hand as `_hand_offsets` walks it (cached): finger-base offsets from the
+        hand head (B, 3), their keypoints, and per phalanx its keypoints a -> b, rest length
+        and finger."""
+        if side in self._segments:
+            return self._segments[side]
+        m, rig = self.map, self.rig
+        root, h0 = HAND_START[side], rig.bones[m[f"{side}_hand"]].head
+        bases, base_pts, seg_a, seg_b, seg_len, seg_finger = [], [], [], [], [], []
+        for f, finger in enumerate(FINGERS):
+            have = [f"{side}_{finger}_{k}" for k in (1, 2, 3) if f"{side}_{finger}_{k}" in m]
+            if not have:
+                continue
+            chain = [root + k for k in FINGER_CHAINS[finger]]
+            bases.append(rig.bones[m[have[0]]].head - h0)
+            base_pts.append(chain[0])
+            for i, role in enumerate(have):
+                bone, last = m[role], i + 1 == len(have)
+                end = (rig.effective_end(bone, m.get(f"{side}_{finger}_4")) if last
+                       else rig.bones[m[have[i + 1]]].head)
+                seg_a.append(chain[i])
+                seg_b.append(chain[3] if last else chain[i + 1])
+                seg_len.append(np.linalg.norm(end - rig.bones[bone].head))
+                seg_finger.append(len(bases) - 1)
+        self._segments[side] = (np.array(bases).reshape(-1, 3), base_pts, seg_a, seg_b,
+                                np.array(seg_len), seg_finger)
+        return self._segments[side]
+
+    def _contact_shift(self, targets: dict[str, np.ndarray]) -> np.ndarray | None:
+        """(T, 3) armature shift for the left wrist (the right gets minus it) that keeps
+        hand-to-hand contacts as the signer's. The rig's hands differ in proportion (MPFB: palm
+        0.30 sw against the signers' ~0.24), so with the wrists placed the nearest points of
+        the two hands can be apart where the signer's touch, or touch where the signer's do
+        not: where the signer's touch (nearest wrist/MCP/tip points < _HAND_CONTACT sw) and the
+        rig's would be further apart, both wrists move towards each other by half the
+        difference; where they do not touch and the rig's would, apart; smoothed over ~2
+        frames. None when nothing needs moving."""
+        both = self.tracked.all(axis=1)
+        if not (both.any() and all(s in targets for s in SIDES)):
+            return None
+        idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
+        gap_src = np.linalg.norm(self.J[:, idx["left"], None] - self.J[:, None, idx["right"]], axis=-1)
+        d_src = gap_src.reshape(self.T, -1).min(axis=1) / self.data_width
+        near = both & (d_src < 2 * _HAND_CONTACT)   # the rig differs by < ~0.1 sw: no further
+        if not near.any():
+            return None
+        frames = np.flatnonzero(near)
+        offsets = {s: self._hand_offsets(s, frames) for s in SIDES}
+        if any(o is None for o in offsets.values()):
+            return None
+        left = targets["left"][frames, None] + offsets["left"]
+        right = targets["right"][frames, None] + offsets["right"]
+        pairs = np.linalg.norm(left[:, :, None] - right[:, None], axis=-1).reshape(len(frames), -1)
+        pairs = np.where(np.isfinite(pairs), pairs, np.inf)
+        k = pairs.argmin(axis=1)
+        t = np.arange(len(frames))
+        d_rig = pairs[t, k] / self.width
+        n = len(_CONTACT_POINTS)
+        along = unit(right[t, k % n] - left[t, k // n])
+        d_near = d_src[frames]
+        goal = np.where(d_near < _HAND_CONTACT, np.minimum(d_rig, d_near),        # pull in
+                        np.maximum(d_rig, np.minimum(d_near, _HAND_CONTACT)))     # push out
+        move = np.where(np.isfinite(d_rig), d_rig - goal, 0.0) * self.width
+        moved = np.abs(move) > 1e-6 * self.width
+        if not moved.any():
+            return None
+        shift = np.zeros((self.T, 3))
+        shift[frames] = along * move[:, None] / 2
+        kernel = np.array([0.25, 0.5, 0.25])
+        shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
+                          for c in range(3)], axis=-1)
+        self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
+        return shift
+
+    def place_targets(self) -> dict[str, np.ndarray]:
+        """side -> (T, 3) wrist targets of place mode (`place_target`, then the hand-to-hand
+        contact shift), for every side with an arm; computed once."""
+        if self._place is None:
+            sides = [s for s in SIDES if f"{s}_upper_arm" in self.map and f"{s}_forearm" in self.map]
+            consts = [self._arm_constants(s) for s in sides]
+            targets = {s: self.place_target(ARM_JOINTS[s][2], consts) for s in sides}
+            # What the rig can reach, from its REST shoulder (the clavicle moves the posed one
+            # a little): 0.25 (an elbow folded ~150 deg) to 0.98 of its arm.
+            for s, (_, _, _, l1, l2) in zip(sides, consts):
+                sh = self.rig.bones[self.map[f"{s}_upper_arm"]].head
+                d = targets[s] - sh
+                dist = np.linalg.norm(d, axis=-1, keepdims=True)
+                reach = np.clip(dist, 0.25 * (l1 + l2), 0.98 * (l1 + l2))
+                targets[s] = sh + d * (reach / np.maximum(dist, 1e-12))
+            if self.opt.hand_contacts:
+                shift = self._contact_shift(targets)
+                if shift is not None:
+                    targets = {"left": targets["left"] + shift, "right": targets["right"] - shift}
+            self._place = targets
+        return self._place
+
     # ---- output ----
     def fitted_joints(self) -> np.ndarray:
-        """(T, 50, 3) armature-space joints of the posed rig (data-shaped where it has no bone)."""
+        """(T, 50, 3) armature-space joints of the posed rig: at the bone ends core.roles
+        names for them (the points the rig layer's KALS check measures), data-shaped where the
+        rig has no bone (the neck, the nose, hand points of a rig without fingers)."""
         heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
         anchor, joint = self.centre, NECK
@@ -690,39 +1012,27 @@ class _Solver:
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
         jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
         out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
+        points = joint_points(self.map)
 
-        def place(joint: int, role: str) -> None:
-            if role in heads:
-                out[:, joint] = heads[role]
+        def end(bone: str, which: str) -> np.ndarray:
+            posed = self.fk.matrix(bone)
+            if which == "head":
+                return posed[:, :3, 3]
+            rest = self.rig.bones[bone]      # the tail in the bone's own frame (closed form)
+            local = affine_inverse(rest.matrix) @ np.append(rest.tail, 1.0)
+            return (posed @ local)[:, :3]
 
         for side in SIDES:
-            s_j, e_j, w_j = ARM_JOINTS[side]
-            place(s_j, f"{side}_upper_arm")
-            place(e_j, f"{side}_forearm")
-            place(w_j, f"{side}_hand")
             root = HAND_START[side]
-            if f"{side}_hand" in heads:
-                out[:, root] = heads[f"{side}_hand"]
-            elif f"{side}_forearm" in heads and f"{side}_forearm" in self.delta:
-                fa = self.map[f"{side}_forearm"]
-                end = self.rig.effective_end(fa) - self.rig.bones[fa].head
-                out[:, w_j] = heads[f"{side}_forearm"] + np.einsum("tij,j->ti", self.delta[f"{side}_forearm"], end)
-                out[:, root] = out[:, w_j]
+            for j in ARM_JOINTS[side] + (root,):
+                if j in points:
+                    out[:, j] = end(*points[j])
             # Hand points without bones: the data's hand shape on the wrist.
             hand = slice(root + 1, root + HAND_SIZE)
             out[:, hand] = out[:, root:root + 1] + (jm[:, hand] - jm[:, root:root + 1]) * self.scale
-            for finger in FINGERS:
-                chain = [root + k for k in FINGER_CHAINS[finger]]
-                roles = [f"{side}_{finger}_{k}" for k in range(1, 4)]
-                for k, role in enumerate(roles):
-                    place(chain[k], role)
-                last = next((r for r in reversed(roles) if r in heads and r in self.delta), None)
-                if last is not None:
-                    b = self.map[last]
-                    tip = self.map.get(f"{side}_{finger}_4")
-                    end = self.rig.effective_end(b, tip) - self.rig.bones[b].head
-                    idx = roles.index(last) + 1
-                    out[:, chain[idx]] = heads[last] + np.einsum("tij,j->ti", self.delta[last], end)
+            for j in range(root + 1, root + HAND_SIZE):
+                if j in points:
+                    out[:, j] = end(*points[j])
         return out
 
     def run(self) -> RetargetResult:
@@ -737,6 +1047,7 @@ class _Solver:
             if targets is not None:
                 self.solve_arms(wrist_targets=targets)
                 self.solve_fingers()
+        self.apply_gap_policy()
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
         if self.clamped_wrists:
@@ -772,7 +1083,7 @@ class _Solver:
         fitted = self.rig.to_world(self.fitted_joints())
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
-                              bone_map=dict(self.map))
+                              bone_map=dict(self.map), untracked=~self.tracked)
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:

@@ -403,6 +403,8 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                   kals_limits=args.kals_limits)
     if take.warnings:
         record["warnings"] = take.warnings
+    if take.untracked:  # not violations: frames the source did not see a hand in
+        record["untracked_spans"] = len(take.untracked)
     for layer in ("source", "rig"):  # both KALS layers: the keypoints and the baked rig
         result = take.kals.layer(layer)
         record[f"kals_spans_{layer}"] = len(take.kals.layer_spans(layer))
@@ -427,8 +429,8 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                        "kvr_source": record["kvr_source"], "kvr_rig": record["kvr_rig"],
                        "spans": spans,
                        "violations": viol.records(take.violations, take.frame_start, scale),
-                       "summary": [s.to_dict() for s in viol.summarize(take.violations)]},
-                      violations)
+                       "summary": [s.to_dict() for s in viol.summarize(take.violations)],
+                       "untracked": take.untracked}, violations)
     record["files"].append(violations.name)
 
     for fmt in filter(None, (e.strip().lower() for e in args.export.split(","))):

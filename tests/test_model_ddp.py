@@ -26,5 +26,7 @@ def test_two_process_training_keeps_ranks_in_sync(tmp_path) -> None:
     info = payload["trained_on"]
     assert info["world_size"] == 2
     assert info["ranks_in_sync"] is True
-    # 6 sequences over 2 ranks, batch 2: 2 steps per epoch on each rank
-    assert info["steps"] == 6 and info["epochs"] == 3
+    # 6 sequences over 2 ranks, batch 2: 2 steps per epoch on each rank; the 2 stage-1
+    # epochs (stage1_end 0.5 of 3) interleave as many pose-clip batches (model.pose_clips)
+    assert info["epochs"] == 3
+    assert info["steps"] == 2 * 3 + 2 * 2

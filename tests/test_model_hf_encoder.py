@@ -71,7 +71,9 @@ def trained(tmp_path_factory) -> tuple[Path, Path, dict]:
 
 def test_train_records_folder_and_keeps_frozen_weights_out(trained, shared_data) -> None:
     bert, out, report = trained
-    assert report["steps"] == 3 and report["train_sequences"] == 3
+    # 3 sequences, batch 3: 1 step per epoch, + 1 pose-clip batch in the 1 stage-1 epoch
+    assert report["train_sequences"] == 3
+    assert report["steps"] == 3 + 1
     payload = load_checkpoint(out)
     cfg = payload["config"]
     assert cfg["hf_text_encoder"] == str(bert.resolve()) and cfg["hf_finetune"] is False

@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from signgen.core import roles
 from signgen.core.io import load_keypoints
 from signgen.core.kinematics import palm_frame
-from signgen.core.skeleton import ARM_JOINTS, FINGER_CHAINS, HAND_START, canonical_to_blender
+from signgen.core.skeleton import canonical_to_blender
 from signgen.rigs import solver as solver_mod
 from signgen.rigs.ik import quaternion_to_matrix, rotation_angle
 from signgen.rigs.rig_model import Rig, affine_inverse, inverse3, nearest_rotations, orthonormalise
@@ -150,7 +151,7 @@ OPTIONS = [RetargetOptions(),
 def test_pose_matches_the_per_frame_reference(phoenix, make_rig):
     rig, bone_map = make_rig()
     for seq in phoenix:
-        result = retarget(seq, rig, bone_map)
+        result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
         assert_fk_matches_reference(rig, result, seq.num_frames, step=7)
 
 
@@ -164,19 +165,6 @@ def test_batched_solving_equals_one_bone_at_a_time(phoenix, make_rig, monkeypatc
         same_results(a, b)
 
 
-def _segments():
-    for side in ("left", "right"):
-        s, e, w = ARM_JOINTS[side]
-        yield f"{side}_upper_arm", f"{side}_forearm", s, e
-        yield f"{side}_forearm", f"{side}_hand", e, w
-        root = HAND_START[side]
-        for finger in FINGERS:
-            pts = [root + k for k in FINGER_CHAINS[finger]]
-            yield f"{side}_{finger}_1", f"{side}_{finger}_2", pts[0], pts[1]
-            yield f"{side}_{finger}_2", f"{side}_{finger}_3", pts[1], pts[2]
-            yield f"{side}_{finger}_3", None, pts[2], pts[3]
-
-
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     cos = np.sum(a * b, -1) / np.linalg.norm(a, axis=-1) / np.linalg.norm(b, axis=-1)
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -187,14 +175,14 @@ def test_directions_and_palms_are_exact_through_the_reference(phoenix, make_rig)
     """The synthetic rig faces -Y with Z up, so armature space is Blender's canonical frame."""
     rig, bone_map = make_rig()
     seq = phoenix[1]
-    result = retarget(seq, rig, bone_map)
+    result = retarget(seq, rig, bone_map, options=RetargetOptions(arm_mode="direction"))
     basis = basis_of(result, seq.num_frames)
     src = canonical_to_blender(seq.joints)
     names = list(bone_map.values())
     frames = range(0, seq.num_frames, 5)
     poses = [reference_pose(rig, basis, t, names) for t in frames]
     worst_dir = 0.0
-    for role, nxt, a, b in _segments():
+    for role, nxt, a, b in roles.measured_segments(bone_map):
         bone = bone_map[role]
         end = rig.effective_end(bone, bone_map.get(nxt) if nxt else None)
         local_end = np.linalg.inv(rig.bones[bone].matrix) @ np.append(end, 1.0)
@@ -277,10 +265,10 @@ def test_palm_roll_smoothing_calms_the_forearm_and_keeps_directions(shared_data)
     palm's pointing stay exactly the data's."""
     seqs = load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:12]
     rig, bone_map = synthetic_rig()
-    smooth = RetargetOptions(palm_roll_smoothing=2.0)
+    smooth = RetargetOptions(palm_roll_smoothing=2.0, arm_mode="direction")
     jumps = {None: [], 2.0: []}
     for seq in seqs:
-        for sigma, options in ((None, RetargetOptions()), (2.0, smooth)):
+        for sigma, options in ((None, RetargetOptions(arm_mode="direction")), (2.0, smooth)):
             result = retarget(seq, rig, bone_map, options=options)
             jumps[sigma].append(np.degrees(rotation_angle(quaternion_pairs(result.rotations["farm.R"]))))
         err = _solver_tests.direction_errors(rig, bone_map, seq, result)

@@ -60,13 +60,25 @@ def test_every_span_lands_in_exactly_one_row_and_rows_are_apart(data, request):
 def test_issue_sentence_folds_to_a_handful_of_rows(anna):
     _seq, result = anna
     rows = V.merge(result.spans)
-    # measured: 19 source spans (14 torso on finger joints, 5 angle) -> 6 rows
-    assert (len(result.spans), len(rows)) == (19, 6)
-    torso = [r for r in rows if r.rule == "torso"]
-    assert {r.label for r in torso} == {"L hand", "R hand"}  # the hand, fingers as detail
+    # measured with the retrained bundled checkpoint (parent-relative, rest ends): 4 source
+    # spans, all joint_angle (2 on the left wrist, 2 on the right pinky pip) -> 3 rows; the
+    # old checkpoint's 14 torso spans are gone (its hands no longer dip into the torso)
+    assert (len(result.spans), len(rows)) == (4, 3)
+    assert {r.rule for r in rows} == {"joint_angle"}
     worst = rows[0]
-    assert (worst.rule, worst.label, worst.start, worst.end) == ("torso", "L hand", 46, 49)
-    assert len(worst.joints) == 9  # nine finger joints of the left hand dipped in (measured)
+    assert (worst.rule, worst.label, worst.start, worst.end) == ("joint_angle", "L hand", 55, 58)
+    assert worst.num_spans == 2  # two wrist spans 1 frame apart folded into one row
+
+
+def test_torso_rows_name_the_hand_with_fingers_as_detail(phoenix):
+    _seq, result = phoenix
+    torso = [r for r in V.merge(result.spans) if r.rule == "torso"]
+    assert {r.label for r in torso} == {"L hand", "R hand"}
+    # measured: 8 torso spans on finger joints -> 4 rows; frame 67's five left-hand joints
+    # (thumb cmc, index mcp/pip/dip/tip) are one "L hand" row
+    assert (sum(r.num_spans for r in torso), len(torso)) == (8, 4)
+    five = next(r for r in torso if r.start == 67)
+    assert (five.label, five.end, len(five.joints), five.num_spans) == ("L hand", 67, 5, 5)
 
 
 def _independent_severity(result, row) -> float:

@@ -37,15 +37,18 @@ def take(addon):
 def test_rows_are_the_merged_spans_worst_first(take):
     rig, _seq, result = take
     items = bpy.context.scene.signgen.violations
-    # measured on bpy 5.0.1: 96 KALS spans (both layers) -> 15 rows
-    assert len(result.spans) > 80 and len(items) == len(result.violations) <= 16
-    assert len(items) < len(result.spans) / 5
+    # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative) and
+    # main's place-mode retarget: 14 KALS spans (source 4 joint_angle; rig 9 joint_angle,
+    # 1 torso) -> 9 rows (old checkpoint, direction mode: 96 spans -> 15 rows, rig torso first)
+    assert 11 <= len(result.spans) <= 17 and len(items) == len(result.violations) <= 11
+    assert len(items) < len(result.spans)
     scores = [it.score for it in items]
     assert scores == sorted(scores, reverse=True)
     assert sum(it.num_spans for it in items) == len(result.spans)
     top = items[0]
-    assert (top.layer, top.rule) == ("rig", "torso") and top.label in ("L hand", "R hand")
-    assert top.bone in rig.pose.bones and top.unit == "SW" and top.severity > 0.05
+    # measured: the rig's right wrist flexion, 61.4 deg past its limit, frames 26-27
+    assert (top.layer, top.rule, top.label) == ("rig", "joint_angle", "R hand")
+    assert top.bone in rig.pose.bones and top.unit == "°" and 55.0 < top.severity < 68.0
     # every raw span's scene frames lie inside its row (same layer, rule, bone)
     bones = bone_for_joint(result.match.bone_map)
     for span in result.spans:
