@@ -57,21 +57,30 @@ def test_bpy_tests_pass_on(version, tmp_path):
         pytest.fail(f"bpy {version} cannot be installed (scripts/bpy_matrix.sh setup "
                     f"{version}, exit {setup.returncode}): {setup.stderr[-3000:]}",
                     pytrace=False)
-    junit = tmp_path / "junit.xml"
-    # Its own basetemp: a nested pytest must not prune this session's numbered temp folders.
-    proc = subprocess.run(["bash", str(MATRIX), "test", version, "-q", "-rfE",
-                           f"--junitxml={junit}", f"--basetemp={tmp_path / 'tmp'}"],
-                          capture_output=True, text=True, timeout=3600)
-    assert junit.is_file(), f"bpy {version}: no test report\n{proc.stdout[-3000:]}" \
-                            f"\n{proc.stderr[-3000:]}"
-    suite = ET.parse(junit).getroot()
-    suite = suite if suite.tag == "testsuite" else suite.find("testsuite")
-    cases = suite.findall("testcase")
-    failed = [f"{c.get('classname')}::{c.get('name')}" for c in cases
-              if c.find("failure") is not None or c.find("error") is not None]
-    assert proc.returncode == 0 and not failed, (
-        f"bpy {version}: {len(failed)} of {len(cases)} failed: {failed[:20]}\n"
-        f"{proc.stdout[-6000:]}\n{proc.stderr[-2000:]}")
+    # One pytest process per listed file: bpy 4.2's module segfaults inside its glTF code after
+    # many Rigify builds and factory resets in ONE process (each file passes on its own; a user's
+    # Blender session never lives through that many resets), so each file gets a fresh module.
+    cases, failed, tails = [], [], []
+    for name in sorted(matrix_files()):
+        junit = tmp_path / f"{name}.xml"
+        # Its own basetemp: a nested pytest must not prune this session's numbered temp folders.
+        proc = subprocess.run(["bash", str(MATRIX), "test", version, "-q", "-rfE",
+                               f"--junitxml={junit}", f"--basetemp={tmp_path / name / 'tmp'}",
+                               f"tests/{name}.py"],
+                              capture_output=True, text=True, timeout=1800)
+        assert junit.is_file(), f"bpy {version} {name}: no test report (exit " \
+            f"{proc.returncode})\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+        suite = ET.parse(junit).getroot()
+        suite = suite if suite.tag == "testsuite" else suite.find("testsuite")
+        file_cases = suite.findall("testcase")
+        cases += file_cases
+        failed += [f"{c.get('classname')}::{c.get('name')}" for c in file_cases
+                   if c.find("failure") is not None or c.find("error") is not None]
+        if proc.returncode != 0:
+            failed.append(f"{name}: exit {proc.returncode}")
+            tails.append(f"--- {name}\n{proc.stdout[-3000:]}\n{proc.stderr[-1500:]}")
+    assert not failed, (f"bpy {version}: {len(failed)} failed of {len(cases)}: {failed[:20]}\n"
+                        + "\n".join(tails)[-8000:])
     files = {c.get("classname").split(".")[-1] for c in cases}
     # Every listed file ran (an empty or partial selection never passes), and nothing else.
     assert files == matrix_files(), f"bpy {version} ran {sorted(files)}, " \
