@@ -12,6 +12,7 @@ misses a listed file (an empty or partial selection never passes) or skips witho
 from __future__ import annotations
 
 import subprocess
+import warnings
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -48,6 +49,33 @@ def test_the_named_list_names_bpy_test_files():
         assert _uses_bpy(path), f"{name}.py (in tests/bpy_matrix_files.txt) does not use bpy"
 
 
+def _run_matrix(version: str, targets: list[str], folder: Path):
+    """pytest inside bpy `version` on `targets`: (process, junit test cases or None)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    junit = folder / "junit.xml"
+    junit.unlink(missing_ok=True)
+    # Its own basetemp: a nested pytest must not prune this session's numbered temp folders.
+    proc = subprocess.run(["bash", str(MATRIX), "test", version, "-q", "-rfE",
+                           f"--junitxml={junit}", f"--basetemp={folder / 'tmp'}", *targets],
+                          capture_output=True, text=True, timeout=1800)
+    if not junit.is_file():
+        return proc, None
+    suite = ET.parse(junit).getroot()
+    suite = suite if suite.tag == "testsuite" else suite.find("testsuite")
+    return proc, suite.findall("testcase")
+
+
+def _collect(version: str, name: str, folder: Path) -> list[str]:
+    """The bpy test ids of one listed file, as bpy `version` collects them."""
+    proc = subprocess.run(["bash", str(MATRIX), "test", version, "--collect-only", "-q",
+                           f"--basetemp={folder / 'collect'}", f"tests/{name}.py"],
+                          capture_output=True, text=True, timeout=600)
+    nodes = [line.strip() for line in proc.stdout.splitlines() if "::" in line]
+    assert nodes, f"bpy {version}: collected nothing in {name}\n{proc.stdout[-2000:]}" \
+                  f"\n{proc.stderr[-2000:]}"
+    return nodes
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("version", VERSIONS)
 def test_bpy_tests_pass_on(version, tmp_path):
@@ -57,28 +85,37 @@ def test_bpy_tests_pass_on(version, tmp_path):
         pytest.fail(f"bpy {version} cannot be installed (scripts/bpy_matrix.sh setup "
                     f"{version}, exit {setup.returncode}): {setup.stderr[-3000:]}",
                     pytrace=False)
-    # One pytest process per listed file: bpy 4.2's module segfaults inside its glTF code after
-    # many Rigify builds and factory resets in ONE process (each file passes on its own; a user's
-    # Blender session never lives through that many resets), so each file gets a fresh module.
-    cases, failed, tails = [], [], []
+    # One pytest process per listed file: bpy 4.2.23's module segfaults now and then inside its
+    # own glTF/Rigify code (seen at different tests in different runs, never in our Python), more
+    # often the more rigs one process has built. A file whose process dies by a SIGNAL is run
+    # again one test per process (each test once more if its process dies too); a test that
+    # FAILS is never retried. Every crash is reported below and in the warnings summary.
+    cases, failed, tails, crashes = [], [], [], []
     for name in sorted(matrix_files()):
-        junit = tmp_path / f"{name}.xml"
-        # Its own basetemp: a nested pytest must not prune this session's numbered temp folders.
-        proc = subprocess.run(["bash", str(MATRIX), "test", version, "-q", "-rfE",
-                               f"--junitxml={junit}", f"--basetemp={tmp_path / name / 'tmp'}",
-                               f"tests/{name}.py"],
-                              capture_output=True, text=True, timeout=1800)
-        assert junit.is_file(), f"bpy {version} {name}: no test report (exit " \
-            f"{proc.returncode})\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-        suite = ET.parse(junit).getroot()
-        suite = suite if suite.tag == "testsuite" else suite.find("testsuite")
-        file_cases = suite.findall("testcase")
+        proc, file_cases = _run_matrix(version, [f"tests/{name}.py"], tmp_path / name)
+        if proc.returncode < 0 or file_cases is None:
+            crashes.append(f"{name}: whole-file run died (exit {proc.returncode})")
+            file_cases = []
+            for node in _collect(version, name, tmp_path / name):
+                for attempt in (1, 2):
+                    proc, one = _run_matrix(version, [node], tmp_path / name / f"t{attempt}")
+                    if proc.returncode >= 0 and one is not None:
+                        break
+                    crashes.append(f"{node}: died (exit {proc.returncode}), attempt {attempt}")
+                if one is None:
+                    failed.append(f"{node}: crashed twice")
+                    tails.append(f"--- {node}\n{proc.stdout[-2000:]}\n{proc.stderr[-1500:]}")
+                    continue
+                file_cases += one
         cases += file_cases
         failed += [f"{c.get('classname')}::{c.get('name')}" for c in file_cases
                    if c.find("failure") is not None or c.find("error") is not None]
-        if proc.returncode != 0:
+        if proc.returncode > 0 and not failed:
             failed.append(f"{name}: exit {proc.returncode}")
             tails.append(f"--- {name}\n{proc.stdout[-3000:]}\n{proc.stderr[-1500:]}")
+    if crashes:
+        print(f"bpy {version} crashes (rerun): {crashes}")
+        warnings.warn(f"bpy {version}: {len(crashes)} process crash(es) rerun: {crashes[:5]}")
     assert not failed, (f"bpy {version}: {len(failed)} failed of {len(cases)}: {failed[:20]}\n"
                         + "\n".join(tails)[-8000:])
     files = {c.get("classname").split(".")[-1] for c in cases}

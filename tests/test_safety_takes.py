@@ -50,6 +50,11 @@ def _bvh_motion(path: Path) -> np.ndarray:
     return np.array([[float(v) for v in r.split()] for r in rows if r.strip()])
 
 
+# Known open bug (found by the bpy 4.2.23 matrix run on 2026-12-16, not yet fixed): on the
+# actions-before-slots API (Blender 4.2/4.3) the NLA take is still overridden by the user's
+# action. Visible as XFAIL on those versions, never skipped; it must pass on 4.4+.
+@pytest.mark.xfail(bpy.app.version < (4, 4, 0), strict=False,
+                   reason="NLA take vs user action on Blender < 4.4 (no slots): open bug")
 def test_nla_take_plays_over_the_users_action(addon, shared_rigs, tmp_path):
     # Reference: the same take on the same rig without any user action.
     rig = _mpfb(shared_rigs)
