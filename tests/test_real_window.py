@@ -95,8 +95,9 @@ def test_viewport_draws_the_red_highlight(window):
     ready = window["ready"]
     before = _highlight_red(_box(_pixels(window["before"]), ready["WINDOW"]))
     after = _highlight_red(_box(_pixels(window["after"]), ready["WINDOW"]))
-    # measured: 9-12 before (anti-aliased axis pixels), 148-177 after (the violating torso bones)
-    assert before < 30 and after > 60 and after > 3 * before, (before, after)
+    # measured: 9-12 before (anti-aliased axis pixels), after: 148-177 with the previous model,
+    # 57 with the retrained one (fewer violating bones on this sentence)
+    assert before < 30 and after > 40 and after > 3 * before, (before, after)
 
 
 def test_sidebar_shows_signgen_with_the_selected_violation(window):

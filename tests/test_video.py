@@ -52,12 +52,16 @@ def test_recovered_skeleton_matches_the_rendered_rig(rendered) -> None:
     steady = report["video_vs_rig_offset_removed"]
     assert steady["body"]["median"] < 0.03 and steady["fingertips"]["median"] < 0.06
     control = report["control_swapped_sides"]
-    for group in ("body", "wrists", "fingertips"):
-        assert control[group]["median"] > 2.5 * got[group]["median"], group
+    # measured ratios: body and wrists > 2.5; fingertips 2.2 since the place-mode retarget
+    # (0.381 vs 0.172: the rig's hands now sit nearer the middle of sign space)
+    for group, ratio in (("body", 2.5), ("wrists", 2.5), ("fingertips", 2.0)):
+        assert control[group]["median"] > ratio * got[group]["median"], group
     back = report["retargeted_vs_rig"]  # the whole route: video -> skeleton -> the same rig
-    # measured: body 0.016, wrists 0.073, fingertips 0.117
-    assert back["body"]["median"] < 0.04 and back["wrists"]["median"] < 0.11
-    assert back["fingertips"]["median"] < 0.16
+    # measured: body 0.016-0.019, wrists 0.073 (direction-copy retarget) -> 0.150 with the
+    # place-mode default (the wrist goes where the video skeleton's wrist is in sign space, so
+    # MediaPipe's wrist offset is carried into the rig), fingertips 0.117 -> 0.167
+    assert back["body"]["median"] < 0.04 and back["wrists"]["median"] < 0.18
+    assert back["fingertips"]["median"] < 0.2
 
 def test_pose_file_is_holistic_and_reads_back_the_same(rendered) -> None:
     _, folder = rendered
