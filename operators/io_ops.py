@@ -50,29 +50,38 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
             match_rig(obj, options.preset, options.default_preset)
         seq, count = load_keypoint_file(path, self.clip_index)
         progress(0.3)
-        speed = settings_of(context).speed
-        if abs(speed - 1.0) > 1e-6:  # a faster clip is the same frames at a higher rate
-            seq = seq.copy(fps=seq.fps * speed)
         name = os.path.basename(path.rstrip("/\\"))
         clip = f" clip {self.clip_index + 1}/{count}" if count > 1 else ""
-        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps"
-        settings = settings_of(context)
-        if obj is not None:
-            # Bake first: it undoes itself when it fails, so the clip and preview are only
-            # replaced once the take exists.
-            take = retarget_and_bake(context, obj, seq, options,
-                                     progress=lambda v: progress(0.3 + 0.6 * v))
-            show_take(settings, take)
-            report_warnings(self, take)
-            msg += f", baked as '{take.action.name}'"
-        store_sequence(context.scene, seq)
-        settings.keypoints_label = f"{name}{clip} ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
-        settings.plan_words = ""
-        if self.preview:
-            build_preview(context.scene, seq, settings_of(context).start_frame,
-                          scene_fps(context.scene) / seq.fps)
+        seq, baked = place_clip(self, context, seq, f"{name}{clip}", obj, options,
+                                lambda v: progress(0.3 + 0.6 * v))
+        msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps{baked}"
         self.report({'INFO'}, msg)
         return {'FINISHED'}
+
+
+def place_clip(operator: bpy.types.Operator, context: bpy.types.Context, seq, label: str,
+               obj, options, progress) -> tuple:
+    """An imported clip into the scene, the same way for every importer: at the panel's speed,
+    baked onto `obj` (when given) FIRST, because a bake undoes itself when it fails, so the
+    stored clip and the preview are replaced only once the take exists; then stored, labelled
+    and previewed. Returns the clip as placed (at the panel's speed) and the message's tail
+    (", baked as ..." or "")."""
+    settings = settings_of(context)
+    if abs(settings.speed - 1.0) > 1e-6:  # a faster clip is the same frames at a higher rate
+        seq = seq.copy(fps=seq.fps * settings.speed)
+    tail = ""
+    if obj is not None:
+        take = retarget_and_bake(context, obj, seq, options, progress=progress)
+        show_take(settings, take)
+        report_warnings(operator, take)
+        tail = f", baked as '{take.action.name}'"
+    store_sequence(context.scene, seq)
+    settings.keypoints_label = f"{label} ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
+    settings.plan_words = ""
+    if operator.preview:
+        build_preview(context.scene, seq, settings.start_frame,
+                      scene_fps(context.scene) / seq.fps)
+    return seq, tail
 
 
 EXPORT_FORMATS = (

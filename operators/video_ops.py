@@ -8,11 +8,10 @@ import os
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from ..app.blender.preview import build_preview
-from ..app.keypoints import store_sequence
-from ..app.take import retarget_and_bake, scene_fps
+from ..app.take import match_rig
 from ..app.video_import import hands_summary, holistic_pose_path, import_video_file
-from .common import SignGenOperatorMixin, settings_of, show_take, take_options, target_of
+from .common import SignGenOperatorMixin, take_options, target_of
+from .io_ops import place_clip
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.wmv"
 
@@ -41,28 +40,19 @@ class SIGNGEN_OT_import_video(SignGenOperatorMixin, bpy.types.Operator):
 
     def run(self, context, progress) -> set[str]:
         path = bpy.path.abspath(self.filepath) if self.filepath else ""
-        obj = target_of(context) if self.bake else None  # check the rig before any change
+        obj = target_of(context) if self.bake else None
+        options = take_options(context)
+        if obj is not None:  # a rig SignGen cannot drive is refused before the slow tracking
+            match_rig(obj, options.preset, options.default_preset)
         folder = bpy.path.abspath(self.pose_folder) if self.pose_folder else (
             os.path.dirname(bpy.data.filepath) if bpy.data.filepath else "")
         pose_out = holistic_pose_path(path, folder) if path else None
         seq = import_video_file(path, pose_out, progress=lambda v: progress(0.7 * v))
-        settings = settings_of(context)
-        if abs(settings.speed - 1.0) > 1e-6:  # a faster clip is the same frames at a higher rate
-            seq = seq.copy(fps=seq.fps * settings.speed)
         name = os.path.basename(path)
-        store_sequence(context.scene, seq)
-        settings.keypoints_label = f"{name} ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
-        settings.plan_words = ""
-        if self.preview:
-            build_preview(context.scene, seq, settings.start_frame,
-                          scene_fps(context.scene) / seq.fps)
+        seq, baked = place_clip(self, context, seq, name, obj, options,
+                                lambda v: progress(0.7 + 0.3 * v))
         msg = (f"Imported {name}: {seq.num_frames} frames at {seq.fps:g} fps, "
-               f"{hands_summary(seq)}; landmarks in {pose_out}")
-        if obj is not None:
-            take = retarget_and_bake(context, obj, seq, take_options(context),
-                                     progress=lambda v: progress(0.7 + 0.3 * v))
-            show_take(settings, take)
-            msg += f", baked as '{take.action.name}'"
+               f"{hands_summary(seq)}; landmarks in {pose_out}{baked}")
         self.report({'INFO'}, msg)
         return {'FINISHED'}
 
