@@ -50,11 +50,6 @@ def _bvh_motion(path: Path) -> np.ndarray:
     return np.array([[float(v) for v in r.split()] for r in rows if r.strip()])
 
 
-# Known open bug (found by the bpy 4.2.23 matrix run on 2026-12-16, not yet fixed): on the
-# actions-before-slots API (Blender 4.2/4.3) the NLA take is still overridden by the user's
-# action. Visible as XFAIL on those versions, never skipped; it must pass on 4.4+.
-@pytest.mark.xfail(bpy.app.version < (4, 4, 0), strict=False,
-                   reason="NLA take vs user action on Blender < 4.4 (no slots): open bug")
 def test_nla_take_plays_over_the_users_action(addon, shared_rigs, tmp_path):
     # Reference: the same take on the same rig without any user action.
     rig = _mpfb(shared_rigs)
@@ -95,7 +90,9 @@ def test_nla_take_plays_over_the_users_action(addon, shared_rigs, tmp_path):
         user, 'pose.bones["hand_l"].rotation_quaternion', 1))[1], user_keys[1])
     # ... where it still plays the channels the take does not key (here: the left thigh).
     rig.pose.bones["thigh_l"].rotation_mode = 'QUATERNION'
-    curve = act.ActionWriter(user, slot=tracks[kept].strips[0].action_slot).fcurve(
+    # NLA strips have no action_slot before Blender 4.4 (actions before slots).
+    kept_slot = getattr(tracks[kept].strips[0], "action_slot", None)
+    curve = act.ActionWriter(user, slot=kept_slot).fcurve(
         'pose.bones["thigh_l"].rotation_quaternion', 1, group="thigh_l")
     act.write_keys(curve, [1.0], [0.3])
     scene.frame_set(41)
