@@ -46,10 +46,11 @@ def clear_generators() -> None:
 
 def generate_keypoints(text: str, *, sign_language: str = "gsg", seed: int = 0,
                        speed: float = 1.0, checkpoint: str = "", backend: str = "auto",
-                       lexicon_dirs: tuple[str, ...] = ()
+                       lexicon_dirs: tuple[str, ...] = (), spoken_language: str = "auto"
                        ) -> tuple[KeypointSequence, list[tuple[str, str]]]:
     """Keypoints for `text` by the lexicon planner (lexicon signs, fingerspelling, generated
-    phrases). Returns the sequence and the planner's (word, kind) list."""
+    phrases). `spoken_language` is the language the text is written in ('auto': the sign
+    language's). Returns the sequence and the planner's (word, kind) list."""
     from . import warmup
     warmup.wait()  # the model and lexicons the warm-up thread is loading: not twice
     text = (text or "").strip()
@@ -68,12 +69,14 @@ def generate_keypoints(text: str, *, sign_language: str = "gsg", seed: int = 0,
     try:
         planned = planner.plan_and_generate(
             text, sign_language=sign_language, generator=generator,
-            lexicon_dirs=list(lexicon_dirs) or None, seed=seed, speed=speed)
+            lexicon_dirs=list(lexicon_dirs) or None, seed=seed, speed=speed,
+            spoken_language=spoken_language)
     except Exception as exc:  # noqa: BLE001 - GeneratorError, PlanError ..., shown in words
         raise SignGenError(f"Generation failed: {exc}") from exc
     seq, words = planned.sequence, [tuple(w) for w in planned.words]
     seq.meta.setdefault("source", "generator")
     seq.meta["sign_language"] = sign_language
+    seq.meta["spoken_language"] = spoken_language
     if not seq.text:
         seq.text = text
     return seq, words

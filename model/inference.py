@@ -28,9 +28,10 @@ from ..core.cleaning import smooth
 from ..core.rest_pose import ease_to_rest
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import L_SHOULDER, NECK, NUM_JOINTS, R_SHOULDER
+from ..core.torso import keep_hands_out
 from .errors import GeneratorError
 from .representation import from_offsets
-from .postprocess import keep_hands_out_of_torso, kinematic_cleanup
+from .postprocess import kinematic_cleanup
 from .text import Tokenizer, normalize_text, split_phrases
 
 ASSETS = Path(__file__).resolve().parent / "assets"
@@ -282,7 +283,7 @@ class Generator:
         joints, bounds = join_phrases(parts, CROSSFADE)
         if cleanup:
             smoothed = smooth(KeypointSequence(joints), window=SMOOTHING_WINDOW).joints
-            joints = keep_hands_out_of_torso(canonical_scale(kinematic_cleanup(smoothed)))
+            joints = keep_hands_out(canonical_scale(kinematic_cleanup(smoothed))).astype(np.float32)
         dphi_all = np.concatenate(dphis)[: joints.shape[0]]
         lead = tail = 0
         if rest:

@@ -30,7 +30,8 @@ def _generate(context: bpy.types.Context, progress) -> tuple:
     progress(0.05)
     seq, words = generate_keypoints(
         text, sign_language=settings.sign_language, seed=settings.seed, speed=settings.speed,
-        checkpoint=prefs.checkpoint_path, backend=prefs.backend, lexicon_dirs=prefs.lexicon_dirs)
+        checkpoint=prefs.checkpoint_path, backend=prefs.backend, lexicon_dirs=prefs.lexicon_dirs,
+        spoken_language=settings.spoken_language)
     label = f"'{text[:40]}' ({seq.num_frames} frames, {seq.duration_s:.1f} s)"
     return seq, words, label
 

@@ -15,8 +15,8 @@ bone lengths stay exactly constant, inside clips and across joins.
   bend and azimuth follow a cubic Hermite whose end slopes are the clips' own velocities,
   clamped so a joint angle never leaves the range between its two ends; the palm turns as one
   rigid body; root bones slerp. `join_clips` picks the length so no joint moves faster than
-  its speed cap. If a hand would pass through the torso, the upper arms swing forward with a
-  smooth bump until it clears.
+  its speed cap. If a hand would pass through the torso, that arm swings forward about the
+  shoulder (a half-sine bump over the in-between, `core.torso`) until it clears.
 * `letter_segment` / `trim_to_hands` choose what of a recording to sign; `steady_arm` puts the
   letters of one fingerspelled word at one place.
 The model's decoder does not expose an in-between (infilling) entry point, so all joins are
@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..core import kals
+from ..core import kals, torso
 from ..core.rest_pose import REST_DIRECTIONS, forward_kinematics, neutral_pose
 from ..core.rotations import rotation_between
 from ..core.sequence import KeypointSequence
@@ -415,51 +415,25 @@ def _rigid_palm(a: np.ndarray, b: np.ndarray, profile: np.ndarray, side: str,
     return out
 
 
-_HAND_JOINTS = [j for s in SIDES for j in range(HAND_START[s], HAND_START[s] + HAND_SIZE)]
-
-
-def _hand_torso_depth(directions: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """(n, 42) depth of the hand joints inside the torso box (<= 0 outside)."""
-    return kals.torso_depth(from_directions(directions, lengths))[:, _HAND_JOINTS]
-
-
-def _torso_violation(directions: np.ndarray, lengths: np.ndarray,
-                     excused: np.ndarray | None = None) -> np.ndarray:
-    """(n,) a hand joint is deeper in the torso box than the margin; `excused` (42,) marks the
-    joints an end pose already has inside (they may stay there)."""
-    margin = kals.DEFAULT_THRESHOLDS.torso_margin or 0.0
-    inside = _hand_torso_depth(directions, lengths) > margin
-    if excused is not None:
-        inside &= ~excused[None]
-    return inside.any(axis=1)
-
-
 def _keep_hands_out_of_torso(local: np.ndarray, a: np.ndarray, b: np.ndarray,
                              lengths: np.ndarray) -> np.ndarray:
     """World directions of `local`; where a hand joint that neither end pose has inside the
-    torso box would pass through it, the upper arms swing forward (a sin^2 bump over the
-    transition) until it clears, the forearms and hands following. The weakest swing that
-    clears wins; if none does, the one that leaves the fewest frames inside. (Judged per joint:
-    one finger inside at an end pose no longer excuses the whole hand passing through.)"""
+    torso box would pass through it, that arm swings forward by the weakest bump that is zero
+    at both ends and clears it (`core.torso.clear_with_bump`: the one definition of hands out
+    of the torso, which the generator's clean-up uses too). Judged per joint: one finger
+    inside at an end pose does not excuse the whole hand passing through."""
     out = from_local(local)
-    margin = kals.DEFAULT_THRESHOLDS.torso_margin or 0.0
-    excused = (_hand_torso_depth(np.stack([a, b]), lengths) > margin).any(axis=0)
-    best, best_count = out, int(_torso_violation(out, lengths, excused).sum())
-    if best_count == 0:
+    joints = from_directions(out, lengths)
+    end_depth = kals.torso_depth(from_directions(np.stack([a, b]), lengths))
+    margin = torso.default_margin()
+    cleared = joints
+    for side in SIDES:
+        excused = (end_depth[:, torso.hand_joints(side)] > margin).any(axis=0)
+        cleared = torso.clear_with_bump(cleared, side, margin, excused)
+    if cleared is joints:
         return out
-    t = (np.arange(out.shape[0]) + 1) / (out.shape[0] + 1)
-    bump = np.sin(np.pi * t) ** 2
-    upper = np.array([_CHILD_BONE[ARM_JOINTS[s][1]] for s in SIDES])
-    for strength in (0.3, 0.6, 1.0, 1.6, 2.5):
-        trial = local.copy()  # upper arms hang off the neck: their local frame is the world's
-        trial[:, upper] = _unit(trial[:, upper] + strength * bump[:, None, None] * _Z)
-        trial = from_local(trial)
-        count = int(_torso_violation(trial, lengths, excused).sum())
-        if count < best_count:
-            best, best_count = trial, count
-        if count == 0:
-            break
-    return best
+    swung = bone_directions(cleared)  # a rigid swing: lengths kept, zero-length links as they were
+    return np.where(lengths[None, :, None] > _EPS, swung, out)
 
 
 def transition_length(before_pose: np.ndarray, after_pose: np.ndarray, *, max_speed: float,

@@ -153,11 +153,25 @@ def _segments(text: str) -> list[tuple[str, str]]:
     return out
 
 
+def spoken_language_for(lexicon: Lexicon, sign_language: str, spoken_language: str = "auto") -> str:
+    """The spoken language the text is read in: the user's choice, or ("auto") the one the
+    lexicon's entries for `sign_language` were glossed from ("" where nothing says)."""
+    chosen = (spoken_language or "auto").strip().lower()
+    if chosen == "auto":
+        return _spoken_language(lexicon, sign_language)
+    if not re.fullmatch(r"[a-z]{2,3}", chosen):
+        raise PlanError(f"spoken language must be a 2- or 3-letter language code or 'auto', "
+                        f"got {spoken_language!r}")
+    return chosen
+
+
 def plan_text(text: str, sign_language: str, lexicon: Lexicon,
-              knows: Callable[[str], bool] | None = None) -> list[PlanItem]:
-    """The plan of `text` in `sign_language` (see the module docstring)."""
+              knows: Callable[[str], bool] | None = None, *,
+              spoken_language: str = "auto") -> list[PlanItem]:
+    """The plan of `text` in `sign_language` (see the module docstring). `spoken_language`
+    decides how numbers are spelled out and whether capitals mark names to fingerspell."""
     lang = _check_language(lexicon, sign_language)
-    spoken = _spoken_language(lexicon, lang)
+    spoken = spoken_language_for(lexicon, lang, spoken_language)
     if not isinstance(text, str) or not text.strip():
         raise PlanError("nothing to sign: the text is empty")
     tokens: list[tuple[str, str, bool]] = []  # (mode, word, sentence-initial)
@@ -291,7 +305,8 @@ def _bundled_generator() -> Any:
 def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any = None,
                       lexicon_dirs: Sequence[str | os.PathLike] | None = None, seed: int = 0,
                       speed: float = 1.0, lexicon: Lexicon | None = None,
-                      dominant_hand: str = "right") -> PlannedSigning:
+                      dominant_hand: str = "right", spoken_language: str = "auto"
+                      ) -> PlannedSigning:
     """Sign `text` in `sign_language`: lexicon signs, fingerspelling and generated phrases,
     fitted to one signer and joined with generated in-betweens (planner.joins).
 
@@ -302,6 +317,9 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
     for every in-between.
     `lexicon_dirs` are extra lexicon folders (a user's own signs), searched before the default
     ones (lexicon.default_lexicon_dirs); `lexicon` (a loaded Lexicon) replaces both.
+    `spoken_language` is the language the text is written in ('de', 'en', ...; 'auto': the
+    one the sign language's lexicon entries were glossed from): numbers are spelled out in it,
+    lexicon words matched in it, and the generator reads its phrases as that language.
     """
     if not (np.isfinite(speed) and 0.25 <= speed <= 4.0):
         raise PlanError(f"speed must be between 0.25 and 4, got {speed}")
@@ -309,12 +327,13 @@ def plan_and_generate(text: str, *, sign_language: str = "gsg", generator: Any =
         raise PlanError(f"dominant_hand must be 'left' or 'right', got {dominant_hand!r}")
     lexicon = lexicon or _cached_lexicon(lexicon_dirs)
     lang = _check_language(lexicon, sign_language)
-    items = plan_text(text, lang, lexicon, _knows(generator))
-    spoken = _spoken_language(lexicon, lang) or "auto"
+    items = plan_text(text, lang, lexicon, _knows(generator), spoken_language=spoken_language)
+    spoken = spoken_language_for(lexicon, lang, spoken_language) or "auto"
     if generator is None and any(i.kind == "generated" for i in items):
         generator = _bundled_generator()
         if _knows(generator) is not None:  # the real vocabulary may move words to spelling
-            items = plan_text(text, lang, lexicon, _knows(generator))
+            items = plan_text(text, lang, lexicon, _knows(generator),
+                              spoken_language=spoken_language)
 
     clips: list[KeypointSequence] = []
     owners: list[tuple[int, dict]] = []  # (item index, clip info)

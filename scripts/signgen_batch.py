@@ -26,6 +26,7 @@ import csv
 import dataclasses
 import json
 import os
+import re
 import shutil
 import signal
 import sys
@@ -84,7 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rig-object", default="", help="armature object name in the rig file")
     p.add_argument("--preset", default="AUTO", help="rig preset name (default: auto-detect)")
     p.add_argument("--sign-language", default="gsg", help="ISO 639-3 code (default gsg = DGS)")
-    p.add_argument("--language", default="de", help="spoken language of the text (default de)")
+    p.add_argument("--language", default="auto",
+                   help="spoken language the text is written in: de, en, zh, ... (numbers are "
+                   "spelled out in it, capitals read by its rules); a CSV row's third column "
+                   "overrides it (default auto: the sign language's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--speed", type=float, default=1.0)
     p.add_argument("--start-frame", type=int, default=1)
@@ -251,6 +255,9 @@ def check_names(args: argparse.Namespace, items: list[Item]) -> None:
             check_sign_language(args.sign_language)
         except Exception as exc:  # noqa: BLE001 - LexiconError: its message lists the codes
             raise UsageError(f"--sign-language: {exc}") from None
+        if not re.fullmatch(r"auto|[a-z]{2,3}", args.language.strip().lower()):
+            raise UsageError(f"--language {args.language!r}: expected a 2- or 3-letter "
+                             "language code (de, en, zh, ...) or auto")
 
 
 class UsageError(Exception):
@@ -353,7 +360,8 @@ def _keypoints(item: Item, args: argparse.Namespace, out: Path) -> tuple[Any, li
         return seq, []
     return keypoints.generate_keypoints(
         item.text, sign_language=args.sign_language, seed=args.seed, speed=args.speed,
-        checkpoint=args.checkpoint, backend=args.backend, lexicon_dirs=tuple(args.lexicon))
+        checkpoint=args.checkpoint, backend=args.backend, lexicon_dirs=tuple(args.lexicon),
+        spoken_language=item.language or args.language)
 
 
 def word_sources(seq: Any) -> list[dict]:

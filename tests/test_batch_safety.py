@@ -41,6 +41,7 @@ def run_batch(*args: str, timeout: int = 300) -> subprocess.CompletedProcess:
     ("huge_start_frame", "--start-frame 2000000: must lie within"),
     ("unknown_preset", "--preset 'Mixamoo': unknown; choose from .*'Mixamo'"),
     ("unknown_sign_language", "--sign-language: unknown sign language 'xyz'; available: .*sgg"),
+    ("bad_spoken_language", "--language 'German': expected a 2- or 3-letter language code"),
 ])
 def test_bad_arguments_exit_2_with_one_line_and_create_nothing(tmp_path, case, message):
     import re
@@ -67,6 +68,7 @@ def test_bad_arguments_exit_2_with_one_line_and_create_nothing(tmp_path, case, m
         "huge_start_frame": ["--text", "x", "--start-frame", "2000000", "--out", str(out)],
         "unknown_preset": ["--text", "x", "--preset", "Mixamoo", "--out", str(out)],
         "unknown_sign_language": ["--text", "x", "--sign-language", "xyz", "--out", str(out)],
+        "bad_spoken_language": ["--text", "x", "--language", "German", "--out", str(out)],
     }[case]
     before = sorted(p.name for p in tmp_path.iterdir())
     proc = run_batch(*args, timeout=120)

@@ -312,3 +312,31 @@ def test_a_tied_word_is_steadied_on_the_dominant_hand(lexicon: Lexicon):
         c = np.array([np.median(seq.joints[l["start"]:l["stop"], wrist], axis=0) for l in letters])
         spread[side] = np.linalg.norm(c - c.mean(axis=0), axis=-1).max()
     assert spread[dominant] < 0.02 < spread["left" if dominant == "right" else "right"], spread
+
+
+def test_fingerspelled_names_rarely_pass_a_hand_through_the_torso(lexicon: Lexicon):
+    """The 20 alphabets x 5 names: in-between frames with a hand joint newly inside the torso
+    box (neither end pose has it there). Measured 22 frames over 89 names, all cse two-handed
+    letters (the sin^2 bump of before: 69; the upper-arm push before core.torso: 78)."""
+    hands = np.r_[joins.HAND_START["left"]:joins.HAND_START["left"] + HAND_SIZE,
+                  joins.HAND_START["right"]:joins.HAND_START["right"] + HAND_SIZE]
+    margin = kals.DEFAULT_THRESHOLDS.torso_margin
+    inside_frames, names, deepest = 0, 0, 0.0
+    for language in sorted(lexicon.letters):
+        for name in ("Anna", "Xavier", "Quentin", "Yvonne", "Kim"):
+            try:
+                seq = plan_and_generate("#" + name, sign_language=language, lexicon=lexicon).sequence
+            except ValueError:  # a letter the alphabet does not have (Greek, Arabic, ...)
+                continue
+            names += 1
+            depth = kals.torso_depth(seq.joints.astype(np.float64))[:, hands]
+            for join in seq.meta["joins"]:
+                start, stop = join["start"], join["stop"]
+                ends = [f for f in (start - 1, stop) if 0 <= f < seq.num_frames]
+                excused = (depth[ends] > margin).any(axis=0)
+                inside = (depth[start:stop] > margin) & ~excused
+                inside_frames += int(inside.any(axis=1).sum())
+                deepest = max(deepest, float(depth[start:stop][inside].max(initial=0.0)))
+    assert names >= 80
+    assert inside_frames <= 26, inside_frames
+    assert deepest <= 0.2, deepest

@@ -43,7 +43,7 @@ def test_cleanup_is_identity_on_valid_ground_truth(shared_data) -> None:
 
 def test_hands_pushed_out_of_the_torso_keep_bones_and_angles(shared_data) -> None:
     from signgen.core import skeleton as sk
-    from signgen.model.postprocess import keep_hands_out_of_torso
+    from signgen.core.torso import keep_hands_out as keep_hands_out_of_torso
     seq = read_skels(shared_data / "phoenix14t_pt50" / "dev.skels")[0]
     joints = seq.joints.astype(np.float64).copy()
     frames = slice(10, 30)

@@ -326,6 +326,25 @@ def test_generate_from_text_datablock_previews_the_planned_clip(addon):
     assert len([o for o in bpy.data.objects if o.name.startswith("SGN ")]) == 50
 
 
+def test_the_spoken_language_setting_reaches_the_planner(addon):
+    """DGS from an English sentence: '12' is fingerspelled T-W-E-L-V-E, not Z-W-Ö-L-F."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    settings = bpy.context.scene.signgen
+    settings.use_text_block, settings.text, settings.sign_language = False, "12", "gsg"
+    frames = {}
+    for spoken in ("de", "en"):
+        settings.spoken_language = spoken
+        assert bpy.ops.signgen.generate() == {'FINISHED'}
+        stored = keypoints.stored_sequence(bpy.context.scene)
+        expected, _ = keypoints.generate_keypoints("12", sign_language="gsg",
+                                                   spoken_language=spoken)
+        letters = [l["letter"].lower() for l in expected.meta["plan"][0]["letters"]]
+        assert letters == list({"de": "zwölf", "en": "twelve"}[spoken])
+        np.testing.assert_allclose(stored.joints, expected.joints, atol=1e-5)
+        frames[spoken] = stored.num_frames
+    assert frames["en"] != frames["de"]  # two different takes (146 and 139 frames)
+
+
 def test_set_scene_fps_mode_and_start_frame(addon, character, skels):
     scene = bpy.context.scene
     scene.render.fps, scene.render.fps_base = 30, 1.0

@@ -127,6 +127,29 @@ def test_numbers_acronyms_and_names(lexicon: Lexicon, phoenix: PhoenixGenerator)
         plan_and_generate("#Eva 7", sign_language="cse", lexicon=lexicon, generator=phoenix)
 
 
+def test_the_spoken_language_setting_decides_numbers_names_and_the_generators_language(
+        lexicon: Lexicon, phoenix: PhoenixGenerator):
+    def letters(result: PlannedSigning) -> list[str]:
+        return [l["letter"].lower() for l in result.sequence.meta["plan"][0]["letters"]]
+
+    auto = plan_and_generate("12 schauer", sign_language="gsg", lexicon=lexicon, generator=phoenix)
+    english = plan_and_generate("12 schauer", sign_language="gsg", lexicon=lexicon,
+                                generator=phoenix, spoken_language="en")
+    assert letters(auto) == list("zwölf")            # auto: DGS is glossed from German
+    assert letters(english) == list("twelve")        # the text says English: twelve
+    assert [c["language"] for c in phoenix.calls] == ["de", "en"]
+    # German capitalises nouns, English marks names: the same sentence plans differently
+    german = plan_and_generate("morgen gibt es Gewitter", sign_language="gsg", lexicon=lexicon,
+                               generator=phoenix, spoken_language="de")
+    read_as_english = plan_and_generate("morgen gibt es Gewitter", sign_language="gsg",
+                                        lexicon=lexicon, generator=phoenix, spoken_language="en")
+    assert german.words[-1] == ("Gewitter", "generated")  # a German noun the generator knows
+    assert read_as_english.words[-1] == ("Gewitter", "fingerspelled")  # a capital: a name
+    with pytest.raises(PlanError, match="spoken language must be a 2- or 3-letter"):
+        plan_and_generate("12", sign_language="gsg", lexicon=lexicon, generator=phoenix,
+                          spoken_language="German!")
+
+
 def test_a_character_tokenizer_decides_what_the_generator_knows(lexicon: Lexicon,
                                                                  phoenix: PhoenixGenerator,
                                                                  shared_data: Path):
