@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from . import kals
+from .rotations import axis_angle_matrix
 from .skeleton import ARM_JOINTS, HAND_SIZE, HAND_START, SIDES
 
 # Candidate forward swings, weakest first (3 degree steps up to a horizontal arm).
@@ -50,13 +51,11 @@ def swing_axis(joints: np.ndarray) -> np.ndarray:
 
 def _rotate(points: np.ndarray, pivot: np.ndarray, axis: np.ndarray,
             angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: (..., T, N, 3) points about the (T, 3) axis through the (T, 3) pivot by
-    (..., T) angles."""
-    d = points - pivot[:, None]
-    cos, sin = np.cos(angle)[..., None, None], np.sin(angle)[..., None, None]
-    k = axis[:, None]
-    return (pivot[:, None] + d * cos + np.cross(k, d) * sin
-            + k * np.sum(k * d, -1, keepdims=True) * (1 - cos))
+    """(..., T, N, 3) points turned about the (T, 3) axis through the (T, 3) pivot by (...,
+    T) angles."""
+    angle = np.asarray(angle, dtype=np.float64)
+    turn = axis_angle_matrix(np.broadcast_to(axis, angle.shape + (3,)), angle)  # (..., T, 3, 3)
+    return pivot[:, None] + np.einsum("...tij,...tnj->...tni", turn, points - pivot[:, None])
 
 
 def swing_arm(joints: np.ndarray, side: str, angles: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..rotations import rotation_between
 from ..sequence import KeypointError, KeypointSequence
 from ..skeleton import (JOINT_NAMES, L_SHOULDER, MIRROR_INDEX, NECK, NOSE, NUM_JOINTS, PARENTS,
                         R_SHOULDER)
@@ -125,25 +126,6 @@ def node_offsets(offsets: np.ndarray) -> np.ndarray:
     return out
 
 
-def _swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(T, 3, 3) smallest rotations taking unit vectors a (T, 3) to unit vectors b (T, 3)."""
-    v = np.cross(a, b)
-    c = np.sum(a * b, axis=-1)
-    vx = np.zeros(a.shape[:-1] + (3, 3))
-    vx[..., 0, 1], vx[..., 0, 2], vx[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    vx[..., 1, 0], vx[..., 2, 0], vx[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    opposite = c < -1.0 + 1e-9
-    scale = 1.0 / np.where(opposite, 1.0, 1.0 + c)
-    out = np.eye(3) + vx + (vx @ vx) * scale[..., None, None]
-    if opposite.any():  # 180 degrees about any axis perpendicular to a
-        axis = np.cross(a[opposite], [1.0, 0.0, 0.0])
-        weak = np.linalg.norm(axis, axis=-1) < 1e-6
-        axis[weak] = np.cross(a[opposite][weak], [0.0, 1.0, 0.0])
-        axis = _unit(axis)
-        out[opposite] = 2.0 * axis[:, :, None] * axis[:, None, :] - np.eye(3)
-    return out
-
-
 def _kabsch(rest: np.ndarray, observed: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """(T, 3, 3) rotations R minimising sum_i w_ti |R rest_i - observed_ti|^2.
 
@@ -205,7 +187,7 @@ def solve_rotations(seq: KeypointSequence, offsets: np.ndarray) -> np.ndarray:
         if len(targets) == 1:
             valid = seen[:, 0]
             rest = np.einsum("tij,j->ti", parent_world, _unit(offsets[targets[0]]))
-            new_world = _swing(rest, observed[:, 0]) @ parent_world
+            new_world = rotation_between(rest, observed[:, 0]) @ parent_world
         else:
             valid = seen.sum(axis=1) >= 2
             weights = seen * FAN_WEIGHTS[targets][None, :]
