@@ -154,6 +154,17 @@ def palm_frame(joints: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray, n
     return along, radial, palmar
 
 
+def wrist_angles(forearm: np.ndarray, along: np.ndarray, radial: np.ndarray,
+                 palmar: np.ndarray) -> np.ndarray:
+    """(..., 2) wrist flexion and deviation (degrees) of a forearm direction (elbow -> wrist,
+    any length) seen in a palm frame (`palm_frame` axes): flexion > 0 towards the palm,
+    deviation > 0 towards the thumb. The one definition (KALS, the retargeter's wrist limit)."""
+    forearm = _unit(np.asarray(forearm, dtype=np.float64))
+    cos_part = np.sum(forearm * along, axis=-1)
+    return np.degrees(np.stack([np.arctan2(-np.sum(forearm * palmar, axis=-1), cos_part),
+                                np.arctan2(-np.sum(forearm * radial, axis=-1), cos_part)], axis=-1))
+
+
 def joint_angles(joints: np.ndarray) -> np.ndarray:
     """(..., A) angles in degrees, in `ANGLE_NAMES` order.
 
@@ -170,11 +181,7 @@ def joint_angles(joints: np.ndarray) -> np.ndarray:
         upper = joints[..., elbow, :] - joints[..., shoulder, :]
         fore = joints[..., wrist_arm, :] - joints[..., elbow, :]
         out[..., column] = _angle_between(upper, fore)
-        along, radial, palmar = palm_frame(joints, side)
-        forearm = _unit(fore)
-        cos_part = np.sum(forearm * along, axis=-1)
-        out[..., column + 1] = np.degrees(np.arctan2(-np.sum(forearm * palmar, axis=-1), cos_part))
-        out[..., column + 2] = np.degrees(np.arctan2(-np.sum(forearm * radial, axis=-1), cos_part))
+        out[..., column + 1:column + 3] = wrist_angles(fore, *palm_frame(joints, side))
         column += 3
         root = HAND_START[side]
         for chain in FINGER_CHAINS.values():

@@ -32,6 +32,10 @@ Metrics (`evaluate`), over frames where the source tracks the part only:
   thumb_deg       the same for the thumb: CMC flexion (out of the palm plane: opposition),
                   CMC abduction, MCP, IP
   palm_deg        angle between the rig's and the source's palm normals
+  wrist_new_*     wrist angles (core.kinematics.wrist_angles: the forearm in the palm frame,
+                  as KALS measures it) past core.kals' calibrated limit by more than
+                  WRIST_SLACK on the rig where the source's is within it: count of
+                  (frame, side, flexion|deviation), share of the measured ones, worst excess
   contacts        hand-hand, hand-face (nose) and hand-chest: precision / recall / F1 with a
                   tolerance band (`CONTACT_BAND`)
   untracked_share the share of (frame, hand) slots the source does not track
@@ -46,6 +50,8 @@ from typing import Any
 
 import numpy as np
 
+from ..core.kals import calibrated_limits
+from ..core.kinematics import ANGLE_NAMES, palm_frame, wrist_angles
 from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START,
                              L_SHOULDER, NOSE, R_SHOULDER, SIDES)
 from .presets import role_parent
@@ -60,6 +66,7 @@ CONTACT_BAND = 0.05      # a rig distance within threshold +- band counts as agr
 CHEST = np.array([0.0, -0.5, 0.1])   # body coords: the sternum, half a shoulder width down
 REACH = (0.25, 0.98)     # wrist distance from the shoulder, fractions of the arm
 FACE_NEAR, FACE_FAR = 0.35, 0.55  # shoulder widths: the face anchor's full / zero weight
+WRIST_SLACK = 1.0        # degrees past a wrist limit that count as a new violation
 
 
 @dataclasses.dataclass
@@ -206,6 +213,34 @@ def _angle_diff(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs((a - b + 180.0) % 360.0 - 180.0)
 
 
+def wrist_limit_scores(src: np.ndarray, mask: np.ndarray, rig: np.ndarray) -> dict[str, Any]:
+    """New wrist-limit violations of the rig ((T, 50, 3) posed joints, NaN where it has no
+    bone) against the source ((T, 50, 3) joints + mask): see the module docstring."""
+    lim = calibrated_limits()
+    new, total, worst = 0, 0, 0.0
+    for side in SIDES:
+        _, e, w = ARM_JOINTS[side]
+        root = HAND_START[side]
+        pts = [e, w, root, root + 5, root + 9, root + 17]
+        ok = mask[:, pts].all(axis=1) & np.isfinite(rig[:, pts]).all(axis=(1, 2))
+        if not ok.any():
+            continue
+        rows = [ANGLE_NAMES.index(f"{side}_wrist_flexion"), ANGLE_NAMES.index(f"{side}_wrist_deviation")]
+        lo, hi = lim[rows, 0], lim[rows, 1]
+        a_src = wrist_angles(src[ok, w] - src[ok, e], *palm_frame(src[ok], side))
+        a_rig = wrist_angles(rig[ok, w] - rig[ok, e], *palm_frame(rig[ok], side))
+        inside = (a_src >= lo) & (a_src <= hi)
+        past = np.maximum(a_rig - hi, 0.0) + np.maximum(lo - a_rig, 0.0)
+        bad = inside & (past > WRIST_SLACK)
+        new += int(bad.sum())
+        total += int(inside.size)
+        worst = max(worst, float(np.where(inside, past, 0.0).max()))
+    if not total:
+        return {}
+    return {"wrist_new_violations": new, "wrist_new_share": new / total,
+            "wrist_new_excess_max_deg": worst}
+
+
 def contact_distances(body: np.ndarray) -> dict[str, np.ndarray]:
     """name -> (T,) distance (shoulder widths) of each contact pair in body coordinates:
     hand_hand, {side}_hand_face (to the nose), {side}_hand_chest."""
@@ -290,6 +325,7 @@ def evaluate(src_joints: np.ndarray, src_mask: np.ndarray, posed: np.ndarray,
         n_src = palm_axes(src_hand[ok], side)[2]
         n_rig = palm_axes(rig_hand[ok], side)[2]
         palm.append(np.degrees(np.arccos(np.clip(np.sum(n_src * n_rig, -1), -1, 1))))
+    out.update(wrist_limit_scores(body, mask, posed))
     out.update(_stats("handshape_deg", shape))
     out.update(_stats("thumb_deg", thumb))
     out.update(_stats("palm_deg", palm))

@@ -33,11 +33,12 @@ from typing import Mapping
 
 import numpy as np
 
-from ..core.kinematics import palm_frame
+from ..core.kinematics import palm_frame, wrist_angles
 from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
+from . import wrist_limits
 from .gaps import apply_plan, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
@@ -73,6 +74,9 @@ class RetargetOptions:
     short_gap_s / ease_s: untracked hands (see rigs.gaps): gaps up to short_gap_s are
     interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
+    wrist_limit: place / reach mode: keep the rig's wrist angle within the KALS limits the
+    signer's angle respects in that frame (rigs.wrist_limits: the elbow swivels first, the
+    hand turns only where that is not enough).
     keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
 
     arm_mode: str = "place"
@@ -87,6 +91,7 @@ class RetargetOptions:
     max_head_deg: float = 60.0
     fingers: bool = True
     joint_limits: bool = False
+    wrist_limit: bool = True
     keep_contacts: bool = False
     hand_contacts: bool = True       # place mode: keep the signer's hand-to-hand contacts
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
@@ -184,6 +189,7 @@ class _Solver:
         self.J, self.seen = fill_masked(seq.joints, mask)
         fps = float(seq.fps) if seq.fps and seq.fps > 0 else 25.0
         self.tracked = hands_tracked(mask)
+        self._mask = mask                      # what the source tracks (after flips re-fill)
         self.plans = {side: plan_gaps(self.tracked[:, i], int(round(options.short_gap_s * fps)),
                                       max(1, int(round(options.ease_s * fps))))
                       for i, side in enumerate(SIDES)}
@@ -210,10 +216,13 @@ class _Solver:
         self._role_parents: dict[str, str | None] = {}
         self._palms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._hands_solved: set[str] = set()         # sides whose fingers are to be solved
+        self._hand_turn: dict[str, np.ndarray] = {}  # side -> (T,3,3) wrist-limit turn of the hand
         self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
         self.head: dict[str, np.ndarray] = {}    # role -> (T,3) posed head, armature space
         self.clamped = 0
         self.clamped_wrists = 0
+        self.swivelled = 0          # arm-frames whose elbow swivelled for the wrist limit
+        self.wrist_turned = 0       # hand-frames turned onto the wrist limit
         self._sign_space: tuple | None = None
         self._place: dict[str, np.ndarray] | None = None
         self._segments: dict[str, tuple] = {}
@@ -612,6 +621,13 @@ class _Solver:
                 # only stops folds past ~157 deg (0.2) where the posed shoulder moved
                 fold = 0.2 if self.opt.arm_mode == "place" else 0.3
                 elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
+                if self._limits_wrist(side):
+                    # the elbow whose forearm runs along the signer's: same circle, other pole
+                    ideal, _ = two_bone_ik(sh, target, wrist - consts[i][4] * source_f[i],
+                                           consts[i][3], consts[i][4], min_reach=fold)
+                    elbow, share = wrist_limits.swivel_elbow(
+                        sh, elbow, wrist, ideal, self.arm_palm(side), self.wrist_bounds(side)[0])
+                    self.swivelled += int((share > 0).sum())
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
             u, f = np.array(u), np.array(f)
@@ -648,6 +664,34 @@ class _Solver:
         d_fa = frame(f, np.array(m_data)) @ np.ascontiguousarray(np.swapaxes(frame(f0, m0), -1, -2))
         self.set_roles(fa_roles, d_fa, np.array([self.chain_head(r) for r in fa_roles]))
 
+    def _limits_wrist(self, side: str) -> bool:
+        """Whether the wrist limit applies to `side`: the IK places the wrist (place / reach
+        mode, or kept contacts) and the hand is posed from the data."""
+        return (self.opt.wrist_limit and f"{side}_hand" in self.map and self.hand_seen(side)
+                and (self.opt.arm_mode != "direction" or self.opt.keep_contacts))
+
+    def arm_palm(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The palm frame the hand gets (`palm`), in armature axes."""
+        return tuple(v @ self.M.T for v in self.palm(side))   # type: ignore[return-value]
+
+    def wrist_bounds(self, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """((T, 2, 2) the wrist limits the rig keeps (rigs.wrist_limits.allowed): the KALS
+        limits the source's own angle respects (elbow -> arm wrist keypoint in the palm frame,
+        as the source layer's KALS check measures it); (T, 3) that forearm direction in the
+        source's palm coordinates), cached."""
+        key = f"bounds_{side}"
+        if key not in self._segments:
+            _, e_j, w_j = ARM_JOINTS[side]
+            root = HAND_START[side]
+            fore = self.J[:, w_j] - self.J[:, e_j]
+            palm = palm_frame(self.J, side)
+            src = wrist_angles(fore, *palm)
+            measured = self._mask[:, [root, root + 5, root + 9, root + 17, e_j, w_j]].all(axis=1)
+            local = np.stack([np.sum(fore * axis, -1) for axis in palm], axis=-1)
+            self._segments[key] = (wrist_limits.allowed(src, measured,
+                                                        wrist_limits.default_limits(side)), local)
+        return self._segments[key]
+
     def solve_hands(self, sides: list[str]) -> None:
         """The hands of `sides` (batched) from the palm frame; a hand never seen follows its
         forearm."""
@@ -666,6 +710,15 @@ class _Solver:
             along, radial = along @ self.M.T, radial @ self.M.T
             if self.opt.max_wrist_bend_deg is not None:
                 along, radial = self._clamp_wrist(side, along, radial)
+            fa = f"{side}_forearm"
+            if self._limits_wrist(side) and fa in self.head and self.chain_head(role) is not None:
+                palmar = cross(radial, along) if side == "right" else cross(along, radial)
+                along, radial, turn = wrist_limits.clamp_hand(
+                    self.chain_head(role) - self.head[fa], along, radial, palmar,
+                    *self.wrist_bounds(side))
+                if turn is not None:       # the fingers turn with the hand (solve_fingers)
+                    self._hand_turn[side] = turn
+                    self.wrist_turned += int((np.abs(turn - np.eye(3)) > 1e-9).any(axis=(1, 2)).sum())
             palm = self.rest_palm(side)
             if palm is None:
                 a0 = self.rig.effective_direction(self.map[role])
@@ -746,6 +799,11 @@ class _Solver:
         else:
             a, b = np.array(pairs).T
             target = unit(self.JM[b] - self.JM[a])
+            if self._hand_turn:     # a hand turned onto the wrist limit carries its fingers
+                for i, role in enumerate(r for r in roles):
+                    turn = self._hand_turn.get(role.split("_", 1)[0])
+                    if turn is not None:
+                        target[i] = np.einsum("tij,tj->ti", turn, target[i])
             inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
             d = rotation_between(inherited, target) @ d_prev
         offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
@@ -1050,6 +1108,9 @@ class _Solver:
         self.apply_gap_policy()
         if self.clamped:
             self.report.append(f"joint limits clamped {self.clamped} bone-frames")
+        if self.swivelled or self.wrist_turned:
+            self.report.append(f"wrist limit: elbow swivelled in {self.swivelled} arm-frames, "
+                               f"hand turned onto the limit in {self.wrist_turned}")
         if self.clamped_wrists:
             self.report.append(f"wrist bend limited to {self.opt.max_wrist_bend_deg:g} deg in "
                                f"{self.clamped_wrists} hand-frames")

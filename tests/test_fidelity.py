@@ -87,7 +87,7 @@ def _turn(bone, axis, deg):
     ("farm.R", "wrist_err_sw_median", 0.1),         # elbow bent 30 deg more: wrist moves
     ("index1.R", "handshape_deg_p95", 20.0),        # index curled 40 deg
     ("thumb1.L", "thumb_deg_p95", 10.0),            # thumb metacarpal turned 40 deg
-    ("hand.L", "palm_deg_median", 20.0),            # hand twisted 40 deg
+    ("hand.L", "palm_deg_median", 16.0),            # hand twisted 40 deg (palm normal: 20)
 ])
 def test_each_metric_catches_a_wrong_pose(phoenix, bone, metric, threshold):
     good = report(phoenix[0])
@@ -255,3 +255,28 @@ def test_hand_to_hand_contacts_kept(shared_data, sign):
     assert kept["contact_source_frames"] >= 9 and kept["contact_f1"] >= 0.95, kept
     assert plain["contact_f1"] < 0.7, plain
     assert kept["wrist_err_sw_p95"] < 0.12, kept
+
+
+@pytest.fixture(scope="module")
+def dgs(shared_data):
+    test = shared_data / "dgs_corpus_sample" / "test"
+    return {name: load_keypoints(test / f"{name}_original.pose")[0]
+            for name in ("test_11", "test_16")}
+
+
+@pytest.mark.parametrize("name", ["phoenix1", "test_11", "test_16"])
+def test_wrist_limit_adds_no_wrist_violations(phoenix, dgs, name):
+    """Place mode reaches the signer's wrist with the rig's own arm, so the forearm can meet
+    the data's palm at angles past the KALS wrist limit where the signer's wrist is within
+    it. Measured on the synthetic rig without the wrist limit: PHOENIX dev 1 5 angle-frames
+    (worst 81 deg past), DGS test_11 22 (48 deg), test_16 24 (67 deg); with it (default) none
+    past by more than 0.5 deg, the wrist where it was, the palm median 0 (p95 0 / 0.3 / 19.5
+    deg: where no elbow swivel is enough the hand turns onto the limit)."""
+    seq = phoenix[1] if name == "phoenix1" else dgs[name]
+    off = report(seq, RetargetOptions(wrist_limit=False))
+    on = report(seq)
+    assert off["wrist_new_violations"] >= 5 and off["wrist_new_excess_max_deg"] > 40, off
+    assert on["wrist_new_violations"] == 0 and on["wrist_new_excess_max_deg"] < 0.6, on
+    assert abs(on["wrist_err_sw_p95"] - off["wrist_err_sw_p95"]) < 1e-6
+    assert on["palm_deg_median"] < 0.01 and on["palm_deg_p95"] < 21.0, on
+    assert on["handshape_deg_p95"] < 0.01, on     # the fingers turn with the hand
