@@ -21,7 +21,7 @@ from ..core.violations import Violation
 from ..rigs.presets import PresetError, detect_preset, load_presets
 from ..rigs.rig_model import RigError
 from ..rigs.gaps import untracked_spans
-from ..rigs.solver import RetargetOptions, retarget
+from ..rigs.solver import ARM_MODES, RetargetOptions, retarget
 from .blender import actions as act
 from .blender import kals_layers
 from .blender.rig_measures import rig_nose
@@ -49,6 +49,7 @@ class TakeOptions:
     torso_margin: float = kals.DEFAULT_THRESHOLDS.torso_margin
     symmetry_check: str = 'AUTO'    # 'AUTO' | 'ON' | 'OFF'
     kals_limits: str = 'CALIBRATED'  # 'CALIBRATED' (training percentiles) | 'ANATOMICAL'
+    arm_mode: str = 'PLACE'         # 'PLACE' | 'DIRECTION' | 'REACH' (rigs.solver.ARM_MODES)
     highlight: bool = True
     highlight_spheres: bool = False  # red spheres on violating bones (visible in renders)
 
@@ -247,10 +248,16 @@ def check_take(context: bpy.types.Context, obj: bpy.types.Object, seq: KeypointS
     return kals_layers.combine(source, rig)
 
 
-def retarget_options(obj: bpy.types.Object, match: RigMatch) -> RetargetOptions:
-    """The solver's options for this rig: place mode, hands near the face placed relative to
-    the rig's own nose where its mesh shows it (app.blender.rig_measures)."""
-    return RetargetOptions(rig_nose=rig_nose(obj, match.rig, match.bone_map))
+def retarget_options(obj: bpy.types.Object, match: RigMatch,
+                     options: TakeOptions | None = None) -> RetargetOptions:
+    """The solver's options for this rig: the take's arm mode (default place), hands near the
+    face placed relative to the rig's own nose where its mesh shows it
+    (app.blender.rig_measures)."""
+    mode = (options.arm_mode if options is not None else 'PLACE').lower()
+    if mode not in ARM_MODES:
+        raise SignGenError(f"arm mode must be one of {', '.join(m.upper() for m in ARM_MODES)}, "
+                           f"got {options.arm_mode!r}")
+    return RetargetOptions(arm_mode=mode, rig_nose=rig_nose(obj, match.rig, match.bone_map))
 
 
 def take_name(obj: bpy.types.Object, seq: KeypointSequence) -> str:
@@ -278,7 +285,8 @@ def retarget_and_bake(context: bpy.types.Context, obj: bpy.types.Object, seq: Ke
     step = progress or (lambda _v: None)
     step(0.1)
     try:
-        result = retarget(seq, match.rig, match.bone_map, options=retarget_options(obj, match),
+        result = retarget(seq, match.rig, match.bone_map,
+                          options=retarget_options(obj, match, options),
                           bone_properties=match.bone_properties)
     except Exception as exc:  # noqa: BLE001 - the solver's own messages, in words
         raise SignGenError(f"Retargeting onto '{obj.name}' failed: {exc}") from exc

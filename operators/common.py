@@ -95,7 +95,8 @@ def take_options(context: bpy.types.Context) -> TakeOptions:
                        bone_tolerance=settings.bone_tolerance,
                        symmetry_tolerance=settings.symmetry_tolerance,
                        torso_margin=settings.torso_margin, symmetry_check=settings.symmetry_check,
-                       kals_limits=settings.kals_limits, highlight=settings.highlight)
+                       kals_limits=settings.kals_limits, arm_mode=settings.arm_mode,
+                       highlight=settings.highlight)
 
 
 def sentence_of(settings: Any) -> str:

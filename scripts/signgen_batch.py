@@ -97,6 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--kals-limits", default="calibrated", choices=("calibrated", "anatomical"),
                    help="KALS angle limits: calibrated (training percentiles, default) or "
                    "anatomical (textbook ranges)")
+    p.add_argument("--arm-mode", default="place", choices=("place", "direction", "reach"),
+                   help="how the arms are posed: place (the wrist where the signer's is, in "
+                   "the rig's proportions; default), direction (bone directions copied) or "
+                   "reach (the wrist relative to the shoulders in shoulder widths)")
     p.add_argument("--export", default="", help="comma list of bvh,glb,pose,npz")
     p.add_argument("--render", default="", choices=("", "frames", "movie"),
                    help="render PNG frames or an MP4 movie of each take")
@@ -334,6 +338,7 @@ def _take_options(args: argparse.Namespace) -> Any:
     return TakeOptions(start_frame=args.start_frame, fps_mode='KEEP',
                        output_mode='NLA' if args.nla else 'ACTION', preset=args.preset,
                        symmetry_check=args.symmetry, kals_limits=args.kals_limits.upper(),
+                       arm_mode=args.arm_mode.upper(),
                        highlight=True,
                        highlight_spheres=args.mark_violations)
 
@@ -400,7 +405,7 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
                   frame_end=take.frame_end, frames=take.frame_end - take.frame_start + 1,
                   source_frames=seq.num_frames, scene_fps=take.scene_fps,
                   kals_spans=len(take.spans), kvr=round(float(take.kals.kvr), 4),
-                  kals_limits=args.kals_limits)
+                  kals_limits=args.kals_limits, arm_mode=args.arm_mode)
     if take.warnings:
         record["warnings"] = take.warnings
     if take.untracked:  # not violations: frames the source did not see a hand in

@@ -91,6 +91,7 @@ class SIGNGEN_PT_target(_SignGenPanel, bpy.types.Panel):
             layout.label(text=f"Active armature: {target.name}" if target
                          else "No armature selected", icon='INFO' if target else 'ERROR')
         layout.prop(settings, "preset")
+        layout.prop(settings, "arm_mode")
         row = layout.row(align=True)
         row.operator("signgen.detect_rig", icon='VIEWZOOM')
         if settings.target_rig is not None and not settings.detected_preset \

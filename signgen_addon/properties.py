@@ -184,6 +184,18 @@ class SignGenSettings(bpy.types.PropertyGroup):
                 "Anatomical ranges widened to the 1-99 % percentiles of the training data"),
                ('ANATOMICAL', "Anatomical", "The strict textbook ranges of motion (AAOS)")),
         description="KALS: the joint-angle limits a take is checked against")
+    arm_mode: EnumProperty(
+        name="Arm Placement", default='PLACE',
+        items=(('PLACE', "Place Hands",
+                "The wrist goes where the signer's is relative to the body, in the rig's "
+                "proportions (shoulder widths, nose height, arm length); contacts kept"),
+               ('DIRECTION', "Copy Directions",
+                "Each arm bone points as the signer's does; the hand lands wherever the "
+                "rig's arm lengths take it"),
+               ('REACH', "Reach",
+                "The wrist relative to the shoulders, scaled by shoulder width only")),
+        description="How the retargeter poses the arms (the hand's orientation and fingers "
+                    "come from the data in every mode)")
     output_mode: EnumProperty(
         name="Take", default='ACTION',
         items=(('ACTION', "New Action", "Each take becomes the rig's active action; earlier "
