@@ -18,8 +18,10 @@ the shoulder keypoints, neck and head from the nose.
 
 Arms (RetargetOptions.arm_mode): "place" (default) puts each wrist where the signer's is
 relative to the body in the rig's sign space (`place_target`: shoulder widths, nose heights,
-arm lengths, a face anchor, hand-to-hand contacts kept) and reaches it by two-bone IK with the
-signer's elbow as pole; "direction" copies the arm directions instead.
+arm lengths, a face anchor; each hand's distance to the face and the sternum kept,
+rigs.proximity; hand-to-hand contacts kept) and reaches it by two-bone IK with the signer's
+elbow as pole, swivelled where the wrist would bend past the limits the signer respects
+(rigs.wrist_limits); "direction" copies the arm directions instead.
 
 Masked keypoints are interpolated between good frames (held at the ends) before solving; a
 hand that is untracked (no palm keypoints) is interpolated across short gaps and eased to the
@@ -38,7 +40,7 @@ from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
-from . import wrist_limits
+from . import proximity, wrist_limits
 from .gaps import apply_plan, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
@@ -94,6 +96,7 @@ class RetargetOptions:
     wrist_limit: bool = True
     keep_contacts: bool = False
     hand_contacts: bool = True       # place mode: keep the signer's hand-to-hand contacts
+    body_contacts: bool = True       # place mode: keep the hands' distance to face and sternum
     contact_distance: float = 0.15   # canonical units (shoulder widths): wrists closer touch
     max_hand_turn_deg: float | None = None   # e.g. 60: palm turns faster per frame are
     #                                          detector flips, re-filled from good frames
@@ -1032,6 +1035,40 @@ class _Solver:
         self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
         return shift
 
+    def _body_proximity(self, targets: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Wrist targets moved so that each tracked hand's nearest point keeps the signer's
+        distance to the face and the sternum (rigs.proximity), the rig's hand predicted as in
+        `_hand_offsets`; smoothed over ~2 frames."""
+        J, dw = self.J, self.data_width
+        mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
+        src_nose = (J[:, NOSE] - mid) / dw if self.seen[NOSE] else None
+        up, ahead = self.opt.rig_nose or DEFAULT_NOSE
+        rig_nose = np.array([0.0, up, ahead]) if src_nose is not None else None
+        out = dict(targets)
+        kernel = np.array([0.25, 0.5, 0.25])
+        for i, side in enumerate(SIDES):
+            if side not in targets:
+                continue
+            src = (J[:, [HAND_START[side] + k for k in _CONTACT_POINTS]] - mid[:, None]) / dw
+            near = proximity.to_segment(src, *proximity.STERNUM)[0] < proximity.FAR["sternum"]
+            if src_nose is not None:
+                near |= proximity.to_point(src, src_nose)[0] < proximity.FAR["face"]
+            frames = np.flatnonzero(self.tracked[:, i] & near)
+            offsets = self._hand_offsets(side, frames) if len(frames) else None
+            if offsets is None:
+                continue
+            rig = ((targets[side][frames, None] + offsets - self.centre) @ self.M) / self.width
+            moved = proximity.keep_distances(
+                src[frames], None if src_nose is None else src_nose[frames], rig, rig_nose)
+            shift = np.zeros((self.T, 3))
+            shift[frames] = (moved @ self.M.T) * self.width
+            shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
+                              for c in range(3)], axis=-1)
+            out[side] = targets[side] + shift
+            self.report.append(f"{side} hand: distance to face and sternum kept in "
+                               f"{len(frames)} frames")
+        return out
+
     def place_targets(self) -> dict[str, np.ndarray]:
         """side -> (T, 3) wrist targets of place mode (`place_target`, then the hand-to-hand
         contact shift), for every side with an arm; computed once."""
@@ -1047,6 +1084,8 @@ class _Solver:
                 dist = np.linalg.norm(d, axis=-1, keepdims=True)
                 reach = np.clip(dist, 0.25 * (l1 + l2), 0.98 * (l1 + l2))
                 targets[s] = sh + d * (reach / np.maximum(dist, 1e-12))
+            if self.opt.body_contacts:
+                targets = self._body_proximity(targets)
             if self.opt.hand_contacts:
                 shift = self._contact_shift(targets)
                 if shift is not None:

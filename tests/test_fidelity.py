@@ -58,11 +58,13 @@ def asl(shared_data):
 
 
 def test_place_mode_meets_the_targets_on_phoenix(phoenix):
-    """Measured (synthetic rig, 3 PHOENIX dev sentences): wrist median 0.000 / p95 <= 0.102,
-    hand shape, thumb, palm ~0 (directions copied in the hand)."""
+    """Measured (synthetic rig, 3 PHOENIX dev sentences): wrist median 0.006-0.014 / p95
+    0.041-0.050 (keeping the hands' distance to face and sternum moves a wrist by 0.05 sw at
+    most; 0.000 / <= 0.021 without), hand shape, thumb, palm ~0 (directions copied in the
+    hand)."""
     for seq in phoenix:
         r = report(seq)
-        assert r["wrist_err_sw_median"] < 0.01 and r["wrist_err_sw_p95"] < 0.12, r
+        assert r["wrist_err_sw_median"] < 0.02 and r["wrist_err_sw_p95"] < 0.06, r
         assert r["handshape_deg_p95"] < 1.0 and r["thumb_deg_median"] < 1.0, r
         assert r["palm_deg_median"] < 1.0, r
         assert r["untracked_share"] == 0.0 and r["missing_jump_max_deg"] == 0.0
@@ -280,3 +282,23 @@ def test_wrist_limit_adds_no_wrist_violations(phoenix, dgs, name):
     assert abs(on["wrist_err_sw_p95"] - off["wrist_err_sw_p95"]) < 1e-6
     assert on["palm_deg_median"] < 0.01 and on["palm_deg_p95"] < 21.0, on
     assert on["handshape_deg_p95"] < 0.01, on     # the fingers turn with the hand
+
+
+@pytest.mark.parametrize("source,index", [("phoenix", 0), ("dgs", "test_1"), ("dgs", "test_8"),
+                                          ("dgs", "test_13")])
+def test_face_and_chest_distances_kept(shared_data, phoenix, source, index):
+    """The rig's bigger hand (and its other face) makes and breaks face / chest contacts the
+    signer's hand does not; keeping each hand's distance to the face and the sternum
+    (rigs.proximity, within 0.02 sw, the wrist moved 0.05 sw at most) brings them back.
+    Measured on the synthetic rig, contact F1 without -> with: PHOENIX dev 0 0.966 -> 1.0
+    (1 lost chest contact of 15), DGS test_1 0.0 -> 1.0 (1 invented face contact, no source
+    contact), test_8 0.941 -> 1.0, test_13 0.975 -> 1.0; wrist median <= 0.028, p95 0.050."""
+    if source == "phoenix":
+        seq = phoenix[index]
+    else:
+        seq = load_keypoints(shared_data / "dgs_corpus_sample" / "test" / f"{index}_original.pose")[0]
+    off = report(seq, RetargetOptions(body_contacts=False))
+    on = report(seq)
+    assert off["contact_f1"] < 0.98 and on["contact_f1"] > 0.999, (off, on)
+    assert on["contact_new_frames"] == 0 and on["contact_recall"] == 1.0, on
+    assert on["wrist_err_sw_median"] < 0.03 and on["wrist_err_sw_p95"] < 0.052, on

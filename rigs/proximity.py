@@ -1,0 +1,87 @@
+"""Place mode: keep how near each hand is to the face and to the chest (pure numpy).
+
+Place mode puts the WRIST where the signer's is, but the rig's hand has its own size (the MPFB
+palm is 0.30 shoulder widths long, the signers' ~0.24), so a fingertip that stops short of the
+signer's chin can touch the rig's, and one at the signer's chest can stay off the rig's. Here
+the hand's nearest point (wrist, MCPs, tips) to a body part keeps the signer's distance, in
+each body's own shoulder widths, to within TOLERANCE: where the rig's differs by more, the
+whole hand moves by the excess along the direction that changes that distance (so the wrist
+moves no more than needed, and MAX_SHIFT at most); fully while the signer's hand is within
+NEAR of the part, easing out (smoothstep) by FAR. No contact threshold: distances are kept, whatever a contact is
+taken to be.
+
+Body parts, in body coordinates (origin mid-shoulders, axes left / up / forward, unit = that
+body's shoulder width):
+  face     the nose (the signer's keypoint; the rig's nose, RetargetOptions.rig_nose)
+  sternum  the segment STERNUM (from below the neck to the bottom of the breastbone, on the
+           chest's midline), the same on both bodies
+The two are solved together by a few rounds (a hand moved off the face must not land on the
+chest). Hand-to-hand contacts are kept by the solver's own `_contact_shift`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.rotations import unit
+
+NEAR = 0.35              # sw: distances kept below this ...
+FAR = {"sternum": 0.55, "face": 0.75}   # ... and not at all beyond these (the face's
+#   reach is longer: the face anchor of place mode moves hands near the signer's face by the
+#   two noses' offset, and a hand just beyond its fade can land nearer the rig's face)
+TOLERANCE = 0.02         # sw: a distance within this of the signer's is left alone
+STERNUM = (np.array([0.0, -0.15, 0.1]), np.array([0.0, -0.85, 0.1]))   # body coordinates
+ROUNDS = 3
+MAX_SHIFT = 0.05         # sw: the most a hand is moved (where face and chest ask for more,
+#                          the two bodies' proportions disagree and the wrist stays near its place)
+
+
+def weight(d: np.ndarray, part: str) -> np.ndarray:
+    x = np.clip((np.asarray(d, np.float64) - NEAR) / (FAR[part] - NEAR), 0.0, 1.0)
+    return 1.0 - x * x * (3 - 2 * x)
+
+
+def _nearest(gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(distance (T,), unit direction (T, 3)) of the shortest of (T, K, 3) gap vectors
+    (NaN rows: points the hand has no bone for)."""
+    d = np.linalg.norm(gap, axis=-1)
+    k = np.argmin(np.where(np.isnan(d), np.inf, d), axis=1)
+    t = np.arange(len(gap))
+    return d[t, k], unit(np.nan_to_num(gap[t, k]))
+
+
+def to_point(points: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest distance of (T, K, 3) points to a (T, 3) anchor, and the direction in which
+    moving the hand increases it."""
+    return _nearest(points - anchor[:, None])
+
+
+def to_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest distance of (T, K, 3) points to the segment a-b ((3,) each), and the direction
+    in which moving the hand increases it."""
+    ab = b - a
+    s = np.clip(((points - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+    return _nearest(points - (a + s[..., None] * ab))
+
+
+def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,
+                   rig_points: np.ndarray, rig_nose: np.ndarray | None) -> np.ndarray:
+    """(T, 3) shift (rig body coordinates) of a hand whose (T, K, 3) points sit at `rig_points`
+    so that its nearest distances to the rig's face and sternum are within TOLERANCE of the
+    signer's (`src_points`, `src_nose` in the signer's body coordinates)."""
+    frames = len(rig_points)
+    parts = [lambda p: to_segment(p, *STERNUM)]
+    want = [to_segment(src_points, *STERNUM)[0]]
+    if src_nose is not None and rig_nose is not None:
+        nose = np.broadcast_to(rig_nose, (frames, 3))
+        parts.append(lambda p: to_point(p, nose))
+        want.append(to_point(src_points, src_nose)[0])
+    weights = [weight(d, part) for d, part in zip(want, ("sternum", "face"))]
+    shift = np.zeros((frames, 3))
+    for _ in range(ROUNDS):
+        for part, d_src, w in zip(parts, want, weights):
+            d, direction = part(rig_points + shift[:, None])
+            off = d_src - d
+            excess = np.sign(off) * np.maximum(np.abs(off) - TOLERANCE, 0.0)
+            shift += (w * excess)[:, None] * direction
+    size = np.linalg.norm(shift, axis=-1, keepdims=True)
+    return shift * np.minimum(1.0, MAX_SHIFT / np.maximum(size, 1e-12))
