@@ -14,7 +14,9 @@ depsgraph-evaluated baked rig:
   * sign fidelity (rigs.fidelity, targets from the keypoints and the rig's measured
     proportions, tracked frames only): {ours,blender}_wrist_err_sw_median/_p95 (shoulder
     widths), _handshape_deg_median/_p95, _thumb_deg_median, _palm_deg_median (degrees),
-    {ours,blender}_contact_f1, _missing_jump_max_deg; untracked_share (the source's);
+    {ours,blender}_contact_f1, _missing_jump_max_deg, _wrist_new_violations /
+    _wrist_new_excess_max_deg (wrist angle-frames past the KALS limit where the source's is
+    within it, and by how much); untracked_share (the source's);
   * direction error: per-bone direction (degrees) against the keypoint segments, over every
     mapped arm/hand/finger bone and frame ({ours,blender}_median_deg / _p95_deg). The Blender
     route copies directions, so this is its own criterion, not where the hands land.
@@ -195,8 +197,9 @@ def main(argv: list[str] | None = None) -> dict:
                "direction_note": "*_median_deg/*_p95_deg: bone directions vs keypoint segments "
                                  "(not hand placement)"}
     keys = ("wrist_err_sw_median", "wrist_err_sw_p95", "handshape_deg_median", "handshape_deg_p95",
-            "thumb_deg_median", "palm_deg_median", "contact_f1", "missing_jump_max_deg",
-            "tracked_jump_max_deg")
+            "thumb_deg_median", "palm_deg_median", "palm_deg_p95", "contact_f1",
+            "missing_jump_max_deg", "tracked_jump_max_deg", "wrist_new_violations",
+            "wrist_new_excess_max_deg")
     for route_name in ("ours", "blender"):
         fid = FIDELITY.get(route_name, {})
         for key in keys:

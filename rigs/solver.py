@@ -77,8 +77,9 @@ class RetargetOptions:
     interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
     wrist_limit: place / reach mode: keep the rig's wrist angle within the KALS limits the
-    signer's angle respects in that frame (rigs.wrist_limits: the elbow swivels first, the
-    hand turns only where that is not enough).
+    signer's angle respects in that frame, and within 15 deg of the signer's where it is past
+    one (rigs.wrist_limits: the elbow swivels first, the hand turns only where that is not
+    enough).
     keep_contacts: where the signer's hands touch, make the rig's hands touch too."""
 
     arm_mode: str = "place"
@@ -679,8 +680,8 @@ class _Solver:
 
     def wrist_bounds(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """((T, 2, 2) the wrist limits the rig keeps (rigs.wrist_limits.allowed): the KALS
-        limits the source's own angle respects (elbow -> arm wrist keypoint in the palm frame,
-        as the source layer's KALS check measures it); (T, 3) that forearm direction in the
+        limits the source's own angle respects, else the source's angle plus a slack (elbow ->
+        arm wrist keypoint in the palm frame, as the source layer's KALS check measures it); (T, 3) that forearm direction in the
         source's palm coordinates), cached."""
         key = f"bounds_{side}"
         if key not in self._segments:

@@ -16,8 +16,8 @@ about the shoulder -> wrist axis. Least visible first:
    the angle onto the limit (the palm then differs from the data in those frames only).
 
 The limits (`allowed`): core.kals' calibrated wrist limits where the signer's own angle
-respects them; a limit the signer's angle is past in a frame is not enforced there (the source
-layer flags it; the palm stays the data's). Frames where the source's wrist angle is not
+respects them; where the signer's angle is past a limit, the rig may bend up to
+SOURCE_SLACK_DEG further than the signer (the source layer flags those frames already). Frames where the source's wrist angle is not
 measured (hand untracked) are left alone.
 """
 from __future__ import annotations
@@ -28,6 +28,7 @@ from ..core.kals import calibrated_limits
 from ..core.kinematics import ANGLE_NAMES, wrist_angles
 from ..core.rotations import axis_angle_matrix, cross, rotation_between, unit
 
+SOURCE_SLACK_DEG = 15.0  # where the signer is past a limit, the rig may bend this much further
 TOLERANCE_DEG = 0.5      # excess below this is no violation (rounding, the smoothing)
 _STEPS = 12              # swivel samples between the signer's pole and the forearm's
 
@@ -41,13 +42,16 @@ def default_limits(side: str) -> np.ndarray:
 
 def allowed(source_angles: np.ndarray, measured: np.ndarray, limits: np.ndarray) -> np.ndarray:
     """(T, 2, 2) per-frame [lo, hi] of flexion and deviation: the `limits` the source
-    respects. Where the source's own angle ((T, 2) degrees) is past a limit, that side is not
-    enforced (the source layer flags it already; turning the rig's hand away from the data
-    there would trade the palm for a duplicate flag); +-inf where the source's angle is not
-    `measured` ((T,))."""
+    respects. Where the source's own angle ((T, 2) degrees) is past a limit, that side is
+    moved to the source's angle plus SOURCE_SLACK_DEG (the source layer flags that frame
+    already; holding the rig exactly at the signer's angle there would turn the palm away
+    from the data in every frame of a clip whose wrist keypoints are off, e.g. MediaPipe's
+    pose wrist against its hand model); +-inf where the source's angle is not `measured`
+    ((T,))."""
     src = np.asarray(source_angles, dtype=np.float64)
-    lo = np.where(src < limits[None, :, 0], -np.inf, limits[None, :, 0])
-    hi = np.where(src > limits[None, :, 1], np.inf, limits[None, :, 1])
+    # aimed TOLERANCE_DEG inside, so what the tolerance lets through still is within
+    lo = np.where(src < limits[None, :, 0], src - SOURCE_SLACK_DEG, limits[None, :, 0] + TOLERANCE_DEG)
+    hi = np.where(src > limits[None, :, 1], src + SOURCE_SLACK_DEG, limits[None, :, 1] - TOLERANCE_DEG)
     out = np.stack([lo, hi], axis=-1)
     out[~np.asarray(measured, bool)] = np.array([-np.inf, np.inf])
     return out

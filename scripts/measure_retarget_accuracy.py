@@ -16,6 +16,7 @@ its nose the most forward vertex of its head on the mesh), over tracked frames o
   * fid_wrist_err_sw_*: wrist location error in rig shoulder widths,
   * fid_handshape_deg_* / fid_thumb_deg_*: per-joint finger / thumb angle error,
   * fid_palm_deg_*: palm-normal error, fid_contact_*: contact precision / recall / F1,
+  * fid_wrist_new_*: wrist angles past the KALS limit where the source's is within it,
   * fid_untracked_share and missing_jump_max_deg (largest turn next to an untracked frame).
 What the old figures measured, still printed beside them and labelled "direction":
   * bone direction error (degrees) of every mapped arm and finger bone: the posed bone's
@@ -358,6 +359,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sequences", type=int, default=2, help="sequences per keypoint file")
     ap.add_argument("--bake", action="store_true", help="bake with app.blender.bake and frame_set")
     ap.add_argument("--arm-mode", default="place", choices=ARM_MODES)
+    ap.add_argument("--no-wrist-limit", action="store_true",
+                    help="RetargetOptions(wrist_limit=False): the rig's wrist may bend past the "
+                    "limits the source respects (what place mode did before rigs.wrist_limits)")
+    ap.add_argument("--no-body-contacts", action="store_true",
+                    help="RetargetOptions(body_contacts=False): face / sternum distances not kept")
     ap.add_argument("--json", type=Path, help="also write the results here")
     ap.add_argument("--plot", type=Path, help="folder for a front/side plot per rig and sequence")
     args = ap.parse_args(argv)
@@ -371,7 +377,10 @@ def main(argv: list[str] | None = None) -> int:
             obj = load_rig(spec)
             kept: list[RetargetResult] = []
             r = measure(obj, seq, frames=args.frames, bake=args.bake,
-                        options=RetargetOptions(arm_mode=args.arm_mode), tamper=kept.append)
+                        options=RetargetOptions(arm_mode=args.arm_mode,
+                                                wrist_limit=not args.no_wrist_limit,
+                                                body_contacts=not args.no_body_contacts),
+                        tamper=kept.append)
             if args.plot:
                 args.plot.mkdir(parents=True, exist_ok=True)
                 name = f"{Path(spec).stem}_{len(per_seq)}.png"
@@ -383,7 +392,9 @@ def main(argv: list[str] | None = None) -> int:
                   f"finger {r.get('finger_median_deg', '-')}/{r.get('finger_p95_deg', '-')} "
                   f"| fidelity: wrist {_f(r, 'fid_wrist_err_sw')} sw, shape {_f(r, 'fid_handshape_deg')}, "
                   f"thumb {_f(r, 'fid_thumb_deg')}, palm {_f(r, 'fid_palm_deg')} deg, contact F1 "
-                  f"{r.get('fid_contact_f1', float('nan')):.2f}, untracked "
+                  f"{r.get('fid_contact_f1', float('nan')):.2f}, new wrist violations "
+                  f"{r.get('fid_wrist_new_violations', '-')} (worst "
+                  f"{r.get('fid_wrist_new_excess_max_deg', float('nan')):.1f} deg), untracked "
                   f"{r.get('fid_untracked_share', float('nan')):.2f}, missing-data jump "
                   f"{r.get('missing_jump_max_deg', float('nan')):.0f} deg", flush=True)
         results[Path(spec).name] = per_seq

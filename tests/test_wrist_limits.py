@@ -24,12 +24,13 @@ def test_wrist_angles_inverts():
         np.allclose(wrist_angles(bent, *EYE), [100.0, -180.0])
 
 
-def test_allowed_keeps_only_the_limits_the_source_respects():
+def test_allowed_keeps_the_limits_the_source_respects():
     src = np.array([[10.0, 0.0], [95.0, 0.0], [10.0, -40.0], [0.0, 0.0]])
     b = wl.allowed(src, np.array([True, True, True, False]), LIMITS)
-    assert np.allclose(b[0], LIMITS)
-    assert b[1, 0, 1] == np.inf and b[1, 0, 0] == -70.0      # past flexion: not enforced
-    assert b[2, 1, 0] == -np.inf and b[2, 1, 1] == 20.0
+    assert np.allclose(b[0], LIMITS + [[wl.TOLERANCE_DEG, -wl.TOLERANCE_DEG]])   # aimed inside
+    # past a limit: the signer's angle plus the slack on that side, the other side kept
+    assert b[1, 0, 1] == 95.0 + wl.SOURCE_SLACK_DEG and b[1, 0, 0] == -70.0 + wl.TOLERANCE_DEG
+    assert b[2, 1, 0] == -40.0 - wl.SOURCE_SLACK_DEG and b[2, 1, 1] == 20.0 - wl.TOLERANCE_DEG
     assert np.isinf(b[3]).all()                              # unmeasured: free
 
 
