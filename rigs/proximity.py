@@ -30,7 +30,7 @@ FAR = {"sternum": 0.55, "face": 0.75}   # ... and not at all beyond these (the f
 #   two noses' offset, and a hand just beyond its fade can land nearer the rig's face)
 TOLERANCE = 0.02         # sw: a distance within this of the signer's is left alone
 STERNUM = (np.array([0.0, -0.15, 0.1]), np.array([0.0, -0.85, 0.1]))   # body coordinates
-ROUNDS = 3
+ROUNDS = 2
 MAX_SHIFT = 0.05         # sw: the most a hand is moved (where face and chest ask for more,
 #                          the two bodies' proportions disagree and the wrist stays near its place)
 

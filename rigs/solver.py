@@ -935,6 +935,15 @@ class _Solver:
                     done.add(i)
         return np.swapaxes(rest, -1, -2) @ new_world
 
+    def _hand_offsets_at(self, side: str, frames: np.ndarray) -> np.ndarray | None:
+        """`_hand_offsets` of `frames`, from one prediction of every frame per side (the
+        face / sternum and the hand-to-hand corrections both ask)."""
+        key = f"offsets_{side}"
+        if key not in self._segments:
+            self._segments[key] = self._hand_offsets(side, np.arange(self.T))
+        every = self._segments[key]
+        return None if every is None else every[frames]
+
     def _hand_offsets(self, side: str, frames: np.ndarray) -> np.ndarray | None:
         """(F, 10, 3) where the rig's hand puts its wrist/MCP/tip points (_CONTACT_POINTS)
         relative to its wrist in `frames`, armature space, predicted before solving: the rig's
@@ -1009,7 +1018,7 @@ class _Solver:
         if not near.any():
             return None
         frames = np.flatnonzero(near)
-        offsets = {s: self._hand_offsets(s, frames) for s in SIDES}
+        offsets = {s: self._hand_offsets_at(s, frames) for s in SIDES}
         if any(o is None for o in offsets.values()):
             return None
         left = targets["left"][frames, None] + offsets["left"]
@@ -1055,7 +1064,7 @@ class _Solver:
             if src_nose is not None:
                 near |= proximity.to_point(src, src_nose)[0] < proximity.FAR["face"]
             frames = np.flatnonzero(self.tracked[:, i] & near)
-            offsets = self._hand_offsets(side, frames) if len(frames) else None
+            offsets = self._hand_offsets_at(side, frames) if len(frames) else None
             if offsets is None:
                 continue
             rig = ((targets[side][frames, None] + offsets - self.centre) @ self.M) / self.width

@@ -84,21 +84,26 @@ def swivel_elbow(shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray,
     smallest share of the way (0..1, sampled in 1/12 steps) that keeps the wrist angle within
     `bounds`; where none does, the share with the least excess. `palm`: (along, radial,
     palmar) (T, 3) each, in the same space."""
+    need = excess(wrist_angles(wrist - elbow, *palm), bounds) > TOLERANCE_DEG
+    share = np.zeros(len(elbow))
+    if not need.any():                     # the common case: nothing to swivel
+        return elbow, share
     axis = unit(wrist - shoulder)
     a = elbow - shoulder
     b = ideal_elbow - shoulder
     a_perp = a - np.sum(a * axis, -1, keepdims=True) * axis
     b_perp = b - np.sum(b * axis, -1, keepdims=True) * axis
     angle = np.arctan2(np.sum(cross(a_perp, b_perp) * axis, -1), np.sum(a_perp * b_perp, -1))
+    # candidates only where the IK's elbow bends the wrist too far
     shares = np.linspace(0.0, 1.0, _STEPS + 1)[:, None]                   # (K, 1)
-    turn = axis_angle_matrix(np.broadcast_to(axis, (len(shares),) + axis.shape), shares * angle)
-    candidates = shoulder + np.einsum("ktij,tj->kti", turn, a)              # (K, T, 3)
-    ex = excess(wrist_angles(wrist - candidates, *palm), bounds)           # (K, T)
+    ax, an = axis[need], angle[need]
+    turn = axis_angle_matrix(np.broadcast_to(ax, (len(shares),) + ax.shape), shares * an)
+    candidates = shoulder[need] + np.einsum("ktij,tj->kti", turn, a[need])  # (K, N, 3)
+    ex = excess(wrist_angles(wrist[need] - candidates, *(v[need] for v in palm)), bounds[need])
     ok = ex <= TOLERANCE_DEG
     first = np.where(ok.any(axis=0), ok.argmax(axis=0), ex.argmin(axis=0))
-    share = _spread(shares[first, 0])
-    if not share.any():
-        return elbow, share
+    share[need] = shares[first, 0]
+    share = _spread(share)
     rot = axis_angle_matrix(axis, share * angle)
     return shoulder + np.einsum("tij,tj->ti", rot, a), share
 
