@@ -162,6 +162,26 @@ def test_sign_fidelity_in_blender(spec, shared_rigs, sequences):
         assert r["missing_jump_max_deg"] <= 90.0, r
 
 
+def test_wrist_limit_in_blender(shared_rigs, shared_data):
+    """On the depsgraph-evaluated MPFB rig (rigs.fidelity's wrist_new_*: KALS wrist angles of
+    the posed joints past core.kals' limit where the signer's are within it): without the
+    wrist limit place mode bends the wrist past it in DGS test_11 (measured 22 angle-frames,
+    worst 52 deg), with it (the default) in none; the wrist lands where it did, the palm
+    median stays ~0 (p95 12.3 deg: frames whose hand turned onto the limit)."""
+    from signgen.rigs.solver import RetargetOptions
+    seq = load_keypoints(shared_data / "dgs_corpus_sample" / "test" / "test_11_original.pose")[0]
+    got = {}
+    for limit in (False, True):
+        obj = load("mpfb_game_engine.glb", shared_rigs)
+        got[limit] = measure_mod.measure(obj, seq, frames=200,
+                                         options=RetargetOptions(wrist_limit=limit))
+    off, on = got[False], got[True]
+    assert off["fid_wrist_new_violations"] >= 15 and off["fid_wrist_new_excess_max_deg"] > 40, off
+    assert on["fid_wrist_new_violations"] == 0 and on["fid_wrist_new_excess_max_deg"] < 1.0, on
+    assert abs(on["fid_wrist_err_sw_p95"] - off["fid_wrist_err_sw_p95"]) < 1e-3
+    assert on["fid_palm_deg_median"] < 0.01 and on["fid_palm_deg_p95"] < 15.0, on
+
+
 def test_fidelity_sees_a_direction_mode_miss(shared_rigs, sequences):
     """Direction mode copies directions: the wrist lands off the signer's place (the
     issue measured 0.29 sw median on the MPFB rig), which the fidelity metric reports."""
