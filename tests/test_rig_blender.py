@@ -150,9 +150,10 @@ def test_measured_accuracy(spec, shared_rigs, sequences):
 def test_sign_fidelity_in_blender(spec, shared_rigs, sequences):
     """Default place mode, measured by rigs.fidelity on the depsgraph-evaluated rig against
     targets from the keypoints and the rig's measured proportions (its mesh nose).
-    Measured over 11 sequences of up to 200 frames (docs/retargeting.md): wrist median
-    <= 0.016 sw, p95 <= 0.103 (MPFB) / 0.129 (Rigify, not among these two sequences), hand
-    shape, thumb and palm ~0 deg; the tolerances are the issue's targets."""
+    Measured over 11 sequences of up to 200 frames (docs/retargeting.md, round 3): wrist
+    median <= 0.030 sw, p95 <= 0.099 (the face / sternum distances move wrists by <= 0.05),
+    hand shape and thumb ~0 deg, palm median ~0 (p95 <= 15.9: hands turned onto the wrist
+    limit); the tolerances are the issue's targets."""
     for seq in sequences:
         obj = load(spec, shared_rigs)
         r = measure_mod.measure(obj, seq, frames=24)
