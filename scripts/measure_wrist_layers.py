@@ -1,13 +1,14 @@
 """KALS wrist-angle spans of one take, source layer against rig layer (issue 9's wrist check).
 
     .venv/bin/python scripts/measure_wrist_layers.py [--text "..."] [--keypoints FILE --index I]
-        [--rig ../shared/rigs/mpfb_game_engine.glb] [--arm-mode place|direction|reach]
+        [--rig ../shared/rigs/mpfb_game_engine.glb|rigify|default] [--arm-mode place|direction|reach]
 
 Makes one take as the panel does (Generate + Retarget & Bake, i.e. Sign, for --text, default
 the bench sentence; Retarget & Bake for --keypoints) on the rig, then prints every wrist flexion / deviation span of the
 take's KALS check per layer with its peak (degrees past the limit), and in the last line one
 JSON object: per layer the spans, the flagged frames and the worst peak, and the rig's wrist
-frames the source does not flag ("rig_only_frames").
+frames the source does not flag ("rig_only_frames"). --rig default: SignGen's own character;
+issue 9's sentence is --text "und nun die wettervorhersage für morgen. #Anna" --rig default.
 """
 from __future__ import annotations
 
@@ -40,9 +41,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rig", default=str(signgen_bootstrap.SHARED / "rigs" / "mpfb_game_engine.glb"))
     ap.add_argument("--arm-mode", default="place", choices=("place", "direction", "reach"))
     args = ap.parse_args(argv)
-    rig = load_rig_scene(args.rig)
-    if not hasattr(bpy.types.Scene, "signgen"):
-        package.register()
+    if args.rig == "default":           # SignGen's own character (Add Default Character)
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        if not hasattr(bpy.types.Scene, "signgen"):
+            package.register()
+        bpy.ops.signgen.add_default_character()
+        rig = bpy.data.objects["SignGen Character"]
+    else:
+        rig = load_rig_scene(args.rig)
+        if not hasattr(bpy.types.Scene, "signgen"):
+            package.register()
     settings = bpy.context.scene.signgen
     settings.target_rig = rig
     if hasattr(settings, "arm_mode"):

@@ -38,17 +38,25 @@ def test_rows_are_the_merged_spans_worst_first(take):
     rig, _seq, result = take
     items = bpy.context.scene.signgen.violations
     # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative) and
-    # main's place-mode retarget: 14 KALS spans (source 4 joint_angle; rig 9 joint_angle,
-    # 1 torso) -> 9 rows (old checkpoint, direction mode: 96 spans -> 15 rows, rig torso first)
-    assert 11 <= len(result.spans) <= 17 and len(items) == len(result.violations) <= 11
+    # the place-mode retarget with its wrist limit: 9 KALS spans (source 4 joint_angle; rig 4
+    # joint_angle, 1 torso) -> 7 rows (before the wrist limit: 14 spans -> 9 rows, the rig's
+    # right wrist 61.4 deg past its limit in frames where the source's is within it; old
+    # checkpoint, direction mode: 96 spans -> 15 rows, rig torso first)
+    assert 8 <= len(result.spans) <= 11 and len(items) == len(result.violations) <= 8
     assert len(items) < len(result.spans)
+    # the rig's wrist is flagged only where the signer's is (issue 9: no new wrist violations)
+    wrists = [sp for sp in result.spans if "wrist" in sp.detail]
+    for span in (sp for sp in wrists if sp.layer == "rig"):
+        assert any(sp.layer == "source" and sp.detail == span.detail and sp.start <= span.end
+                   and span.start <= sp.end for sp in wrists), span
     scores = [it.score for it in items]
     assert scores == sorted(scores, reverse=True)
     assert sum(it.num_spans for it in items) == len(result.spans)
     top = items[0]
-    # measured: the rig's right wrist flexion, 61.4 deg past its limit, frames 26-27
-    assert (top.layer, top.rule, top.label) == ("rig", "joint_angle", "R hand")
-    assert top.bone in rig.pose.bones and top.unit == "°" and 55.0 < top.severity < 68.0
+    # measured: the rig's left wrist deviation, 31.7 deg past its limit, scene frames 56-59,
+    # where the source's is 16.5 deg past (the wrist limit lets the rig bend <= 15 deg further)
+    assert (top.layer, top.rule, top.label) == ("rig", "joint_angle", "L hand")
+    assert top.bone in rig.pose.bones and top.unit == "°" and 26.0 < top.severity < 36.0
     # every raw span's scene frames lie inside its row (same layer, rule, bone)
     bones = bone_for_joint(result.match.bone_map)
     for span in result.spans:
