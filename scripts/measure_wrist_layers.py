@@ -53,6 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             package.register()
     settings = bpy.context.scene.signgen
     settings.target_rig = rig
+    settings.fps_mode = 'SET'    # scene frames = clip frames: both layers frame by frame
     if hasattr(settings, "arm_mode"):
         settings.arm_mode = args.arm_mode.upper()
     from signgen.app.keypoints import stored_sequence
