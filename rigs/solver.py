@@ -230,6 +230,7 @@ class _Solver:
         self._sign_space: tuple | None = None
         self._place: dict[str, np.ndarray] | None = None
         self._segments: dict[str, tuple] = {}
+        self._cache: dict[str, object] = {}   # per side: wrist bounds, predicted hand points
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -681,10 +682,10 @@ class _Solver:
     def wrist_bounds(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """((T, 2, 2) the wrist limits the rig keeps (rigs.wrist_limits.allowed): the KALS
         limits the source's own angle respects, else the source's angle plus a slack (elbow ->
-        arm wrist keypoint in the palm frame, as the source layer's KALS check measures it); (T, 3) that forearm direction in the
-        source's palm coordinates), cached."""
+        arm wrist keypoint in the palm frame, as the source layer's KALS check measures it);
+        (T, 3) that forearm direction in the source's palm coordinates), cached."""
         key = f"bounds_{side}"
-        if key not in self._segments:
+        if key not in self._cache:
             _, e_j, w_j = ARM_JOINTS[side]
             root = HAND_START[side]
             fore = self.J[:, w_j] - self.J[:, e_j]
@@ -692,9 +693,9 @@ class _Solver:
             src = wrist_angles(fore, *palm)
             measured = self._mask[:, [root, root + 5, root + 9, root + 17, e_j, w_j]].all(axis=1)
             local = np.stack([np.sum(fore * axis, -1) for axis in palm], axis=-1)
-            self._segments[key] = (wrist_limits.allowed(src, measured,
-                                                        wrist_limits.default_limits(side)), local)
-        return self._segments[key]
+            self._cache[key] = (wrist_limits.allowed(src, measured,
+                                                     wrist_limits.default_limits(side)), local)
+        return self._cache[key]
 
     def solve_hands(self, sides: list[str]) -> None:
         """The hands of `sides` (batched) from the palm frame; a hand never seen follows its
@@ -804,7 +805,7 @@ class _Solver:
             a, b = np.array(pairs).T
             target = unit(self.JM[b] - self.JM[a])
             if self._hand_turn:     # a hand turned onto the wrist limit carries its fingers
-                for i, role in enumerate(r for r in roles):
+                for i, role in enumerate(roles):
                     turn = self._hand_turn.get(role.split("_", 1)[0])
                     if turn is not None:
                         target[i] = np.einsum("tij,tj->ti", turn, target[i])
@@ -939,9 +940,9 @@ class _Solver:
         """`_hand_offsets` of `frames`, from one prediction of every frame per side (the
         face / sternum and the hand-to-hand corrections both ask)."""
         key = f"offsets_{side}"
-        if key not in self._segments:
-            self._segments[key] = self._hand_offsets(side, np.arange(self.T))
-        every = self._segments[key]
+        if key not in self._cache:
+            self._cache[key] = self._hand_offsets(side, np.arange(self.T))
+        every = self._cache[key]
         return None if every is None else every[frames]
 
     def _hand_offsets(self, side: str, frames: np.ndarray) -> np.ndarray | None:
