@@ -627,12 +627,15 @@ class _Solver:
                 fold = 0.2 if self.opt.arm_mode == "place" else 0.3
                 elbow, wrist = two_bone_ik(sh, target, pole, consts[i][3], consts[i][4], min_reach=fold)
                 if self._limits_wrist(side):
-                    # the elbow whose forearm runs along the signer's: same circle, other pole
-                    ideal, _ = two_bone_ik(sh, target, wrist - consts[i][4] * source_f[i],
-                                           consts[i][3], consts[i][4], min_reach=fold)
-                    elbow, share = wrist_limits.swivel_elbow(
-                        sh, elbow, wrist, ideal, self.arm_palm(side), self.wrist_bounds(side)[0])
-                    self.swivelled += int((share > 0).sum())
+                    palm, bounds = self.arm_palm(side), self.wrist_bounds(side)[0]
+                    if wrist_limits.bends_too_far(elbow, wrist, palm, bounds).any():
+                        # the elbow whose forearm runs along the signer's: same circle,
+                        # other pole
+                        ideal, _ = two_bone_ik(sh, target, wrist - consts[i][4] * source_f[i],
+                                               consts[i][3], consts[i][4], min_reach=fold)
+                        elbow, share = wrist_limits.swivel_elbow(sh, elbow, wrist, ideal, palm,
+                                                                 bounds)
+                        self.swivelled += int((share > 0).sum())
                 u.append(unit(elbow - sh))
                 f.append(unit(wrist - elbow))
             u, f = np.array(u), np.array(f)

@@ -76,6 +76,12 @@ def _spread(share: np.ndarray, frames: int = 2) -> np.ndarray:
     return np.maximum(out, share)
 
 
+def bends_too_far(elbow: np.ndarray, wrist: np.ndarray,
+                  palm: tuple[np.ndarray, np.ndarray, np.ndarray], bounds: np.ndarray) -> np.ndarray:
+    """(T,) frames whose forearm (elbow -> wrist) meets the palm outside `bounds`."""
+    return excess(wrist_angles(wrist - elbow, *palm), bounds) > TOLERANCE_DEG
+
+
 def swivel_elbow(shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray,
                  ideal_elbow: np.ndarray, palm: tuple[np.ndarray, np.ndarray, np.ndarray],
                  bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -84,7 +90,7 @@ def swivel_elbow(shoulder: np.ndarray, elbow: np.ndarray, wrist: np.ndarray,
     smallest share of the way (0..1, sampled in 1/12 steps) that keeps the wrist angle within
     `bounds`; where none does, the share with the least excess. `palm`: (along, radial,
     palmar) (T, 3) each, in the same space."""
-    need = excess(wrist_angles(wrist - elbow, *palm), bounds) > TOLERANCE_DEG
+    need = bends_too_far(elbow, wrist, palm, bounds)
     share = np.zeros(len(elbow))
     if not need.any():                     # the common case: nothing to swivel
         return elbow, share
