@@ -10,7 +10,9 @@ What a competent Blender TD builds to put keypoints on a rig:
      with the elbow empty as pole target and the pole angle that keeps the rest pose,
   4. Damped Track on the clavicle (to the shoulder empty), the hand (to the middle-finger root)
      and every finger bone (to the next finger joint),
-  5. `bpy.ops.nla.bake(visual_keying=True, clear_constraints=True)` into a new action.
+  5. `bpy.ops.nla.bake(visual_keying=True, clear_constraints=True)` into a new action,
+  6. the helper empties, their actions and their collection removed (`remove_helpers`): the
+     user is left with the rig and its baked action, as SignGen's route leaves it.
 Also the measurement both routes share: per-bone direction error against the keypoints.
 """
 from __future__ import annotations
@@ -275,9 +277,21 @@ def bake_visual(obj: Any, bones: list[str], frame_start: int, frame_end: int) ->
     return obj.animation_data.action
 
 
+def remove_helpers(empties: list[Any]) -> None:
+    """Delete the keypoint empties, their location actions and their collection (what a TD
+    does once the bake is done; the baked action does not need them)."""
+    collections = {c for e in empties for c in e.users_collection}
+    actions = [e.animation_data.action for e in empties
+               if e.animation_data is not None and e.animation_data.action is not None]
+    bpy.data.batch_remove(empties + actions)
+    for collection in collections:
+        if collection.name.startswith("Blender route keypoints") and not collection.objects:
+            bpy.data.collections.remove(collection)
+
+
 def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
                   start_frame: int = 1) -> Any:
-    """The whole baseline, keypoints in memory -> baked action on `obj`."""
+    """The whole baseline, keypoints in memory -> baked action on `obj`, helpers removed."""
     for pose_bone in obj.pose.bones:  # Rigify: drive the FK controls (IK_FK = 1 is FK)
         if "IK_FK" in pose_bone.keys():
             pose_bone["IK_FK"] = 1.0
@@ -285,7 +299,9 @@ def blender_route(seq: KeypointSequence, obj: Any, bone_map: dict[str, str], *,
     points = aim_points(points, bone_map, reach=AIM_REACH * rig_frame(obj, bone_map).scale)
     empties = _make_empties(points, start_frame)
     bones = add_constraints(obj, bone_map, empties)
-    return bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
+    action = bake_visual(obj, bones, start_frame, start_frame + seq.num_frames - 1)
+    remove_helpers(empties)
+    return action
 
 
 def direction_errors(obj: Any, bone_map: dict[str, str], seq: KeypointSequence, *,
