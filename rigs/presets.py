@@ -13,7 +13,9 @@ like Rigify's DEF- bones, cannot).
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import json
+import os
 import re
 from pathlib import Path
 from typing import Any, Iterable
@@ -99,27 +101,35 @@ class Preset:
     flat: bool = False
     source: str = ""
 
-    def _inferred_prefixes(self, rig: Rig, limit: int = 4) -> tuple[str, ...]:
+    def _inferred_prefixes(self, rig: Rig, limit: int = 4,
+                           index: "RigIndex | None" = None) -> tuple[str, ...]:
         """Prefixes the rig puts before this preset's names ('Character1_LeftArm',
         'Armature|upperarm_l'), found from the upper-arm bones."""
         found: list[str] = []
+        names = self.upper_arm_names()
+        # only bones ending with one of the names can give a prefix (one pass, in rig order)
+        bones = (index or RigIndex(rig)).ending_with(names)
         for role in ("left_upper_arm", "right_upper_arm"):
             for name in self.bone_map.get(role, ()):
-                for bone in rig.bones:
+                for bone in bones:
                     if bone != name and bone.endswith(name) and len(bone) - len(name) <= 32:
                         prefix = bone[: len(bone) - len(name)]
                         if prefix not in found and prefix not in self.prefixes:
                             found.append(prefix)
         return tuple(found[:limit])
 
-    def resolve(self, rig: Rig) -> tuple[dict[str, str], str]:
+    def upper_arm_names(self) -> tuple[str, ...]:
+        return tuple(n for role in ("left_upper_arm", "right_upper_arm")
+                     for n in self.bone_map.get(role, ()))
+
+    def resolve(self, rig: Rig, index: "RigIndex | None" = None) -> tuple[dict[str, str], str]:
         """(role -> bone name found in `rig`, prefix used). The prefix giving most roles wins;
-        a bone is never given to two roles; names differing only in case match."""
+        a bone is never given to two roles; names differing only in case match.
+        `index`: the rig's RigIndex when the caller resolves several presets on it."""
         best: tuple[dict[str, str], str] = ({}, "")
-        lower: dict[str, list[str]] = {}
-        for bone in rig.bones:
-            lower.setdefault(bone.lower(), []).append(bone)
-        for prefix in self.prefixes + self._inferred_prefixes(rig):
+        index = index or RigIndex(rig)
+        lower = index.lower
+        for prefix in self.prefixes + self._inferred_prefixes(rig, index=index):
             mapped: dict[str, str] = {}
             used: set[str] = set()
             for role, names in self.bone_map.items():
@@ -136,6 +146,44 @@ class Preset:
             if len(mapped) > len(best[0]):
                 best = (mapped, prefix)
         return best
+
+
+class RigIndex:
+    """What detection asks of one rig once per preset, worked out once per detection: bone
+    names by lower case, the bones ending with given names, who moves whom. Built for one
+    call (the rig does not change during it), never kept."""
+
+    def __init__(self, rig: Rig, names: Iterable[str] = ()) -> None:
+        self.rig = rig
+        self.lower: dict[str, list[str]] = {}
+        for bone in rig.bones:
+            self.lower.setdefault(bone.lower(), []).append(bone)
+        self._names = tuple(dict.fromkeys(names))
+        self._ending = [b for b in rig.bones if b.endswith(self._names)] if self._names else []
+
+    def ending_with(self, names: tuple[str, ...]) -> list[str]:
+        """Bones (rig order) that end with one of `names`."""
+        if names and set(names) <= set(self._names):
+            return [b for b in self._ending if b.endswith(names)]
+        return [b for b in self.rig.bones if b.endswith(names)] if names else []
+
+    def moves(self, ancestor: str, bone: str) -> bool:
+        """`ancestor in rig.pose_ancestors(bone)`, walking only until it is found (mapped
+        parents are usually one or two steps up; a Rigify bone has ~40 pose ancestors)."""
+        if ancestor == bone:
+            return False
+        bones = self.rig.bones
+        todo, seen = [bone], {bone}
+        while todo:
+            b = bones[todo.pop()]
+            for n in ((b.parent,) if b.parent else ()) + b.copy_sources + tuple(
+                    s for s, _ in b.copy_rotations):
+                if n == ancestor:
+                    return ancestor in bones
+                if n in bones and n not in seen:
+                    seen.add(n)
+                    todo.append(n)
+        return False
 
 
 @dataclasses.dataclass
@@ -238,7 +286,7 @@ def load_preset(path: str | Path) -> Preset:
         stat = path.stat()
     except OSError as exc:
         raise PresetError(f"preset {path}: cannot read ({exc.strerror})") from exc
-    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size)
+    key = (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)   # no realpath: syscalls
     if key not in _PRESET_CACHE:
         _PRESET_CACHE[key] = _parse_preset(path, stat.st_size)
     return _PRESET_CACHE[key]
@@ -260,12 +308,19 @@ def load_presets(extra_dirs: Iterable[str | Path] = ()) -> list[Preset]:
     by_name: dict[str, Preset] = {}
     folders = [PRESET_DIR] + [Path(d) for d in extra_dirs]
     for folder in folders:
-        if not folder.is_dir():
-            raise PresetError(f"preset folder {folder} does not exist")
-        for path in sorted(folder.glob("*.json")):
+        for path in _preset_files(folder):
             preset = load_preset(path)
             by_name[preset.name] = preset
     return list(by_name.values())
+
+
+def _preset_files(folder: Path) -> list[Path]:
+    """The folder's *.json entries, sorted: what `sorted(folder.glob("*.json"))` gives, through
+    one os.scandir (pathlib's glob machinery costs more than the listing on every take)."""
+    if not folder.is_dir():
+        raise PresetError(f"preset folder {folder} does not exist")
+    with os.scandir(folder) as entries:
+        return sorted(folder / e.name for e in entries if fnmatch.fnmatchcase(e.name, "*.json"))
 
 
 def _posable(rig: Rig, bone: str) -> bool:
@@ -292,9 +347,12 @@ def hand_chirality(rig: Rig, mapped: dict[str, str], side: str) -> float | None:
     return None if abs(value) < 1e-12 else float(np.sign(value))
 
 
-def score_preset(preset: Preset, rig: Rig) -> tuple[float, dict[str, str]]:
-    """(score in 0..1, role -> bone) of one preset on one rig."""
-    mapped, prefix = preset.resolve(rig)
+def score_preset(preset: Preset, rig: Rig, index: RigIndex | None = None
+                 ) -> tuple[float, dict[str, str]]:
+    """(score in 0..1, role -> bone) of one preset on one rig (`index`: its RigIndex, shared
+    by the presets of one detection)."""
+    index = index or RigIndex(rig, preset.upper_arm_names())
+    mapped, prefix = preset.resolve(rig, index)
     if any(r not in mapped for r in preset.required) or not mapped:
         return 0.0, mapped
     # Optional roles (metacarpals, tips, torso) count when present, never against a preset.
@@ -308,7 +366,7 @@ def score_preset(preset: Preset, rig: Rig) -> tuple[float, dict[str, str]]:
             if parent_role is None:
                 continue
             links += 1
-            agree += mapped[parent_role] in rig.pose_ancestors(bone)
+            agree += index.moves(mapped[parent_role], bone)
     consistency = agree / links if links else 1.0
     posable = sum(_posable(rig, b) for b in mapped.values()) / len(mapped)
     handed = 1.0
@@ -339,9 +397,10 @@ def detect_preset(rig: Rig, presets: list[Preset] | None = None,
                   min_score: float = 0.3) -> Detection:
     """Score every preset on `rig` and return the best, with how sure and what is missing."""
     presets = load_presets() if presets is None else presets
+    index = RigIndex(rig, (n for p in presets for n in p.upper_arm_names()))
     scored = []
     for p in presets:
-        s, m = score_preset(p, rig)
+        s, m = score_preset(p, rig, index)
         scored.append((s, len(m), p.priority, p, m))
     # Equal scores: the preset mapping more roles, then the higher priority.
     scored.sort(key=lambda x: (round(x[0], 6), x[1], x[2]), reverse=True)

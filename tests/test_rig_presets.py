@@ -154,3 +154,36 @@ def test_unknown_prefix_is_inferred():
     det = detect_preset(_chain_rig(names))
     assert det.preset is not None and det.mapped["right_forearm"] == "Character1_RightForeArm"
     assert det.mapped["left_index_1"] == "Character1_LeftHandIndex1"
+
+
+def test_rig_index_answers_what_the_rig_does():
+    """Detection's per-call index (rigs.presets.RigIndex) gives the rig's own answers: `moves`
+    is membership in `Rig.pose_ancestors` for every pair of bones (parents, COPY_TRANSFORMS
+    and COPY_ROTATION sources, a constraint cycle, a source that is no bone), and
+    `ending_with` the bones whose names end so, in rig order."""
+    from signgen.rigs.presets import RigIndex
+
+    def bone(name, parent=None, head=(0, 0, 0), **extra):
+        return {"name": name, "parent": parent, "head": list(head),
+                "tail": [head[0], head[1] + 0.1, head[2]], **extra}
+
+    rig = Rig.from_dict({"bones": [
+        bone("root"), bone("ctrl_arm.L", "root"), bone("DEF-arm.L", copy_sources=["missing", "ctrl_arm.L"]),
+        bone("DEF-hand.L", "DEF-arm.L"), bone("a", copy_sources=["b"]), bone("b", copy_sources=["a"]),
+        bone("neck", "root", copy_rotations=[["DEF-hand.L", 0.5]]), bone("x_arm.L", "a")]})
+    index = RigIndex(rig, ["arm.L", "hand.L"])
+    for b in rig.bones:
+        ancestors = rig.pose_ancestors(b)
+        for a in list(rig.bones) + ["missing"]:
+            assert index.moves(a, b) == (a in ancestors), (a, b)
+    assert index.ending_with(("arm.L",)) == ["ctrl_arm.L", "DEF-arm.L", "x_arm.L"]
+    assert index.ending_with(("nothing",)) == []
+    assert RigIndex(rig).ending_with(("hand.L",)) == ["DEF-hand.L"]
+
+
+def test_preset_files_are_the_folders_json_files(tmp_path):
+    from signgen.rigs.presets import PRESET_DIR, _preset_files
+    assert _preset_files(PRESET_DIR) == sorted(PRESET_DIR.glob("*.json"))
+    for name in ("b.json", "a.json", ".hidden.json", "c.JSON", "d.txt"):
+        (tmp_path / name).write_text("{}")
+    assert _preset_files(tmp_path) == sorted(tmp_path.glob("*.json"))

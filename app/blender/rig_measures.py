@@ -24,6 +24,20 @@ _NOSE_FORWARD = (-0.2, 1.2)
 _UPRIGHT_DEG = 45.0   # as the solver's upright check (rigs.solver._Solver._body_up)
 
 
+def _rest_positions(mesh: Any) -> np.ndarray:
+    """(N, 3) float64 vertex positions of a mesh datablock, read in bulk as the float32 they
+    are stored in (the "position" attribute is one memory copy; `vertices.foreach_get` into
+    float32 the fallback; reading into float64 converts value by value, ~4x slower)."""
+    n = len(mesh.vertices)
+    co = np.empty(n * 3, dtype=np.float32)
+    attribute = mesh.attributes.get("position") if hasattr(mesh, "attributes") else None
+    if attribute is not None and attribute.data_type == "FLOAT_VECTOR" and len(attribute.data) == n:
+        attribute.data.foreach_get("vector", co)
+    else:
+        mesh.vertices.foreach_get("co", co)
+    return co.reshape(n, 3).astype(np.float64)
+
+
 def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
     """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
     left x world up) above the head bone's head, over the meshes this armature deforms; None
@@ -48,10 +62,9 @@ def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
         if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
                                           for m in mesh.modifiers):
             continue
-        co = np.empty(len(mesh.data.vertices) * 3)
-        mesh.data.vertices.foreach_get("co", co)
+        co = _rest_positions(mesh.data)
         mw = np.array(mesh.matrix_world)
-        pts = co.reshape(-1, 3) @ mw[:3, :3].T + mw[:3, 3]
+        pts = co @ mw[:3, :3].T + mw[:3, 3]
         pts = pts[pts[:, 2] > head_z]
         if len(pts):
             cand = pts[np.argmax(pts @ forward)]
