@@ -62,6 +62,21 @@ class RigBone:
                 and np.isfinite(self.matrix).all()):
             raise RigError(f"bone {self.name!r}: non-finite rest data")
 
+    @classmethod
+    def checked(cls, name: str, parent: str | None, head: np.ndarray, tail: np.ndarray,
+                matrix: np.ndarray, copy_sources: tuple[str, ...] = (),
+                copy_rotations: tuple[tuple[str, float], ...] = (), inherit_rotation: bool = True,
+                rotation_limits: dict[str, tuple[float, float]] | None = None) -> "RigBone":
+        """A bone from rest data the caller has already validated in bulk (float64 arrays of
+        shapes (3,), (3,), (4, 4), all finite): the same bone, without the per-bone checks of
+        __post_init__ (a bulk reader builds ~1000 of them per take)."""
+        bone = cls.__new__(cls)
+        bone.__dict__.update(name=name, parent=parent, head=head, tail=tail, matrix=matrix,
+                             children=[], copy_sources=copy_sources,
+                             copy_rotations=copy_rotations, inherit_rotation=inherit_rotation,
+                             rotation_limits=rotation_limits)
+        return bone
+
     @property
     def rotation(self) -> np.ndarray:
         """(3, 3) rest orientation (orthonormalised) in armature space."""

@@ -173,6 +173,28 @@ def test_bulk_rig_reader_reads_what_bone_by_bone_reads(addon, shared_rigs, spec)
         assert np.array_equal(rig.bones[b.name].tail, np.array(b.tail_local, float))
         assert rig.bones[b.name].children == [c.name for c in b.children] or \
             sorted(rig.bones[b.name].children) == sorted(c.name for c in b.children)
+    # constraints, limits and flags, read only for bones that have some, against every bone
+    # read one by one (and one IK limit and lock set here, so that path is exercised)
+    from signgen.app.blender.blender_rig import _copy_rotations, _copy_sources, _rotation_limits
+    flagged = obj.pose.bones[rig_bone_with_children(rig)]
+    flagged.use_ik_limit_y, flagged.ik_min_y, flagged.ik_max_y, flagged.lock_ik_z = True, -0.5, 0.25, True
+    rig = rig_from_armature(obj)
+    assert rig.bones[flagged.name].rotation_limits == {"y": (-0.5, 0.25), "z": (0.0, 0.0)}
+    constrained = 0
+    for b in obj.data.bones:
+        pb, bone = obj.pose.bones[b.name], rig.bones[b.name]
+        constrained += len(pb.constraints) > 0
+        assert bone.parent == (b.parent.name if b.parent else None)
+        assert bone.inherit_rotation == b.use_inherit_rotation
+        assert bone.copy_sources == _copy_sources(obj, pb), b.name
+        assert bone.copy_rotations == _copy_rotations(obj, pb), b.name
+        assert bone.rotation_limits == _rotation_limits(pb), b.name
+    if spec == "default character":
+        assert constrained > 100      # Rigify: the constraint path is exercised
+
+
+def rig_bone_with_children(rig) -> str:
+    return next(name for name, bone in rig.bones.items() if bone.children)
 
 
 def test_sign_press_checks_on_the_current_frame(addon, shared_rigs, clip):
