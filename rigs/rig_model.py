@@ -13,6 +13,7 @@ controls they read are.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -208,6 +209,21 @@ class Rig:
         out.discard(name)
         return out
 
+    def fingerprint(self) -> bytes:
+        """A digest of everything the rig holds: bone names and order, parents, rest heads,
+        tails and matrices, constraint sources and influences, inherit-rotation flags, rotation
+        limits, the object matrix. Recomputed on every call (never stale, also after a bone is
+        edited in place): what caches of rig-derived values key on (rigs.rig_setup)."""
+        bones = list(self.bones.values())
+        digest = hashlib.blake2b(digest_size=20)
+        if bones:
+            digest.update(np.array([b.matrix for b in bones], dtype=np.float64).tobytes())
+            digest.update(np.array([(b.head, b.tail) for b in bones], dtype=np.float64).tobytes())
+        digest.update(self.world_matrix.astype(np.float64).tobytes())
+        digest.update(repr([(b.name, b.parent, b.copy_sources, b.copy_rotations,
+                             b.inherit_rotation, b.rotation_limits) for b in bones]).encode())
+        return digest.digest()
+
     @property
     def is_flat(self) -> bool:
         """True when no bone has a parent (e.g. the WebXR hand: every joint a root)."""
@@ -275,14 +291,18 @@ class PoseEvaluator:
     (`invalidate(name)`) drops only what depends on it, so a solver that poses parents before
     children evaluates each bone about once."""
 
-    def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int) -> None:
+    def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int,
+                 shared: dict[str, Any] | None = None) -> None:
+        """`shared`: a dict kept with the rig's content (rigs.rig_setup) in which the rig-only
+        tables (rest offsets, constraint dependents) are kept between evaluators."""
         self.rig, self.basis, self.frames = rig, basis, frames
         self._cache: dict[str, np.ndarray] = {}    # posed (T,4,4), basis applied
         self._local: dict[str, np.ndarray] = {}    # posed before the bone's own basis
         self._leads: dict[str, bool] = {}
-        self._rel: dict[str, np.ndarray] = {}
+        self._shared = shared if shared is not None else {}
+        self._rel: dict[str, np.ndarray] = self._shared.setdefault("rest_offsets", {})
         self._keys = frozenset(basis)
-        self._copy_dependents: dict[str, list[str]] | None = None
+        self._copy_dependents: dict[str, list[str]] | None = self._shared.get("copy_dependents")
 
     def invalidate(self, name: str | None = None) -> None:
         """Forget cached poses: all of them, or (after `basis[name]` changed) those of `name`
@@ -310,7 +330,7 @@ class PoseEvaluator:
             for bone in self.rig.bones.values():
                 for s in bone.copy_sources + tuple(n for n, _ in bone.copy_rotations):
                     deps.setdefault(s, []).append(bone.name)
-            self._copy_dependents = deps
+            self._copy_dependents = self._shared["copy_dependents"] = deps
         return self.rig.bones[name].children + self._copy_dependents.get(name, [])
 
     def _leads_to_posed(self, name: str, depth: int = 0) -> bool:

@@ -45,6 +45,7 @@ from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix,
 from .presets import ROLES, role_parent
 from .rig_model import (PoseEvaluator, Rig, RigError, affine_inverse, cross, inverse3,
                         nearest_rotations)
+from .rig_setup import setup_for
 
 _DEG = np.pi / 180.0
 # Mapped for detection and for the baker's reference, never rotated: the data has no torso.
@@ -203,11 +204,16 @@ class _Solver:
         # (one shared read-only identity: set_roles replaces it for every bone it poses)
         eye = np.broadcast_to(np.eye(4), (self.T, 4, 4))
         self.basis: dict[str, np.ndarray] = {b: eye for b in bone_map.values()}
-        self.fk = PoseEvaluator(rig, self.basis, self.T)
-        names = list(bone_map.values())
-        rests = nearest_rotations(np.stack([rig.bones[n].matrix[:3, :3] for n in names]))
-        self._rest_rot: dict[str, np.ndarray] = dict(zip(names, rests))
-        self._role_parents: dict[str, str | None] = {}
+        # Rig-only values (rest offsets and orientations, chain directions, role parents ...)
+        # kept with the rig's content and the map between takes (rigs.rig_setup).
+        self.setup = setup_for(rig, bone_map)
+        self.fk = PoseEvaluator(rig, self.basis, self.T, shared=self.setup.pose)
+        self._rest_rot: dict[str, np.ndarray] = self.setup.rest_rotations
+        if not self._rest_rot:
+            names = list(bone_map.values())
+            rests = nearest_rotations(np.stack([rig.bones[n].matrix[:3, :3] for n in names]))
+            self._rest_rot.update(zip(names, rests))
+        self._role_parents: dict[str, str | None] = self.setup.role_parents
         self._palms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._hands_solved: set[str] = set()         # sides whose fingers are to be solved
         self.delta: dict[str, np.ndarray] = {}   # role -> (T,3,3) armature-space rotation from rest
@@ -216,7 +222,6 @@ class _Solver:
         self.clamped_wrists = 0
         self._sign_space: tuple | None = None
         self._place: dict[str, np.ndarray] | None = None
-        self._segments: dict[str, tuple] = {}
         self._axes()
 
     def _hand_flips(self, side: str, max_turn_deg: float, hold: int = 6) -> np.ndarray:
@@ -457,7 +462,11 @@ class _Solver:
     def _coupled(self, owner: dict[str, object], down: bool = False) -> bool:
         """True when one of the bones (bone -> group) moves with a bone of another group:
         checked up its pose ancestors, or (`down`, cheaper for bones near the leaves such as
-        fingers) down everything that follows it."""
+        fingers) down everything that follows it. (Rig-only: kept in the rig setup.)"""
+        return self.setup.get(("coupled", tuple(owner.items()), down),
+                              lambda: self._find_coupling(owner, down))
+
+    def _find_coupling(self, owner: dict[str, object], down: bool) -> bool:
         for bone, group in owner.items():
             if down:
                 todo, seen = [bone], {bone}
@@ -474,6 +483,9 @@ class _Solver:
 
     def rest_palm(self, side: str) -> tuple[np.ndarray, np.ndarray] | None:
         """Rig's rest (along, radial) of the `side` hand from its finger roots, or None."""
+        return self.setup.get(("rest_palm", side), lambda: self._rest_palm(side))
+
+    def _rest_palm(self, side: str) -> tuple[np.ndarray, np.ndarray] | None:
         m = self.map
         hand = m.get(f"{side}_hand")
         mid, idx, pinky = (m.get(f"{side}_{f}_1") for f in ("middle", "index", "pinky"))
@@ -527,7 +539,12 @@ class _Solver:
                 self.solve_hands([side for side in group if f"{side}_hand" in m])
 
     def _arm_constants(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
-        """The rig's rest upper-arm and forearm directions, bend-plane normal and lengths."""
+        """The rig's rest upper-arm and forearm directions, bend-plane normal and lengths
+        (rig-only: the rig's forward axis comes from its shoulders; kept in the rig setup)."""
+        return self.setup.get(("arm", side, self.forward.tobytes()),
+                              lambda: self._measure_arm(side))
+
+    def _measure_arm(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
         m, rig = self.map, self.rig
         ua, fa, hand_bone = m[f"{side}_upper_arm"], m[f"{side}_forearm"], m.get(f"{side}_hand")
         e0 = rig.effective_direction(ua, toward=fa)
@@ -734,7 +751,7 @@ class _Solver:
             if k == 4:   # tip bone: no data direction, follows its parent
                 continue
             toward = self.next_bone(names[k + 1:])
-            rest_dirs.append(self.rig.effective_direction(self.map[role], toward=toward))
+            rest_dirs.append(self.rest_direction(self.map[role], toward))
             # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
             last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
             pairs.append((chain[k], chain[4] if last else chain[k + 1]))
@@ -751,6 +768,11 @@ class _Solver:
         offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
         heads = np.stack([self.head[p] for p in parents]) + (d_prev @ offsets[:, None, :, None])[..., 0]
         self.set_roles(roles, d, heads)
+
+    def rest_direction(self, name: str, toward: str | None = None) -> np.ndarray:
+        """`Rig.effective_direction`, kept in the rig setup."""
+        return self.setup.get(("direction", name, toward),
+                              lambda: self.rig.effective_direction(name, toward=toward))
 
     def role_parent(self, role: str) -> str | None:
         if role not in self._role_parents:
@@ -904,8 +926,9 @@ class _Solver:
         """The rig's hand as `_hand_offsets` walks it (cached): finger-base offsets from the
         hand head (B, 3), their keypoints, and per phalanx its keypoints a -> b, rest length
         and finger."""
-        if side in self._segments:
-            return self._segments[side]
+        return self.setup.get(("hand_segments", side), lambda: self._measure_hand(side))
+
+    def _measure_hand(self, side: str) -> tuple:
         m, rig = self.map, self.rig
         root, h0 = HAND_START[side], rig.bones[m[f"{side}_hand"]].head
         bases, base_pts, seg_a, seg_b, seg_len, seg_finger = [], [], [], [], [], []
@@ -924,9 +947,8 @@ class _Solver:
                 seg_b.append(chain[3] if last else chain[i + 1])
                 seg_len.append(np.linalg.norm(end - rig.bones[bone].head))
                 seg_finger.append(len(bases) - 1)
-        self._segments[side] = (np.array(bases).reshape(-1, 3), base_pts, seg_a, seg_b,
-                                np.array(seg_len), seg_finger)
-        return self._segments[side]
+        return (np.array(bases).reshape(-1, 3), base_pts, seg_a, seg_b, np.array(seg_len),
+                seg_finger)
 
     def _contact_shift(self, targets: dict[str, np.ndarray]) -> np.ndarray | None:
         """(T, 3) armature shift for the left wrist (the right gets minus it) that keeps
@@ -1012,14 +1034,13 @@ class _Solver:
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
         jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
         out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
-        points = joint_points(self.map)
+        points = self.setup.get(("joint_points",), lambda: joint_points(self.map))
 
         def end(bone: str, which: str) -> np.ndarray:
             posed = self.fk.matrix(bone)
             if which == "head":
                 return posed[:, :3, 3]
-            rest = self.rig.bones[bone]      # the tail in the bone's own frame (closed form)
-            local = affine_inverse(rest.matrix) @ np.append(rest.tail, 1.0)
+            local = self.setup.get(("tail", bone), lambda: self._local_tail(bone))
             return (posed @ local)[:, :3]
 
         for side in SIDES:
@@ -1034,6 +1055,11 @@ class _Solver:
                 if j in points:
                     out[:, j] = end(*points[j])
         return out
+
+    def _local_tail(self, bone: str) -> np.ndarray:
+        """The bone's rest tail in its own frame (closed form)."""
+        rest = self.rig.bones[bone]
+        return affine_inverse(rest.matrix) @ np.append(rest.tail, 1.0)
 
     def run(self) -> RetargetResult:
         self.solve_torso()
