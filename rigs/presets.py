@@ -17,6 +17,7 @@ import fnmatch
 import json
 import os
 import re
+from collections import OrderedDict
 from pathlib import Path
 from typing import Any, Iterable
 
@@ -393,10 +394,38 @@ def _summary(mapped: dict[str, str]) -> str:
     return "; ".join(([", ".join(body)] if body else ["no neck/head"]) + parts)
 
 
+# Detections by (rig name, rig content, the presets themselves, min_score): a Sign press reads
+# the same character again and again. The key holds the preset objects (compared by
+# identity), so a changed preset file (a new Preset from load_preset) is a new key too.
+_DETECTIONS: "OrderedDict[tuple, tuple[tuple[Preset, ...], Detection]]" = OrderedDict()
+_MAX_DETECTIONS = 8
+
+
 def detect_preset(rig: Rig, presets: list[Preset] | None = None,
                   min_score: float = 0.3) -> Detection:
-    """Score every preset on `rig` and return the best, with how sure and what is missing."""
+    """Score every preset on `rig` and return the best, with how sure and what is missing.
+    (Kept per rig content and preset list: the same rig detects to the same result.)"""
     presets = load_presets() if presets is None else presets
+    key = (rig.name, rig.fingerprint(), tuple(id(p) for p in presets), float(min_score))
+    kept = _DETECTIONS.get(key)
+    if kept is not None and len(kept[0]) == len(presets) and all(
+            a is b for a, b in zip(kept[0], presets)):
+        _DETECTIONS.move_to_end(key)
+        return _copy_detection(kept[1])
+    detection = _detect(rig, presets, min_score)
+    _DETECTIONS[key] = (tuple(presets), _copy_detection(detection))
+    while len(_DETECTIONS) > _MAX_DETECTIONS:
+        _DETECTIONS.popitem(last=False)
+    return detection
+
+
+def _copy_detection(d: Detection) -> Detection:
+    """A copy the caller may change (the preset itself is frozen and shared)."""
+    return dataclasses.replace(d, mapped=dict(d.mapped), unmapped=list(d.unmapped),
+                               ranking=list(d.ranking))
+
+
+def _detect(rig: Rig, presets: list[Preset], min_score: float) -> Detection:
     index = RigIndex(rig, (n for p in presets for n in p.upper_arm_names()))
     scored = []
     for p in presets:

@@ -187,3 +187,26 @@ def test_preset_files_are_the_folders_json_files(tmp_path):
     for name in ("b.json", "a.json", ".hidden.json", "c.JSON", "d.txt"):
         (tmp_path / name).write_text("{}")
     assert _preset_files(tmp_path) == sorted(tmp_path.glob("*.json"))
+
+
+def test_kept_detections_are_the_fresh_ones():
+    """detect_preset keeps its result per rig content and preset list: a second read of the
+    same rig gets an equal (and separately changeable) result; a changed rig, another rig
+    name or another preset list is detected afresh."""
+    from signgen.rigs import presets as P
+    good = [("spine_03", None), ("clavicle_l", "spine_03"), ("upperarm_l", "clavicle_l"),
+            ("lowerarm_l", "upperarm_l"), ("clavicle_r", "spine_03"), ("upperarm_r", "clavicle_r"),
+            ("lowerarm_r", "upperarm_r")]
+    P._DETECTIONS.clear()
+    first = detect_preset(_chain_rig(good))
+    again = detect_preset(_chain_rig(good))
+    assert len(P._DETECTIONS) == 1 and again == first and again is not first
+    again.mapped.clear()
+    assert detect_preset(_chain_rig(good)).mapped == first.mapped
+    flat = detect_preset(_chain_rig([(n, None) for n, _ in good]))   # hierarchy changed
+    assert flat.score < first.score and len(P._DETECTIONS) == 2
+    renamed = _chain_rig(good)
+    renamed.name = "another"
+    assert "'another'" in detect_preset(renamed).message
+    only_mixamo = [p for p in load_presets() if p.name == "Mixamo"]
+    assert detect_preset(_chain_rig(good), only_mixamo).preset is None
