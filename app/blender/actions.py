@@ -106,6 +106,42 @@ def write_keys(curve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
     curve.update()  # sorts and recomputes the (auto) handles from the new keys
 
 
+def write_channels(writer: ActionWriter, data_path: str, frames: np.ndarray, channels: np.ndarray,
+                   interpolation: str = "LINEAR", group: str | None = None) -> None:
+    """`write_keys` for each column of (N, C) `channels` (indices 0..C-1 of `data_path`), with
+    the key buffers of all columns built in one go (a bake writes ~4 curves per bone)."""
+    frames = np.asarray(frames, dtype=np.float32).ravel()
+    channels = np.asarray(channels, dtype=np.float32)
+    n = frames.size
+    if channels.ndim != 2 or channels.shape[0] != n:
+        raise ValueError(f"{data_path}: {n} frames but channels of shape {channels.shape}")
+    co = np.empty((channels.shape[1], 2 * n), dtype=np.float32)
+    co[:, 0::2], co[:, 1::2] = frames, channels.T
+    modes = _interpolations(n, interpolation)
+    for k in range(channels.shape[1]):
+        curve = writer.fcurve(data_path, k, group=group)
+        points = curve.keyframe_points
+        points.add(n)
+        points.foreach_set("co", co[k])
+        points.foreach_set("interpolation", modes)
+        curve.update()  # sorts and recomputes the (auto) handles from the new keys
+
+
+_MODES: dict[tuple[int, str], np.ndarray] = {}
+
+
+def _interpolations(n: int, interpolation: str) -> np.ndarray:
+    """(n,) int32 RNA values of `interpolation` (read-only, shared)."""
+    modes = _MODES.get((n, interpolation))
+    if modes is None:
+        if len(_MODES) > 64:
+            _MODES.clear()
+        modes = _MODES[(n, interpolation)] = np.full(n, INTERPOLATION_VALUES[interpolation],
+                                                     dtype=np.int32)
+        modes.flags.writeable = False
+    return modes
+
+
 def read_keys(curve: bpy.types.FCurve) -> tuple[np.ndarray, np.ndarray]:
     """(frames, values) of every key of an F-curve, read in bulk."""
     n = len(curve.keyframe_points)

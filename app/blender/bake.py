@@ -264,9 +264,7 @@ def bake_result(obj: Any, result: RetargetLike, *, action_name: str, start_frame
             path, channels = _bone_path(bone, "rotation_euler"), quaternions_to_euler(q, mode)
         else:
             raise BakeError(f"bone {bone!r} has an unknown rotation mode {mode!r}")
-        for k in range(channels.shape[1]):
-            act.write_keys(writer.fcurve(path, k, group=bone), frames, channels[:, k],
-                           interpolation)
+        act.write_channels(writer, path, frames, channels, interpolation, group=bone)
 
     if root_location is not None:
         loc = resample_linear(root_location, positions)
