@@ -216,12 +216,22 @@ class Rig:
         edited in place): what caches of rig-derived values key on (rigs.rig_setup)."""
         bones = list(self.bones.values())
         digest = hashlib.blake2b(digest_size=20)
-        if bones:
-            digest.update(np.array([b.matrix for b in bones], dtype=np.float64).tobytes())
-            digest.update(np.array([(b.head, b.tail) for b in bones], dtype=np.float64).tobytes())
         digest.update(self.world_matrix.astype(np.float64).tobytes())
-        digest.update(repr([(b.name, b.parent, b.copy_sources, b.copy_rotations,
-                             b.inherit_rotation, b.rotation_limits) for b in bones]).encode())
+        if not bones:
+            return digest.digest()
+        for arrays in ([b.matrix for b in bones], [b.head for b in bones], [b.tail for b in bones]):
+            digest.update(np.stack(arrays).astype(np.float64, copy=False).tobytes())
+        names = [b.name for b in bones]
+        parents = [b.parent if b.parent is not None else "\1" for b in bones]
+        if any("\0" in n for n in names + parents):
+            digest.update(repr((names, parents)).encode("utf-8", "surrogatepass"))
+        else:   # NUL-separated (Blender names cannot hold a NUL)
+            digest.update("\0".join(names + parents).encode("utf-8", "surrogatepass"))
+        # the rarer settings, only for the bones that have any
+        extras = [(i, b.copy_sources, b.copy_rotations, b.inherit_rotation, b.rotation_limits)
+                  for i, b in enumerate(bones) if b.copy_sources or b.copy_rotations
+                  or not b.inherit_rotation or b.rotation_limits]
+        digest.update(repr(extras).encode("utf-8", "surrogatepass"))
         return digest.digest()
 
     @property
