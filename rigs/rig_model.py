@@ -13,6 +13,7 @@ controls they read are.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from typing import Any, Iterable, Mapping
 
 import numpy as np
@@ -61,6 +62,21 @@ class RigBone:
         if not (np.isfinite(self.head).all() and np.isfinite(self.tail).all()
                 and np.isfinite(self.matrix).all()):
             raise RigError(f"bone {self.name!r}: non-finite rest data")
+
+    @classmethod
+    def checked(cls, name: str, parent: str | None, head: np.ndarray, tail: np.ndarray,
+                matrix: np.ndarray, copy_sources: tuple[str, ...] = (),
+                copy_rotations: tuple[tuple[str, float], ...] = (), inherit_rotation: bool = True,
+                rotation_limits: dict[str, tuple[float, float]] | None = None) -> "RigBone":
+        """A bone from rest data the caller has already validated in bulk (float64 arrays of
+        shapes (3,), (3,), (4, 4), all finite): the same bone, without the per-bone checks of
+        __post_init__ (a bulk reader builds ~1000 of them per take)."""
+        bone = cls.__new__(cls)
+        bone.__dict__.update(name=name, parent=parent, head=head, tail=tail, matrix=matrix,
+                             children=[], copy_sources=copy_sources,
+                             copy_rotations=copy_rotations, inherit_rotation=inherit_rotation,
+                             rotation_limits=rotation_limits)
+        return bone
 
     @property
     def rotation(self) -> np.ndarray:
@@ -193,6 +209,31 @@ class Rig:
         out.discard(name)
         return out
 
+    def fingerprint(self) -> bytes:
+        """A digest of everything the rig holds: bone names and order, parents, rest heads,
+        tails and matrices, constraint sources and influences, inherit-rotation flags, rotation
+        limits, the object matrix. Recomputed on every call (never stale, also after a bone is
+        edited in place): what caches of rig-derived values key on (rigs.rig_setup)."""
+        bones = list(self.bones.values())
+        digest = hashlib.blake2b(digest_size=20)
+        digest.update(self.world_matrix.astype(np.float64).tobytes())
+        if not bones:
+            return digest.digest()
+        for arrays in ([b.matrix for b in bones], [b.head for b in bones], [b.tail for b in bones]):
+            digest.update(np.stack(arrays).astype(np.float64, copy=False).tobytes())
+        names = [b.name for b in bones]
+        parents = [b.parent if b.parent is not None else "\1" for b in bones]
+        if any("\0" in n for n in names + parents):
+            digest.update(repr((names, parents)).encode("utf-8", "surrogatepass"))
+        else:   # NUL-separated (Blender names cannot hold a NUL)
+            digest.update("\0".join(names + parents).encode("utf-8", "surrogatepass"))
+        # the rarer settings, only for the bones that have any
+        extras = [(i, b.copy_sources, b.copy_rotations, b.inherit_rotation, b.rotation_limits)
+                  for i, b in enumerate(bones) if b.copy_sources or b.copy_rotations
+                  or not b.inherit_rotation or b.rotation_limits]
+        digest.update(repr(extras).encode("utf-8", "surrogatepass"))
+        return digest.digest()
+
     @property
     def is_flat(self) -> bool:
         """True when no bone has a parent (e.g. the WebXR hand: every joint a root)."""
@@ -260,14 +301,18 @@ class PoseEvaluator:
     (`invalidate(name)`) drops only what depends on it, so a solver that poses parents before
     children evaluates each bone about once."""
 
-    def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int) -> None:
+    def __init__(self, rig: Rig, basis: Mapping[str, np.ndarray], frames: int,
+                 shared: dict[str, Any] | None = None) -> None:
+        """`shared`: a dict kept with the rig's content (rigs.rig_setup) in which the rig-only
+        tables (rest offsets, constraint dependents) are kept between evaluators."""
         self.rig, self.basis, self.frames = rig, basis, frames
         self._cache: dict[str, np.ndarray] = {}    # posed (T,4,4), basis applied
         self._local: dict[str, np.ndarray] = {}    # posed before the bone's own basis
         self._leads: dict[str, bool] = {}
-        self._rel: dict[str, np.ndarray] = {}
+        self._shared = shared if shared is not None else {}
+        self._rel: dict[str, np.ndarray] = self._shared.setdefault("rest_offsets", {})
         self._keys = frozenset(basis)
-        self._copy_dependents: dict[str, list[str]] | None = None
+        self._copy_dependents: dict[str, list[str]] | None = self._shared.get("copy_dependents")
 
     def invalidate(self, name: str | None = None) -> None:
         """Forget cached poses: all of them, or (after `basis[name]` changed) those of `name`
@@ -295,7 +340,7 @@ class PoseEvaluator:
             for bone in self.rig.bones.values():
                 for s in bone.copy_sources + tuple(n for n, _ in bone.copy_rotations):
                     deps.setdefault(s, []).append(bone.name)
-            self._copy_dependents = deps
+            self._copy_dependents = self._shared["copy_dependents"] = deps
         return self.rig.bones[name].children + self._copy_dependents.get(name, [])
 
     def _leads_to_posed(self, name: str, depth: int = 0) -> bool:
