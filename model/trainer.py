@@ -446,7 +446,9 @@ class Trainer:
         self.history = json.loads(state["history"])
         return True
 
-    def save_checkpoint(self) -> Path | None:
+    def save_checkpoint(self, path: str | Path | None = None) -> Path | None:
+        """The EMA weights as a generator checkpoint at `path` (default out_path); a
+        snapshot mid-run (e.g. scripts/train.py --save-epochs) passes its own path."""
         if self.rank:
             return None
         trained_on = dict(self.trained_on, epochs=self.epoch, steps=self.step,
@@ -461,7 +463,7 @@ class Trainer:
         payload = build_payload(self.model, self.tokenizer.to_dict(),
                                 train_config=self.tcfg.to_dict(), trained_on=trained_on,
                                 state_dict=self.ema.shadow)
-        return save_checkpoint(self.out_path, payload)
+        return save_checkpoint(self.out_path if path is None else path, payload)
 
     # --- loop ----------------------------------------------------------------------------
     def _wrapped(self) -> nn.Module:

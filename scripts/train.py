@@ -2,7 +2,12 @@
 
     .venv/bin/python scripts/train.py --preset bundled --out model/assets/bundled.pt
         [--epochs N] [--resume] [--state-dir runs/bundled] [--splits train] [--device cpu]
-        [--hf-text-encoder DIR [--hf-finetune]]
+        [--hf-text-encoder DIR [--hf-finetune]] [--sources phoenix14t,...]
+        [--save-epochs 0,50,100]
+
+--save-epochs: also write the EMA weights as a generator checkpoint after each listed epoch
+(0 = before the first step) to <state-dir>/<out stem>_e<epoch>.pt, e.g. for a curve of a metric
+against training steps (scripts/kvr_curve.py); the report lists them under "snapshots".
 
 --hf-text-encoder DIR: use a local Hugging Face BERT/RoBERTa folder (config.json, weights,
 tokenizer files; never downloaded) as the text encoder and its tokenizer; frozen unless
@@ -36,18 +41,39 @@ from signgen.model.text import Tokenizer  # noqa: E402
 from signgen.model.trainer import Trainer  # noqa: E402
 
 
-def load_training_corpus(shared: Path | None) -> tuple[dict, dict]:
-    """model.data.load_corpus over every source; sources whose reader is missing are skipped
-    (and named in the summary) rather than stopping the run."""
+SOURCES = ("phoenix14t", "dgs_corpus", "how2sign")
+
+
+def load_training_corpus(shared: Path | None, sources: tuple[str, ...] = SOURCES
+                         ) -> tuple[dict, dict]:
+    """model.data.load_corpus over `sources`; when a reader is missing (How2Sign's), the run
+    goes on without it (named in the summary) rather than stopping."""
     from signgen.model.data import describe, load_corpus
     try:
-        corpus = load_corpus(shared)
+        corpus = load_corpus(shared, sources=sources)
         skipped: list[str] = []
     except (ImportError, ModuleNotFoundError) as exc:
-        print(f"warning: full corpus failed ({exc}); using PHOENIX14T + DGS only", file=sys.stderr)
-        corpus = load_corpus(shared, sources=("phoenix14t", "dgs_corpus"))
+        kept = tuple(s for s in sources if s != "how2sign")
+        if not kept or kept == sources:
+            raise
+        print(f"warning: corpus failed ({exc}); using {', '.join(kept)} only", file=sys.stderr)
+        corpus = load_corpus(shared, sources=kept)
         skipped = ["how2sign"]
-    return corpus, {"corpus": describe(corpus), "skipped_sources": skipped}
+    return corpus, {"corpus": describe(corpus), "skipped_sources": skipped,
+                    "sources": list(sources)}
+
+
+def parse_epochs(text: str | None) -> list[int]:
+    """'0,50,100' -> [0, 50, 100] (sorted, unique, >= 0); None/'' -> []."""
+    if not text:
+        return []
+    try:
+        epochs = sorted({int(x) for x in text.split(",") if x.strip()})
+    except ValueError:
+        raise SystemExit(f"--save-epochs expects comma-separated integers, got {text!r}")
+    if epochs and epochs[0] < 0:
+        raise SystemExit(f"--save-epochs: epochs must be >= 0, got {epochs[0]}")
+    return epochs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--device", default=None)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--max-sequences", type=int, default=None, help="for smoke runs")
+    ap.add_argument("--sources", default=",".join(SOURCES),
+                    help="comma list of corpora to train on (e.g. phoenix14t alone)")
+    ap.add_argument("--save-epochs", default=None, metavar="E1,E2,...",
+                    help="also save a checkpoint after these epochs (0 = before training) "
+                         "to <state-dir>/<out stem>_e<epoch>.pt")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--hf-text-encoder", default=None, metavar="DIR",
                     help="local Hugging Face BERT/RoBERTa folder as text encoder (no download)")
@@ -117,7 +148,11 @@ def main(argv: list[str] | None = None) -> int:
         mcfg.hf_text_encoder = str(hf_tokenizer.path)
         mcfg.hf_finetune = bool(args.hf_finetune)
 
-    corpus, summary = load_training_corpus(Path(args.shared) if args.shared else None)
+    save_epochs = parse_epochs(args.save_epochs)
+    sources = tuple(x.strip() for x in args.sources.split(",") if x.strip())
+    if not sources:
+        ap.error("--sources needs at least one corpus")
+    corpus, summary = load_training_corpus(Path(args.shared) if args.shared else None, sources)
     splits = [s.strip() for s in args.splits.split(",") if s.strip()]
     train = [s for split in splits for s in corpus[split]]
     if args.max_sequences:
@@ -145,8 +180,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"resumed from {trainer.resume_path} at epoch {trainer.epoch}", file=sys.stderr)
     elif trainer.rank == 0 and trainer.log_path.exists():
         trainer.log_path.unlink()  # a fresh run starts a fresh log
+    snapshots: list[str] = []
+
+    def snapshot(epoch: int) -> None:
+        if trainer.rank == 0 and epoch in save_epochs:
+            snap = trainer.save_checkpoint(state_dir / f"{out.stem}_e{epoch:04d}.pt")
+            snapshots.append(str(snap))
+
+    if trainer.epoch == 0:
+        snapshot(0)  # the initial weights (EMA = model before any step)
     t0 = time.perf_counter()
-    path = trainer.train()
+    path = trainer.train(on_epoch=lambda record: snapshot(int(record["epoch"])))
     wall = time.perf_counter() - t0
     if trainer.rank == 0:
         report = {"checkpoint": str(path), "epochs": trainer.epoch, "steps": trainer.step,
@@ -158,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
                   "augment": {"drawn": trainer.augment_counter.drawn,
                               "kept": trainer.augment_counter.kept,
                               "kept_share": round(trainer.augment_counter.kept_share, 4)},
-                  "dev": trainer.evaluate(), "final": trainer.history[-1]}
+                  "dev": trainer.evaluate(), "final": trainer.history[-1],
+                  "snapshots": snapshots}
         print(json.dumps(report))
     if distributed:
         dist.destroy_process_group()
