@@ -125,10 +125,10 @@ class Configured:
         return self.generator.generate(text, **{**kwargs, **self.kwargs})
 
 
-def score_outputs(outputs: list, test: list, fgd: FGD,
-                  bt: BackTranslation | RetrievalBackTranslator) -> dict:
-    langs = [s.meta.get("language", "auto") for s in test]
-    per_seq = {
+def per_sequence_scores(outputs: list, test: list) -> dict[str, list[float]]:
+    """The PER_SEQUENCE metrics of each output against its test sequence (the one definition
+    of KVR, bone deviation, ... that every table of the evaluation uses)."""
+    return {
         "dtw_mje": [M.dtw_mje(o.joints, t.joints, o.mask, t.mask) for o, t in zip(outputs, test)],
         "jerk_x1e2": [100.0 * M.jerk(o.joints) for o in outputs],
         "kvr": [100.0 * M.kvr(o.joints, o.mask) for o in outputs],
@@ -137,15 +137,26 @@ def score_outputs(outputs: list, test: list, fgd: FGD,
         "ras": [M.ras(_speed_signal(o), t.joints) for o, t in zip(outputs, test)],
         "ras_self": [_self_ras(o) for o in outputs],
     }
+
+
+def means_by_dataset(per_seq: dict[str, list[float]], test: list) -> dict[str, dict[str, float]]:
+    """{dataset: {"sequences": n, metric: mean over that data set's test sequences}}."""
+    out: dict[str, dict[str, float]] = {}
+    for name in sorted({t.meta.get("dataset", "?") for t in test}):
+        idx = [i for i, t in enumerate(test) if t.meta.get("dataset", "?") == name]
+        out[name] = {"sequences": len(idx),
+                     **{k: float(np.mean([v[i] for i in idx])) for k, v in per_seq.items()}}
+    return out
+
+
+def score_outputs(outputs: list, test: list, fgd: FGD,
+                  bt: BackTranslation | RetrievalBackTranslator) -> dict:
+    langs = [s.meta.get("language", "auto") for s in test]
+    per_seq = per_sequence_scores(outputs, test)
     row: dict[str, Any] = {k: float(np.mean(v)) for k, v in per_seq.items()}
     row["fgd"] = max(fgd.distance(outputs, test), 0.0)  # sqrtm round-off can leave -1e-13
     row.update(bt.score(outputs, [t.text for t in test], langs))
-    by_dataset: dict[str, dict[str, float]] = {}
-    for name in sorted({t.meta.get("dataset", "?") for t in test}):
-        idx = [i for i, t in enumerate(test) if t.meta.get("dataset", "?") == name]
-        by_dataset[name] = {"sequences": len(idx),
-                            **{k: float(np.mean([v[i] for i in idx])) for k, v in per_seq.items()}}
-    row["by_dataset"] = by_dataset
+    row["by_dataset"] = means_by_dataset(per_seq, test)
     row["per_sequence"] = {k: [float(x) for x in v] for k, v in per_seq.items()}
     return row
 
