@@ -16,7 +16,8 @@ are reported beside the curve as the ceiling.
 
 Prints a table (stderr carries the trainer's output) and, as the last stdout line, JSON:
 {"run": {...}, "points": [{"epoch", "steps", "stage", "kvr", "kvr_<dataset>", "bone_dev_pct",
-"bone_dev_pct_<dataset>", "angle_viol_pct", "ras", "ras_self", "dtw_mje", ...}],
+"bone_dev_pct_<dataset>", "angle_viol_pct", "ras", "ras_self", "dtw_mje", and KVR's rules
+apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off", ...}],
 "ground_truth": {"test": {...}, "train": {...}}, "wall_s": ...}.
 --plot PATH (.svg/.png) draws raw KVR and bone deviation against steps for this run and any
 --plot-with JSON files of other runs (matplotlib).
@@ -45,11 +46,13 @@ import torch  # noqa: E402
 from signgen.model import data  # noqa: E402
 from signgen.model.checkpoint import load_checkpoint  # noqa: E402
 from signgen.model.config import TrainConfig, preset  # noqa: E402
+from signgen.model.eval import metrics as M  # noqa: E402
 from signgen.model.eval import model_checks  # noqa: E402
 from signgen.model.trainer import stage_of  # noqa: E402
 
 STEM = "run"
 COLUMNS = ("kvr", "bone_dev_pct", "angle_viol_pct", "ras", "ras_self", "dtw_mje")
+RULES = ("bone_rule_pct", "angle_rule_pct", "bones_off", "bones_seen")  # metrics.kvr_rules
 RESERVED = ("--out", "--state-dir", "--save-epochs", "--epochs", "--preset", "--threads",
             "--resume")
 
@@ -99,11 +102,19 @@ def train(run_dir: Path, preset_name: str, epochs: int, save: list[int], threads
     return {"train_argv": argv}
 
 
+def scores(outputs: list, test: list) -> dict[str, list[float]]:
+    """evaluate.per_sequence_scores (KVR, bone deviation, ...) + KVR's two rules apart."""
+    per_seq = evaluate.per_sequence_scores(outputs, test)
+    rules = [M.kvr_rules(o.joints, o.mask) for o in outputs]
+    per_seq.update({k: [r[k] for r in rules] for k in RULES})
+    return per_seq
+
+
 def summarise(per_seq: dict[str, list[float]], seqs: list) -> dict[str, Any]:
-    """Means overall and per data set of evaluate.per_sequence_scores' lists."""
-    row: dict[str, Any] = {k: float(np.mean(per_seq[k])) for k in COLUMNS}
+    """Means overall and per data set of `scores`' lists."""
+    row: dict[str, Any] = {k: float(np.mean(per_seq[k])) for k in COLUMNS + RULES}
     for name, means in evaluate.means_by_dataset(per_seq, seqs).items():
-        for key in ("kvr", "bone_dev_pct", "angle_viol_pct"):
+        for key in ("kvr", "bone_dev_pct", "angle_viol_pct", *RULES):
             row[f"{key}_{name}"] = means[key]
         row[f"sequences_{name}"] = means["sequences"]
     return row
@@ -122,7 +133,7 @@ def score_snapshot(path: Path, test: list) -> dict[str, Any]:
     row = {"epoch": epoch, "steps": int(trained.get("steps", 0)),
            "stage": stage_of(epoch - 1, tcfg) if epoch > 0 else 0,  # 0 = initial weights
            "frames": int(sum(o.num_frames for o in outputs)), "checkpoint": str(path)}
-    row.update(summarise(evaluate.per_sequence_scores(outputs, test), test))
+    row.update(summarise(scores(outputs, test), test))
     return row
 
 
@@ -142,8 +153,9 @@ def _fmt(value: Any) -> str:
 def print_table(points: list[dict], ground_truth: dict[str, dict]) -> None:
     datasets = sorted({k[len("kvr_"):] for p in [*points, *ground_truth.values()]
                        for k in p if k.startswith("kvr_")})
-    cols = (["kvr"] + [f"kvr_{d}" for d in datasets] + ["bone_dev_pct"]
-            + [f"bone_dev_pct_{d}" for d in datasets] + list(COLUMNS[2:]))
+    cols = (["kvr"] + [f"kvr_{d}" for d in datasets] + ["bone_rule_pct", "angle_rule_pct"]
+            + ["bone_dev_pct"] + [f"bone_dev_pct_{d}" for d in datasets]
+            + [f"bones_off_{d}" for d in datasets] + list(COLUMNS[2:]))
     head = ["steps", "epoch", "stage"] + cols
     print(" | ".join(head))
     for row in points:
@@ -245,9 +257,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  scored {path.name}: raw KVR {points[-1]['kvr']:.2f} %, bone deviation "
               f"{points[-1]['bone_dev_pct']:.2f} %", file=sys.stderr)
     run["score_wall_s"] = round(time.perf_counter() - t0, 1)
-    ground_truth = {"test": summarise(evaluate.per_sequence_scores(test, test), test),
-                    "train": summarise(evaluate.per_sequence_scores(train_seqs, train_seqs),
-                                       train_seqs)}
+    ground_truth = {"test": summarise(scores(test, test), test),
+                    "train": summarise(scores(train_seqs, train_seqs), train_seqs)}
     result = {"run": run, "points": points, "ground_truth": ground_truth,
               "wall_s": round(time.perf_counter() - started, 1)}
     print_table(points, ground_truth)

@@ -83,6 +83,32 @@ def test_kvr_of_real_and_stretched_bone(corpus: data.Corpus) -> None:
     assert worse < base
 
 
+def test_kvr_rules_split_kvr_into_bones_and_angles(corpus: data.Corpus) -> None:
+    """The same real sequence with the right forearm stretched 20 % in 20 frames: the bone
+    rule fails exactly there (one more bone off in each), the angle rule is unchanged, and
+    KVR never exceeds either share."""
+    seq = corpus["test"][0]
+    before = M.kvr_rules(seq.joints, seq.mask)
+    stretched = seq.joints.astype(np.float64).copy()
+    frames = slice(10, 30)
+    offset = 0.2 * (stretched[frames, 4] - stretched[frames, 3])
+    stretched[frames, 4] += offset
+    stretched[frames, 29:50] += offset[:, None]
+    after = M.kvr_rules(stretched, seq.mask)
+    t = seq.num_frames
+    off_before = np.abs(np.nan_to_num(kin.bone_lengths(seq.joints)
+                                      / kin.reference_bone_lengths(seq.joints, seq.mask) - 1))
+    forearm_ok = (off_before[frames] <= 0.05).all(axis=1)  # frames that were bone-valid
+    assert after["bone_rule_pct"] == pytest.approx(
+        before["bone_rule_pct"] - 100.0 * forearm_ok.sum() / t, abs=1e-9)
+    assert after["bones_off"] == pytest.approx(before["bones_off"] + 20 / t, abs=0.1)
+    assert after["angle_rule_pct"] == pytest.approx(before["angle_rule_pct"])
+    assert before["bones_seen"] == 47.0  # PHOENIX: every bone seen in every frame
+    for rules, joints in ((before, seq.joints), (after, stretched)):
+        kvr = 100.0 * M.kvr(joints, seq.mask)
+        assert kvr <= min(rules["bone_rule_pct"], rules["angle_rule_pct"]) + 1e-9
+
+
 def test_ras() -> None:
     rng = np.random.default_rng(0)
     t = np.linspace(0, 4 * np.pi, 60)
