@@ -19,8 +19,8 @@ Prints a table (stderr carries the trainer's output) and, as the last stdout lin
 "bone_dev_pct_<dataset>", "angle_viol_pct", "ras", "ras_self", "dtw_mje", and KVR's rules
 apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off", ...}],
 "ground_truth": {"test": {...}, "train": {...}}, "wall_s": ...}.
---plot PATH (.svg/.png) draws raw KVR and bone deviation against steps for this run and any
---plot-with JSON files of other runs (matplotlib).
+--plot PATH (.svg/.png) draws raw KVR, bone deviation and bones off against steps for this run
+and for the runs of any --plot-with JSON files (matplotlib).
 """
 from __future__ import annotations
 
@@ -166,22 +166,25 @@ def print_table(points: list[dict], ground_truth: dict[str, dict]) -> None:
 
 
 def plot(results: list[dict], path: Path) -> Path:
-    """Raw KVR and mean bone deviation against steps, one line per run."""
+    """Raw KVR, mean bone deviation and bones off per frame against steps, one line per run
+    (dashed: that run's test ground truth)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.2))
+    keys = ("kvr", "bone_dev_pct", "bones_off")
+    fig, axes = plt.subplots(1, len(keys), figsize=(12, 3.3))
     for res in results:
         label = res["run"].get("label") or Path(res["run"]["run_dir"]).name
         steps = [p["steps"] for p in res["points"]]
-        axes[0].plot(steps, [p["kvr"] for p in res["points"]], marker="o", label=label)
-        axes[1].plot(steps, [p["bone_dev_pct"] for p in res["points"]], marker="o", label=label)
         gt = res["ground_truth"].get("test", {})
-        for ax, key in zip(axes, ("kvr", "bone_dev_pct")):
+        for ax, key in zip(axes, keys):
+            line, = ax.plot(steps, [p.get(key, np.nan) for p in res["points"]], marker="o",
+                            ms=3, label=label)
             if key in gt:
-                ax.axhline(gt[key], ls="--", lw=0.8, color=ax.lines[-1].get_color())
+                ax.axhline(gt[key], ls="--", lw=0.8, color=line.get_color())
     axes[0].set_ylabel("raw KVR % (test)")
-    axes[1].set_ylabel("mean bone deviation % (test)")
+    axes[1].set_ylabel("mean bone deviation %")
+    axes[2].set_ylabel("bones > 5 % off, per frame")
     for ax in axes:
         ax.set_xlabel("training steps")
         ax.grid(alpha=0.3)
