@@ -17,7 +17,9 @@ are reported beside the curve as the ceiling.
 Prints a table (stderr carries the trainer's output) and, as the last stdout line, JSON:
 {"run": {...}, "points": [{"epoch", "steps", "stage", "kvr", "kvr_<dataset>", "bone_dev_pct",
 "bone_dev_pct_<dataset>", "angle_viol_pct", "ras", "ras_self", "dtw_mje", and KVR's rules
-apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off", ...}],
+apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off", and
+"rec_kvr", "rec_bone_dev_pct", "rec_bones_off": the same scores of the snapshot's HLC
+reconstruction of the true test sequences (the decoder given the right codes), ...}],
 "ground_truth": {"test": {...}, "train": {...}}, "wall_s": ...}.
 --plot PATH (.svg/.png) draws raw KVR, bone deviation and bones off against steps for this run
 and for the runs of any --plot-with JSON files (matplotlib).
@@ -44,10 +46,11 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from signgen.model import data  # noqa: E402
-from signgen.model.checkpoint import load_checkpoint  # noqa: E402
+from signgen.model.checkpoint import load_checkpoint, model_from_payload  # noqa: E402
 from signgen.model.config import TrainConfig, preset  # noqa: E402
 from signgen.model.eval import metrics as M  # noqa: E402
 from signgen.model.eval import model_checks  # noqa: E402
+from signgen.model.eval.reconstruction import reconstruct  # noqa: E402
 from signgen.model.trainer import stage_of  # noqa: E402
 
 STEM = "run"
@@ -120,8 +123,29 @@ def summarise(per_seq: dict[str, list[float]], seqs: list) -> dict[str, Any]:
     return row
 
 
+def reconstruction_scores(payload: dict, path: Path, test: list) -> dict[str, float]:
+    """The HLC tokenizer's reconstruction of each true test sequence (encode -> quantise ->
+    decode, no text): KVR, bone deviation and bones off of the decoder fed the right codes.
+    Keys rec_*. Separates what the tokenizer/decoder can output from what the text -> code
+    predictor picks."""
+    model = model_from_payload(payload, path)
+    rows = []
+    for seq in test:
+        joints = reconstruct(model, seq)
+        rows.append({"kvr": 100.0 * M.kvr(joints, seq.mask),
+                     "bone_dev_pct": M.bone_deviation_pct(joints, seq.mask),
+                     "bones_off": M.kvr_rules(joints, seq.mask)["bones_off"]})
+    out = {f"rec_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}
+    for name in sorted({s.meta.get("dataset", "?") for s in test}):
+        idx = [i for i, s in enumerate(test) if s.meta.get("dataset", "?") == name]
+        for k in ("kvr", "bone_dev_pct", "bones_off"):
+            out[f"rec_{k}_{name}"] = float(np.mean([rows[i][k] for i in idx]))
+    return out
+
+
 def score_snapshot(path: Path, test: list) -> dict[str, Any]:
-    """Raw network output (no clean-up, no rest ends) of one snapshot on `test`."""
+    """Raw network output (no clean-up, no rest ends) of one snapshot on `test`, and its
+    tokenizer's reconstruction of the true sequences (rec_*)."""
     payload = load_checkpoint(path)
     trained = payload.get("trained_on") or {}
     epoch = int(trained.get("epochs", 0))
@@ -134,6 +158,7 @@ def score_snapshot(path: Path, test: list) -> dict[str, Any]:
            "stage": stage_of(epoch - 1, tcfg) if epoch > 0 else 0,  # 0 = initial weights
            "frames": int(sum(o.num_frames for o in outputs)), "checkpoint": str(path)}
     row.update(summarise(scores(outputs, test), test))
+    row.update(reconstruction_scores(payload, path, test))
     return row
 
 
@@ -155,7 +180,9 @@ def print_table(points: list[dict], ground_truth: dict[str, dict]) -> None:
                        for k in p if k.startswith("kvr_")})
     cols = (["kvr"] + [f"kvr_{d}" for d in datasets] + ["bone_rule_pct", "angle_rule_pct"]
             + ["bone_dev_pct"] + [f"bone_dev_pct_{d}" for d in datasets]
-            + [f"bones_off_{d}" for d in datasets] + list(COLUMNS[2:]))
+            + [f"bones_off_{d}" for d in datasets] + list(COLUMNS[2:])
+            + ["rec_kvr"] + [f"rec_kvr_{d}" for d in datasets]
+            + [f"rec_bones_off_{d}" for d in datasets])
     head = ["steps", "epoch", "stage"] + cols
     print(" | ".join(head))
     for row in points:

@@ -56,6 +56,11 @@ def test_curve_trains_scores_every_snapshot_and_ends_with_json(curve) -> None:
         assert p["bone_dev_pct"] > 0.0  # an untrained or barely trained net is never exact
         assert -1.0 <= p["ras"] <= 1.0 and p["dtw_mje"] > 0.0 and p["frames"] > 0
         assert p["sequences_phoenix14t"] == 5  # the PHOENIX14T test split, 3-D only
+        assert 0.0 <= p["bone_rule_pct"] <= 100.0 and 0.0 <= p["angle_rule_pct"] <= 100.0
+        assert p["kvr"] <= min(p["bone_rule_pct"], p["angle_rule_pct"]) + 1e-9
+        assert 0.0 <= p["bones_off"] <= p["bones_seen"] <= 47.0
+        assert 0.0 <= p["rec_kvr_phoenix14t"] <= 100.0 and math.isfinite(p["rec_bone_dev_pct"])
+        assert 0.0 <= p["rec_bones_off_phoenix14t"] <= 47.0
     gt = result["ground_truth"]
     # the targets' own KVR: PHOENIX14T test 63.8 %, train 73.9 % (docs/evaluation.md)
     assert gt["test"]["kvr_phoenix14t"] == pytest.approx(63.8, abs=0.5)
