@@ -17,7 +17,8 @@ are reported beside the curve as the ceiling.
 Prints a table (stderr carries the trainer's output) and, as the last stdout line, JSON:
 {"run": {...}, "points": [{"epoch", "steps", "stage", "kvr", "kvr_<dataset>", "bone_dev_pct",
 "bone_dev_pct_<dataset>", "angle_viol_pct", "ras", "ras_self", "dtw_mje", and KVR's rules
-apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off", and
+apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off" (of
+which "bones_off_hands" of the 40 finger/palm bones, "bones_off_body" of the 7 others), and
 "rec_kvr", "rec_bone_dev_pct", "rec_bones_off": the same scores of the snapshot's HLC
 reconstruction of the true test sequences (the decoder given the right codes), ...}],
 "ground_truth": {"test": {...}, "train": {...}}, "wall_s": ...}.
@@ -55,7 +56,8 @@ from signgen.model.trainer import stage_of  # noqa: E402
 
 STEM = "run"
 COLUMNS = ("kvr", "bone_dev_pct", "angle_viol_pct", "ras", "ras_self", "dtw_mje")
-RULES = ("bone_rule_pct", "angle_rule_pct", "bones_off", "bones_seen")  # metrics.kvr_rules
+RULES = ("bone_rule_pct", "angle_rule_pct", "bones_off", "bones_off_hands", "bones_off_body",
+         "bones_seen")  # metrics.kvr_rules
 RESERVED = ("--out", "--state-dir", "--save-epochs", "--epochs", "--preset", "--threads",
             "--resume")
 
@@ -132,13 +134,14 @@ def reconstruction_scores(payload: dict, path: Path, test: list) -> dict[str, fl
     rows = []
     for seq in test:
         joints = reconstruct(model, seq)
+        rules = M.kvr_rules(joints, seq.mask)
         rows.append({"kvr": 100.0 * M.kvr(joints, seq.mask),
                      "bone_dev_pct": M.bone_deviation_pct(joints, seq.mask),
-                     "bones_off": M.kvr_rules(joints, seq.mask)["bones_off"]})
+                     **{k: rules[k] for k in ("bones_off", "bones_off_hands", "bones_off_body")}})
     out = {f"rec_{k}": float(np.mean([r[k] for r in rows])) for k in rows[0]}
     for name in sorted({s.meta.get("dataset", "?") for s in test}):
         idx = [i for i, s in enumerate(test) if s.meta.get("dataset", "?") == name]
-        for k in ("kvr", "bone_dev_pct", "bones_off"):
+        for k in rows[0]:
             out[f"rec_{k}_{name}"] = float(np.mean([rows[i][k] for i in idx]))
     return out
 
@@ -180,9 +183,10 @@ def print_table(points: list[dict], ground_truth: dict[str, dict]) -> None:
                        for k in p if k.startswith("kvr_")})
     cols = (["kvr"] + [f"kvr_{d}" for d in datasets] + ["bone_rule_pct", "angle_rule_pct"]
             + ["bone_dev_pct"] + [f"bone_dev_pct_{d}" for d in datasets]
-            + [f"bones_off_{d}" for d in datasets] + list(COLUMNS[2:])
+            + [f"bones_off_{d}" for d in datasets] + ["bones_off_hands", "bones_off_body"]
+            + list(COLUMNS[2:])
             + ["rec_kvr"] + [f"rec_kvr_{d}" for d in datasets]
-            + [f"rec_bones_off_{d}" for d in datasets])
+            + [f"rec_bones_off_{d}" for d in datasets] + ["rec_bones_off_hands"])
     head = ["steps", "epoch", "stage"] + cols
     print(" | ".join(head))
     for row in points:

@@ -103,6 +103,10 @@ def test_kvr_rules_split_kvr_into_bones_and_angles(corpus: data.Corpus) -> None:
         before["bone_rule_pct"] - 100.0 * forearm_ok.sum() / t, abs=1e-9)
     assert after["bones_off"] == pytest.approx(before["bones_off"] + 20 / t, abs=0.1)
     assert after["angle_rule_pct"] == pytest.approx(before["angle_rule_pct"])
+    assert after["bones_off_hands"] == pytest.approx(before["bones_off_hands"])  # hand moved whole
+    assert after["bones_off_body"] - before["bones_off_body"] == pytest.approx(
+        after["bones_off"] - before["bones_off"])
+    assert before["bones_off_hands"] + before["bones_off_body"] == pytest.approx(before["bones_off"])
     assert before["bones_seen"] == 47.0  # PHOENIX: every bone seen in every frame
     for rules, joints in ((before, seq.joints), (after, stretched)):
         kvr = 100.0 * M.kvr(joints, seq.mask)

@@ -21,6 +21,7 @@ import numpy as np
 
 from ...core import kals
 from ...core import kinematics as kin
+from ...core.skeleton import BONES, LEFT_HAND, RIGHT_HAND
 
 
 def frame_distances(a: np.ndarray, b: np.ndarray, mask_a: np.ndarray | None = None,
@@ -102,13 +103,18 @@ def bone_deviation_pct(joints: np.ndarray, mask: np.ndarray | None = None) -> fl
     return float(100.0 * np.nanmean(err)) if np.isfinite(err).any() else 0.0
 
 
+_HAND_BONES = np.array([LEFT_HAND.start <= child < LEFT_HAND.stop
+                        or RIGHT_HAND.start <= child < RIGHT_HAND.stop for _, child in BONES])
+
+
 def kvr_rules(joints: np.ndarray, mask: np.ndarray | None = None,
               limits: np.ndarray | None = None) -> dict[str, float]:
     """KVR's two rules apart, from the same core.kals.check as `kvr` (so kvr <= both shares):
     bone_rule_pct = % frames with every seen bone within the tolerance of its median,
     angle_rule_pct = % frames with every measured angle inside the limits, bones_off = mean
     number of bones per frame beyond the tolerance (of `bones_seen` seen ones). KVR is 0 as
-    soon as one bone per frame is off; bones_off shows how far a take is from the rule."""
+    soon as one bone per frame is off; bones_off shows how far a take is from the rule,
+    bones_off_hands / bones_off_body split it into the 40 finger/palm bones and the 7 others."""
     thresholds = kals.KalsThresholds(limits=kals.calibrated_limits() if limits is None else limits,
                                      torso_margin=None)
     result = kals.check(np.asarray(joints, dtype=np.float64), mask, thresholds=thresholds)
@@ -119,6 +125,8 @@ def kvr_rules(joints: np.ndarray, mask: np.ndarray | None = None,
     return {"bone_rule_pct": float(100.0 * (~off.any(axis=1)).sum() / frames),
             "angle_rule_pct": float(100.0 * angles_ok.sum() / frames),
             "bones_off": float(off.sum(axis=1).mean()) if off.size else 0.0,
+            "bones_off_hands": float(off[:, _HAND_BONES].sum(axis=1).mean()) if off.size else 0.0,
+            "bones_off_body": float(off[:, ~_HAND_BONES].sum(axis=1).mean()) if off.size else 0.0,
             "bones_seen": float(seen.sum(axis=1).mean()) if seen.size else 0.0}
 
 
