@@ -217,6 +217,7 @@ def plot(results: list[dict], path: Path) -> Path:
     axes[1].set_ylabel("mean bone deviation %")
     axes[2].set_ylabel("bones > 5 % off, per frame")
     for ax in axes:
+        ax.set_ylim(bottom=0)
         ax.set_xlabel("training steps")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, title="dashed: ground truth", title_fontsize=7)
