@@ -277,6 +277,7 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"no snapshots {STEM}_e*.pt in {run_dir}")
     if args.score_only:  # what is there, not what a new run would save
         run["save_epochs"] = [epoch for epoch, _ in found]
+        run["epochs"] = found[-1][0]
     test_sources = tuple(x.strip() for x in (args.test_sources or args.sources).split(",")
                          if x.strip())
     corpus = data.load_corpus(args.shared, sources=tuple(dict.fromkeys(sources + test_sources)))
