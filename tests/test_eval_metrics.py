@@ -106,7 +106,8 @@ def test_kvr_rules_split_kvr_into_bones_and_angles(corpus: data.Corpus) -> None:
     assert after["bones_off_hands"] == pytest.approx(before["bones_off_hands"])  # hand moved whole
     assert after["bones_off_body"] - before["bones_off_body"] == pytest.approx(
         after["bones_off"] - before["bones_off"])
-    assert before["bones_off_hands"] + before["bones_off_body"] == pytest.approx(before["bones_off"])
+    total = before["bones_off_hands"] + before["bones_off_body"]
+    assert total == pytest.approx(before["bones_off"])
     assert before["bones_seen"] == 47.0  # PHOENIX: every bone seen in every frame
     for rules, joints in ((before, seq.joints), (after, stretched)):
         kvr = 100.0 * M.kvr(joints, seq.mask)

@@ -17,7 +17,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("signgen_kvr_curve", ROOT / "scripts" / "kvr_curve.py")
+    spec = importlib.util.spec_from_file_location("signgen_kvr_curve",
+                                                  ROOT / "scripts" / "kvr_curve.py")
     module = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
     spec.loader.exec_module(module)
