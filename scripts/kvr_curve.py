@@ -20,7 +20,8 @@ Prints a table (stderr carries the trainer's output) and, as the last stdout lin
 apart (model.eval.metrics.kvr_rules): "bone_rule_pct", "angle_rule_pct", "bones_off" (of
 which "bones_off_hands" of the 40 finger/palm bones, "bones_off_body" of the 7 others), and
 "rec_kvr", "rec_bone_dev_pct", "rec_bones_off": the same scores of the snapshot's HLC
-reconstruction of the true test sequences (the decoder given the right codes), ...}],
+reconstruction of the true test sequences (the decoder given the right codes), and
+"per_sequence" lists (test order) for paired tests between runs}],
 "ground_truth": {"test": {...}, "train": {...}}, "wall_s": ...}.
 --plot PATH (.svg/.png) draws raw KVR, bone deviation and bones off against steps for this run
 and for the runs of any --plot-with JSON files (matplotlib).
@@ -160,8 +161,11 @@ def score_snapshot(path: Path, test: list) -> dict[str, Any]:
     row = {"epoch": epoch, "steps": int(trained.get("steps", 0)),
            "stage": stage_of(epoch - 1, tcfg) if epoch > 0 else 0,  # 0 = initial weights
            "frames": int(sum(o.num_frames for o in outputs)), "checkpoint": str(path)}
-    row.update(summarise(scores(outputs, test), test))
+    per_seq = scores(outputs, test)
+    row.update(summarise(per_seq, test))
     row.update(reconstruction_scores(payload, path, test))
+    row["per_sequence"] = {k: [float(x) for x in per_seq[k]]  # for paired tests between runs
+                           for k in ("kvr", "bone_dev_pct", "bones_off", "angle_viol_pct")}
     return row
 
 
