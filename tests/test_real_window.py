@@ -96,8 +96,9 @@ def test_viewport_draws_the_red_highlight(window):
     before = _highlight_red(_box(_pixels(window["before"]), ready["WINDOW"]))
     after = _highlight_red(_box(_pixels(window["after"]), ready["WINDOW"]))
     # measured: 9-12 before (anti-aliased axis pixels), after: 148-177 with the previous model,
-    # 57 with the retrained one (fewer violating bones on this sentence)
-    assert before < 30 and after > 40 and after > 3 * before, (before, after)
+    # 57 with the retrained one, 36 once the solver keeps the rig's wrists inside the limits
+    # (issue 9: fewer violating bones on this sentence)
+    assert before < 20 and after > 25 and after > 2.5 * before, (before, after)
 
 
 def test_sidebar_shows_signgen_with_the_selected_violation(window):
