@@ -44,9 +44,12 @@ def _nearest(gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distance (T,), unit direction (T, 3)) of the shortest of (T, K, 3) gap vectors
     (NaN rows: points the hand has no bone for)."""
     d = np.linalg.norm(gap, axis=-1)
-    k = np.argmin(np.where(np.isnan(d), np.inf, d), axis=1)
+    bad = np.isnan(d)
+    k = np.argmin(np.where(bad, np.inf, d), axis=1)
     t = np.arange(len(gap))
-    return d[t, k], unit(np.nan_to_num(gap[t, k]))
+    g = gap[t, k]
+    # a row with no point at all: zero direction (np.nan_to_num's result, without its cost)
+    return d[t, k], unit(np.where(bad[t, k, None], 0.0, g))
 
 
 def to_point(points: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -63,18 +66,31 @@ def to_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.nda
     return _nearest(points - (a + s[..., None] * ab))
 
 
+def source_distances(src_points: np.ndarray, src_nose: np.ndarray | None
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The signer's (T,) nearest distances of (T, K, 3) hand points to the sternum and to the
+    nose (None without a nose), body coordinates."""
+    return (to_segment(src_points, *STERNUM)[0],
+            None if src_nose is None else to_point(src_points, src_nose)[0])
+
+
 def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,
-                   rig_points: np.ndarray, rig_nose: np.ndarray | None) -> np.ndarray:
+                   rig_points: np.ndarray, rig_nose: np.ndarray | None,
+                   src_distances: tuple[np.ndarray, np.ndarray | None] | None = None
+                   ) -> np.ndarray:
     """(T, 3) shift (rig body coordinates) of a hand whose (T, K, 3) points sit at `rig_points`
     so that its nearest distances to the rig's face and sternum are within TOLERANCE of the
-    signer's (`src_points`, `src_nose` in the signer's body coordinates)."""
+    signer's (`src_points`, `src_nose` in the signer's body coordinates; `src_distances`:
+    their `source_distances` where the caller has them already)."""
     frames = len(rig_points)
+    if src_distances is None:
+        src_distances = source_distances(src_points, src_nose)
     parts = [lambda p: to_segment(p, *STERNUM)]
-    want = [to_segment(src_points, *STERNUM)[0]]
+    want = [src_distances[0]]
     if src_nose is not None and rig_nose is not None:
         nose = np.broadcast_to(rig_nose, (frames, 3))
         parts.append(lambda p: to_point(p, nose))
-        want.append(to_point(src_points, src_nose)[0])
+        want.append(src_distances[1])
     weights = [weight(d, part) for d, part in zip(want, ("sternum", "face"))]
     shift = np.zeros((frames, 3))
     for _ in range(ROUNDS):

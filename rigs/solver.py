@@ -1065,9 +1065,7 @@ class _Solver:
             return None
         shift = np.zeros((self.T, 3))
         shift[frames] = along * move[:, None] / 2
-        kernel = np.array([0.25, 0.5, 0.25])
-        shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
-                          for c in range(3)], axis=-1)
+        shift = _smooth3(shift)
         self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
         return shift
 
@@ -1081,25 +1079,25 @@ class _Solver:
         up, ahead = self.opt.rig_nose or DEFAULT_NOSE
         rig_nose = np.array([0.0, up, ahead]) if src_nose is not None else None
         out = dict(targets)
-        kernel = np.array([0.25, 0.5, 0.25])
         for i, side in enumerate(SIDES):
             if side not in targets:
                 continue
             src = (J[:, [HAND_START[side] + k for k in _CONTACT_POINTS]] - mid[:, None]) / dw
-            near = proximity.to_segment(src, *proximity.STERNUM)[0] < proximity.FAR["sternum"]
-            if src_nose is not None:
-                near |= proximity.to_point(src, src_nose)[0] < proximity.FAR["face"]
+            d_sternum, d_face = proximity.source_distances(src, src_nose)
+            near = d_sternum < proximity.FAR["sternum"]
+            if d_face is not None:
+                near |= d_face < proximity.FAR["face"]
             frames = np.flatnonzero(self.tracked[:, i] & near)
             offsets = self._hand_offsets_at(side, frames) if len(frames) else None
             if offsets is None:
                 continue
             rig = ((targets[side][frames, None] + offsets - self.centre) @ self.M) / self.width
             moved = proximity.keep_distances(
-                src[frames], None if src_nose is None else src_nose[frames], rig, rig_nose)
+                src[frames], None if src_nose is None else src_nose[frames], rig, rig_nose,
+                (d_sternum[frames], None if d_face is None else d_face[frames]))
             shift = np.zeros((self.T, 3))
             shift[frames] = (moved @ self.M.T) * self.width
-            shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
-                              for c in range(3)], axis=-1)
+            shift = _smooth3(shift)
             out[side] = targets[side] + shift
             self.report.append(f"{side} hand: distance to face and sternum kept in "
                                f"{len(frames)} frames")
@@ -1224,6 +1222,13 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map), untracked=~self.tracked)
+
+
+def _smooth3(x: np.ndarray) -> np.ndarray:
+    """(T, ...) x smoothed over time by the kernel (1/4, 1/2, 1/4), edges held: one slice
+    sum for all columns (np.convolve per column costs ~30 us of call overhead each)."""
+    p = np.concatenate([x[:1], x, x[-1:]])
+    return 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:
