@@ -796,28 +796,11 @@ class _Solver:
         """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers` ((side, finger) pairs): the
         smallest rotation that takes the bone, carried by its posed parent, onto the data
         direction."""
-        roles, parents, rest_dirs, pairs = [], [], [], []
-        for side, finger in fingers:
-            root = HAND_START[side]
-            chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
-            names = [f"{side}_{finger}_{j}" for j in range(5)]
-            role = names[k]
-            if role not in self.map:
-                continue
-            parent = self.role_parent(role)
-            if parent is None or parent not in self.delta:
-                continue
-            roles.append(role)
-            parents.append(parent)
-            if k == 4:   # tip bone: no data direction, follows its parent
-                continue
-            toward = self.next_bone(names[k + 1:])
-            rest_dirs.append(self.rest_direction(self.map[role], toward))
-            # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
-            last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
-            pairs.append((chain[k], chain[4] if last else chain[k + 1]))
-        if not roles:
+        plans = [self._phalanx_plan(side, finger, k) for side, finger in fingers]
+        plans = [p for p in plans if p is not None and p[1] in self.delta]
+        if not plans:
             return
+        roles, parents, rest_dirs, pairs, offsets = zip(*plans)
         d_prev = np.stack([self.delta[p] for p in parents])                  # (R, T, 3, 3)
         if k == 4:
             d = d_prev
@@ -831,9 +814,35 @@ class _Solver:
                         target[i] = np.einsum("tij,tj->ti", turn, target[i])
             inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
             d = rotation_between(inherited, target) @ d_prev
-        offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
+        offsets = np.array(offsets)
         heads = np.stack([self.head[p] for p in parents]) + (d_prev @ offsets[:, None, :, None])[..., 0]
-        self.set_roles(roles, d, heads)
+        self.set_roles(list(roles), d, heads)
+
+    def _phalanx_plan(self, side: str, finger: str, k: int) -> tuple | None:
+        """Rig-only part of phalanx k of one finger (kept in the rig setup): (role, parent
+        role, rest direction, keypoint pair a -> b, rest head offset from the parent); rest
+        direction and pair None for the tip bone; None without the bone or a parent role."""
+        return self.setup.get(("phalanx", side, finger, k),
+                              lambda: self._measure_phalanx(side, finger, k))
+
+    def _measure_phalanx(self, side: str, finger: str, k: int) -> tuple | None:
+        root = HAND_START[side]
+        chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
+        names = [f"{side}_{finger}_{j}" for j in range(5)]
+        role = names[k]
+        if role not in self.map:
+            return None
+        parent = self.role_parent(role)
+        if parent is None:
+            return None
+        offset = self.rest_head(role) - self.rest_head(parent)
+        if k == 4:   # tip bone: no data direction, follows its parent
+            return role, parent, None, None, offset
+        toward = self.next_bone(names[k + 1:])
+        rest_dir = self.rest_direction(self.map[role], toward)
+        # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
+        last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
+        return role, parent, rest_dir, (chain[k], chain[4] if last else chain[k + 1]), offset
 
     def rest_direction(self, name: str, toward: str | None = None) -> np.ndarray:
         """`Rig.effective_direction`, kept in the rig setup."""
