@@ -808,10 +808,10 @@ class _Solver:
             a, b = np.array(pairs).T
             target = unit(self.JM[b] - self.JM[a])
             if self._hand_turn:     # a hand turned onto the wrist limit carries its fingers
-                for i, role in enumerate(roles):
-                    turn = self._hand_turn.get(role.split("_", 1)[0])
-                    if turn is not None:
-                        target[i] = np.einsum("tij,tj->ti", turn, target[i])
+                for side, turn in self._hand_turn.items():   # all fingers of a hand at once
+                    rows = [i for i, role in enumerate(roles) if role.split("_", 1)[0] == side]
+                    if rows:
+                        target[rows] = np.einsum("tij,rtj->rti", turn, target[rows])
             inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
             d = rotation_between(inherited, target) @ d_prev
         offsets = np.array(offsets)
@@ -943,9 +943,11 @@ class _Solver:
                 continue
             names = [self.map[r] for r in level]
             posed = self.fk.unposed_many(names) @ np.stack([self.basis[n] for n in names])
+            rest_t = np.stack([self.rest_rotation(n).T for n in names])[:, None]   # (R, 1, 3, 3)
+            delta = posed[..., :3, :3] @ rest_t
             for i, (role, name) in enumerate(zip(level, names)):
                 self.fk.remember(name, posed[i])
-                self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
+                self.delta[role] = delta[i]
                 self.head[role] = posed[i, :, :3, 3]
 
     def _flat_gap_rotations(self, roles: list[str], names: list[str], basis: np.ndarray,
