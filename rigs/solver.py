@@ -347,7 +347,7 @@ class _Solver:
         """`set_role` for R roles at once: delta (R, T, 3, 3), head (R, T, 3) or None. No role
         may move another of the batch (e.g. the same phalanx of different fingers)."""
         names = [self.map[r] for r in roles]
-        rest = np.array([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
+        rest, rest_t, limited = self._role_rests(tuple(names))
         local = self.fk.unposed_many(names)                                  # posed parents
         # basis = inv(local) @ target, target = local with the new rotation (and head).
         inv = inverse3(local[..., :3, :3])
@@ -359,18 +359,16 @@ class _Solver:
         basis[..., 3, 3] = 1.0
         clamped = False
         if self.opt.joint_limits:
-            for i, name in enumerate(names):
-                limits = self.rig.bones[name].rotation_limits
-                if limits:
-                    basis[i] = self._clamp(basis[i], limits)
-                    clamped = True
+            for i, limits in limited:
+                basis[i] = self._clamp(basis[i], limits)
+                clamped = True
         for i, name in enumerate(names):
             self.basis[name] = basis[i]
             self.fk.invalidate(name)
         if clamped:
             # What the bones really do after clamping (children follow the clamped pose).
             posed = local @ basis
-            done = posed[..., :3, :3] @ np.ascontiguousarray(np.swapaxes(rest, -1, -2))
+            done = posed[..., :3, :3] @ rest_t
         else:
             # local @ basis is the target itself (to rounding): skip the products.
             posed = np.zeros(local.shape)
@@ -382,6 +380,16 @@ class _Solver:
             self.fk.remember(name, posed[i])
             self.delta[role] = done[i]
             self.head[role] = posed[i, :, :3, 3]
+
+    def _role_rests(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, list]:
+        """For a batch of bones (kept in the rig setup): rest rotations (R, 1, 3, 3), their
+        transposes (contiguous), and (index, rotation limits) of the bones that have any."""
+        def measure() -> tuple[np.ndarray, np.ndarray, list]:
+            rest = np.array([self.rest_rotation(n) for n in names])[:, None]
+            limited = [(i, self.rig.bones[n].rotation_limits) for i, n in enumerate(names)
+                       if self.rig.bones[n].rotation_limits]
+            return rest, np.ascontiguousarray(np.swapaxes(rest, -1, -2)), limited
+        return self.setup.get(("role_rests", names), measure)
 
     def rest_rotation(self, name: str) -> np.ndarray:
         """The bone's orthonormalised rest orientation (cached: it costs an SVD)."""
