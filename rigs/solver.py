@@ -1001,6 +1001,7 @@ class _Solver:
             return None
         root = HAND_START[side]
         bases, base_pts, seg_a, seg_b, seg_len, seg_finger = self._hand_segments(side)
+        gather, rows, cols, ends = self._hand_walk(side)
         along, radial, _ = self.palm(side)
         delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
         base = np.einsum("tij,bj->tbi", delta, bases)                         # (F, B, 3)
@@ -1009,12 +1010,31 @@ class _Solver:
         out = np.full((len(frames), HAND_SIZE, 3), np.nan)
         out[:, 0] = 0.0
         out[:, np.array(base_pts) - root] = base
-        point = {}
-        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
-            start = base[:, f] if a == base_pts[f] else point[a]
-            point[b] = start + steps[s_i]
-            out[:, b - root] = point[b]
+        # every finger walked at once: base, then its phalanx steps summed in order (cumsum
+        # adds one step after the other, as a walk does; short fingers padded with zero steps)
+        steps = np.concatenate([steps, np.zeros((1,) + steps.shape[1:])])
+        walk = np.concatenate([base.transpose(1, 0, 2)[:, None], steps[gather]], axis=1)
+        points = np.cumsum(walk, axis=1)[:, 1:]                              # (B, L, F, 3)
+        out[:, ends - root] = points[rows, cols].transpose(1, 0, 2)
         return out[:, list(_CONTACT_POINTS)]
+
+    def _hand_walk(self, side: str) -> tuple:
+        """`_hand_segments` laid out per finger (cached): (B, L) segment indices in walking
+        order (the zero step S past the end), and for every segment its (finger, position)
+        and end keypoint."""
+        def measure() -> tuple:
+            segs = self._hand_segments(side)
+            seg_b, seg_finger = segs[3], segs[5]
+            n_fingers, n = len(segs[1]), len(seg_b)
+            per = [[s for s in range(n) if seg_finger[s] == f] for f in range(n_fingers)]
+            width = max((len(p) for p in per), default=0)
+            gather = np.full((n_fingers, width), n, dtype=np.intp)
+            rows, cols = np.zeros(n, np.intp), np.zeros(n, np.intp)
+            for f, p in enumerate(per):
+                gather[f, :len(p)] = p
+                rows[p], cols[p] = f, np.arange(len(p))
+            return gather, rows, cols, np.array(seg_b, dtype=np.intp)
+        return self.setup.get(("hand_walk", side), measure)
 
     def _hand_segments(self, side: str) -> tuple:
         """The rig's hand as `_hand_offsets` walks it (cached): finger-base offsets from the
