@@ -1118,6 +1118,7 @@ class _Solver:
         up, ahead = self.opt.rig_nose or DEFAULT_NOSE
         rig_nose = np.array([0.0, up, ahead]) if src_nose is not None else None
         out = dict(targets)
+        hands = []         # (side, frames, signer's points, nose, rig points, distances)
         for i, side in enumerate(SIDES):
             if side not in targets:
                 continue
@@ -1131,9 +1132,16 @@ class _Solver:
             if offsets is None:
                 continue
             rig = ((targets[side][frames, None] + offsets - self.centre) @ self.M) / self.width
-            moved = proximity.keep_distances(
-                src[frames], None if src_nose is None else src_nose[frames], rig, rig_nose,
-                (d_sternum[frames], None if d_face is None else d_face[frames]))
+            hands.append((side, frames, src[frames], None if src_nose is None else src_nose[frames],
+                          rig, d_sternum[frames], None if d_face is None else d_face[frames]))
+        if not hands:
+            return out
+        # both hands in one call: every frame's shift is its own (rows never mix)
+        cat = [None if any(h[k] is None for h in hands) else np.concatenate([h[k] for h in hands])
+               for k in range(2, 7)]
+        moved_all = proximity.keep_distances(cat[0], cat[1], cat[2], rig_nose, (cat[3], cat[4]))
+        ends = np.cumsum([len(h[1]) for h in hands])
+        for (side, frames, *_), moved in zip(hands, np.split(moved_all, ends[:-1])):
             shift = np.zeros((self.T, 3))
             shift[frames] = (moved @ self.M.T) * self.width
             shift = _smooth3(shift)
