@@ -150,10 +150,31 @@ def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     mask = np.asarray(mask, dtype=bool)
     t = np.arange(len(joints))
     seen = mask.any(axis=0)
-    for j in np.flatnonzero(seen & ~mask.all(axis=0)):
-        good = mask[:, j]
-        for c in range(3):
-            joints[:, j, c] = np.interp(t, t[good], joints[good, j, c])
+    partial = np.flatnonzero(seen & ~mask.all(axis=0))
+    if not len(partial):
+        return joints, seen
+    # np.interp's arithmetic for every partly masked joint and coordinate at once: between
+    # the good frames p < t < n, slope * (t - p) + value at p, slope = (n value - p value) /
+    # (n - p); good frames keep their value; held before the first / after the last.
+    good = mask[:, partial]                                               # (T, P)
+    prev = np.maximum.accumulate(np.where(good, t[:, None], -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(good, t[:, None], len(t))[::-1], axis=0)[::-1]
+    first, last = good.argmax(axis=0), len(t) - 1 - good[::-1].argmax(axis=0)
+    p = np.where(prev < 0, first, prev)
+    n = np.where(nxt >= len(t), last, nxt)
+    cols = partial[None, :]
+    vp, vn = joints[p, cols], joints[n, cols]                              # (T, P, 3)
+    inside = (~good & (prev >= 0) & (nxt < len(t)))[..., None]
+    span = np.where(n > p, n - p, 1)[..., None].astype(np.float64)
+    slope = (vn - vp) / span
+    value = np.where(inside, slope * (t[:, None, None] - p[..., None]) + vp, vp)
+    if not np.isfinite(value).all():     # np.interp's NaN handling: keep its own route
+        for j in partial:
+            g = mask[:, j]
+            for c in range(3):
+                joints[:, j, c] = np.interp(t, t[g], joints[g, j, c])
+        return joints, seen
+    joints[:, partial] = value
     return joints, seen
 
 

@@ -160,6 +160,24 @@ def test_masked_hand_is_interpolated_not_wild(phoenix):
     assert np.isclose(filled[15, 29, 0], np.interp(15, [9, 20], [joints[9, 29, 0], joints[20, 29, 0]]))
 
 
+def test_fill_masked_is_np_interp_per_coordinate():
+    """The batched fill does np.interp's arithmetic: bit-equal to it per joint and coordinate
+    (random masks, gaps at the ends, joints never / always seen)."""
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        frames = int(rng.integers(1, 50))
+        joints = rng.normal(size=(frames, 50, 3)) * 10
+        mask = rng.random((frames, 50)) < rng.random()
+        filled, seen = fill_masked(joints, mask)
+        t = np.arange(frames)
+        want = joints.copy()
+        for j in np.flatnonzero(mask.any(0) & ~mask.all(0)):
+            for c in range(3):
+                want[:, j, c] = np.interp(t, t[mask[:, j]], joints[mask[:, j], j, c])
+        assert np.array_equal(filled, want)
+        assert np.array_equal(seen, mask.any(0))
+
+
 def test_body_only_and_hand_only_maps(phoenix):
     rig, bone_map = synthetic_rig()
     seq = phoenix[0].slice_frames(0, 20)
