@@ -750,6 +750,9 @@ class _Solver:
         """The hands of `sides` (batched) from the palm frame; a hand never seen follows its
         forearm."""
         roles, deltas, heads = [], [], []
+        palms: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        limited: list[str] = []
+        clamps: list[tuple] = []
         for side in sides:
             role = f"{side}_hand"
             if role not in self.map:
@@ -764,15 +767,25 @@ class _Solver:
             along, radial = along @ self.M.T, radial @ self.M.T
             if self.opt.max_wrist_bend_deg is not None:
                 along, radial = self._clamp_wrist(side, along, radial)
+            palms[side] = (along, radial)
             fa = f"{side}_forearm"
             if self._limits_wrist(side) and fa in self.head and self.chain_head(role) is not None:
                 palmar = cross(radial, along) if side == "right" else cross(along, radial)
-                along, radial, turn = wrist_limits.clamp_hand(
-                    self.chain_head(role) - self.head[fa], along, radial, palmar,
-                    *self.wrist_bounds(side))
-                if turn is not None:       # the fingers turn with the hand (solve_fingers)
-                    self._hand_turn[side] = turn
-                    self.wrist_turned += int((np.abs(turn - np.eye(3)) > 1e-9).any(axis=(1, 2)).sum())
+                limited.append(side)
+                clamps.append((self.chain_head(role) - self.head[fa], along, radial, palmar,
+                               *self.wrist_bounds(side)))
+        # the wrist limit of all the hands in one pass (rigs.wrist_limits.clamp_hands)
+        for side, (along, radial, turn) in zip(limited, wrist_limits.clamp_hands(clamps)
+                                               if clamps else []):
+            palms[side] = (along, radial)
+            if turn is not None:       # the fingers turn with the hand (solve_fingers)
+                self._hand_turn[side] = turn
+                self.wrist_turned += int((np.abs(turn - np.eye(3)) > 1e-9).any(axis=(1, 2)).sum())
+        for side in sides:
+            role = f"{side}_hand"
+            if side not in palms:
+                continue
+            along, radial = palms[side]
             palm = self.rest_palm(side)
             if palm is None:
                 a0 = self.rig.effective_direction(self.map[role])

@@ -123,10 +123,31 @@ def clamp_hand(forearm: np.ndarray, along: np.ndarray, radial: np.ndarray, palma
     towards `source_local` ((T, 3): the signer's forearm in the signer's palm frame, within
     the bounds by their construction) sampled in 1/16 steps, as far as needed; turn: (T, 3, 3) the rotation applied to the palm (identity where
     none), None when nothing was turned."""
+    return clamp_hands([(forearm, along, radial, palmar, bounds, source_local)])[0]
+
+
+def clamp_hands(hands: list[tuple]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
+    """`clamp_hand` of several hands ((forearm, along, radial, palmar, bounds, source_local)
+    each) in one pass over their frames stacked (every frame is its own: the same result as
+    one call per hand, with fewer calls)."""
+    sizes = [len(h[0]) for h in hands]
+    forearm, along, radial, palmar, bounds, source_local = (
+        np.concatenate([np.asarray(h[k], np.float64) for h in hands]) for k in range(6))
     f = unit(forearm)
     bad = excess(wrist_angles(f, along, radial, palmar), bounds) > TOLERANCE_DEG
+    ends = np.cumsum(sizes)[:-1]
     if not bad.any():
-        return along, radial, None
+        return [(h[1], h[2], None) for h in hands]
+    along, radial, turn = _clamp_bad(f, bad, along, radial, palmar, bounds, source_local)
+    return [(a, r, t if b.any() else None) for a, r, t, b in
+            zip(np.split(along, ends), np.split(radial, ends), np.split(turn, ends),
+                np.split(bad, ends))]
+
+
+def _clamp_bad(f: np.ndarray, bad: np.ndarray, along: np.ndarray, radial: np.ndarray,
+               palmar: np.ndarray, bounds: np.ndarray, source_local: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`clamp_hand`'s turn of the `bad` frames (f: the unit forearm)."""
     palm = np.stack([along, radial, palmar], axis=-1)[bad]                 # (B, 3, 3) columns
     local = np.einsum("bji,bj->bi", palm, f[bad])                         # f in palm coordinates
     goal = unit(np.asarray(source_local, np.float64)[bad])
