@@ -1213,37 +1213,40 @@ class _Solver:
         """(T, 50, 3) armature-space joints of the posed rig: at the bone ends core.roles
         names for them (the points the rig layer's KALS check measures), data-shaped where the
         rig has no bone (the neck, the nose, hand points of a rig without fingers)."""
-        heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
         anchor, joint = self.centre, NECK
         if not any(f"{s}_upper_arm" in self.map for s in SIDES):
             # A hand-only rig: the rest of the signer hangs off its (posed) wrist.
-            side = next((s for s in SIDES if f"{s}_hand" in heads), None)
+            side = next((s for s in SIDES if f"{s}_hand" in self.map), None)
             if side is not None:
-                anchor, joint = heads[f"{side}_hand"], HAND_START[side]
+                anchor = self.fk.matrix(self.map[f"{side}_hand"])[:, :3, 3]
+                joint = HAND_START[side]
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
         jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
         out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
         points = self.setup.get(("joint_points",), lambda: joint_points(self.map))
 
-        def end(bone: str, which: str) -> np.ndarray:
-            posed = self.fk.matrix(bone)
-            if which == "head":
-                return posed[:, :3, 3]
-            local = self.setup.get(("tail", bone), lambda: self._local_tail(bone))
-            return (posed @ local)[:, :3]
+        def ends(joints: list[int]) -> None:
+            """out[:, joints] = the bone ends `points` names for them (one product for the
+            tails)."""
+            heads = [j for j in joints if points[j][1] == "head"]
+            tails = [j for j in joints if points[j][1] != "head"]
+            for j in heads:
+                out[:, j] = self.fk.matrix(points[j][0])[:, :3, 3]
+            if tails:
+                posed = np.stack([self.fk.matrix(points[j][0]) for j in tails])   # (P, T, 4, 4)
+                local = np.stack([self.setup.get(("tail", points[j][0]),
+                                                 lambda b=points[j][0]: self._local_tail(b))
+                                  for j in tails])                                # (P, 4)
+                out[:, tails] = (posed @ local[:, None, :, None])[..., :3, 0].transpose(1, 0, 2)
 
         for side in SIDES:
             root = HAND_START[side]
-            for j in ARM_JOINTS[side] + (root,):
-                if j in points:
-                    out[:, j] = end(*points[j])
+            ends([j for j in ARM_JOINTS[side] + (root,) if j in points])
             # Hand points without bones: the data's hand shape on the wrist.
             hand = slice(root + 1, root + HAND_SIZE)
             out[:, hand] = out[:, root:root + 1] + (jm[:, hand] - jm[:, root:root + 1]) * self.scale
-            for j in range(root + 1, root + HAND_SIZE):
-                if j in points:
-                    out[:, j] = end(*points[j])
+            ends([j for j in range(root + 1, root + HAND_SIZE) if j in points])
         return out
 
     def _local_tail(self, bone: str) -> np.ndarray:
