@@ -150,10 +150,31 @@ def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.nd
     mask = np.asarray(mask, dtype=bool)
     t = np.arange(len(joints))
     seen = mask.any(axis=0)
-    for j in np.flatnonzero(seen & ~mask.all(axis=0)):
-        good = mask[:, j]
-        for c in range(3):
-            joints[:, j, c] = np.interp(t, t[good], joints[good, j, c])
+    partial = np.flatnonzero(seen & ~mask.all(axis=0))
+    if not len(partial):
+        return joints, seen
+    # np.interp's arithmetic for every partly masked joint and coordinate at once: between
+    # the good frames p < t < n, slope * (t - p) + value at p, slope = (n value - p value) /
+    # (n - p); good frames keep their value; held before the first / after the last.
+    good = mask[:, partial]                                               # (T, P)
+    prev = np.maximum.accumulate(np.where(good, t[:, None], -1), axis=0)
+    nxt = np.minimum.accumulate(np.where(good, t[:, None], len(t))[::-1], axis=0)[::-1]
+    first, last = good.argmax(axis=0), len(t) - 1 - good[::-1].argmax(axis=0)
+    p = np.where(prev < 0, first, prev)
+    n = np.where(nxt >= len(t), last, nxt)
+    cols = partial[None, :]
+    vp, vn = joints[p, cols], joints[n, cols]                              # (T, P, 3)
+    inside = (~good & (prev >= 0) & (nxt < len(t)))[..., None]
+    span = np.where(n > p, n - p, 1)[..., None].astype(np.float64)
+    slope = (vn - vp) / span
+    value = np.where(inside, slope * (t[:, None, None] - p[..., None]) + vp, vp)
+    if not np.isfinite(value).all():     # np.interp's NaN handling: keep its own route
+        for j in partial:
+            g = mask[:, j]
+            for c in range(3):
+                joints[:, j, c] = np.interp(t, t[g], joints[g, j, c])
+        return joints, seen
+    joints[:, partial] = value
     return joints, seen
 
 
@@ -347,7 +368,7 @@ class _Solver:
         """`set_role` for R roles at once: delta (R, T, 3, 3), head (R, T, 3) or None. No role
         may move another of the batch (e.g. the same phalanx of different fingers)."""
         names = [self.map[r] for r in roles]
-        rest = np.array([self.rest_rotation(n) for n in names])[:, None]      # (R, 1, 3, 3)
+        rest, rest_t, limited = self._role_rests(tuple(names))
         local = self.fk.unposed_many(names)                                  # posed parents
         # basis = inv(local) @ target, target = local with the new rotation (and head).
         inv = inverse3(local[..., :3, :3])
@@ -359,18 +380,16 @@ class _Solver:
         basis[..., 3, 3] = 1.0
         clamped = False
         if self.opt.joint_limits:
-            for i, name in enumerate(names):
-                limits = self.rig.bones[name].rotation_limits
-                if limits:
-                    basis[i] = self._clamp(basis[i], limits)
-                    clamped = True
+            for i, limits in limited:
+                basis[i] = self._clamp(basis[i], limits)
+                clamped = True
         for i, name in enumerate(names):
             self.basis[name] = basis[i]
             self.fk.invalidate(name)
         if clamped:
             # What the bones really do after clamping (children follow the clamped pose).
             posed = local @ basis
-            done = posed[..., :3, :3] @ np.ascontiguousarray(np.swapaxes(rest, -1, -2))
+            done = posed[..., :3, :3] @ rest_t
         else:
             # local @ basis is the target itself (to rounding): skip the products.
             posed = np.zeros(local.shape)
@@ -382,6 +401,16 @@ class _Solver:
             self.fk.remember(name, posed[i])
             self.delta[role] = done[i]
             self.head[role] = posed[i, :, :3, 3]
+
+    def _role_rests(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, list]:
+        """For a batch of bones (kept in the rig setup): rest rotations (R, 1, 3, 3), their
+        transposes (contiguous), and (index, rotation limits) of the bones that have any."""
+        def measure() -> tuple[np.ndarray, np.ndarray, list]:
+            rest = np.array([self.rest_rotation(n) for n in names])[:, None]
+            limited = [(i, self.rig.bones[n].rotation_limits) for i, n in enumerate(names)
+                       if self.rig.bones[n].rotation_limits]
+            return rest, np.ascontiguousarray(np.swapaxes(rest, -1, -2)), limited
+        return self.setup.get(("role_rests", names), measure)
 
     def rest_rotation(self, name: str) -> np.ndarray:
         """The bone's orthonormalised rest orientation (cached: it costs an SVD)."""
@@ -721,6 +750,9 @@ class _Solver:
         """The hands of `sides` (batched) from the palm frame; a hand never seen follows its
         forearm."""
         roles, deltas, heads = [], [], []
+        palms: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        limited: list[str] = []
+        clamps: list[tuple] = []
         for side in sides:
             role = f"{side}_hand"
             if role not in self.map:
@@ -735,15 +767,25 @@ class _Solver:
             along, radial = along @ self.M.T, radial @ self.M.T
             if self.opt.max_wrist_bend_deg is not None:
                 along, radial = self._clamp_wrist(side, along, radial)
+            palms[side] = (along, radial)
             fa = f"{side}_forearm"
             if self._limits_wrist(side) and fa in self.head and self.chain_head(role) is not None:
                 palmar = cross(radial, along) if side == "right" else cross(along, radial)
-                along, radial, turn = wrist_limits.clamp_hand(
-                    self.chain_head(role) - self.head[fa], along, radial, palmar,
-                    *self.wrist_bounds(side))
-                if turn is not None:       # the fingers turn with the hand (solve_fingers)
-                    self._hand_turn[side] = turn
-                    self.wrist_turned += int((np.abs(turn - np.eye(3)) > 1e-9).any(axis=(1, 2)).sum())
+                limited.append(side)
+                clamps.append((self.chain_head(role) - self.head[fa], along, radial, palmar,
+                               *self.wrist_bounds(side)))
+        # the wrist limit of all the hands in one pass (rigs.wrist_limits.clamp_hands)
+        for side, (along, radial, turn) in zip(limited, wrist_limits.clamp_hands(clamps)
+                                               if clamps else []):
+            palms[side] = (along, radial)
+            if turn is not None:       # the fingers turn with the hand (solve_fingers)
+                self._hand_turn[side] = turn
+                self.wrist_turned += int((np.abs(turn - np.eye(3)) > 1e-9).any(axis=(1, 2)).sum())
+        for side in sides:
+            role = f"{side}_hand"
+            if side not in palms:
+                continue
+            along, radial = palms[side]
             palm = self.rest_palm(side)
             if palm is None:
                 a0 = self.rig.effective_direction(self.map[role])
@@ -796,28 +838,11 @@ class _Solver:
         """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers` ((side, finger) pairs): the
         smallest rotation that takes the bone, carried by its posed parent, onto the data
         direction."""
-        roles, parents, rest_dirs, pairs = [], [], [], []
-        for side, finger in fingers:
-            root = HAND_START[side]
-            chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
-            names = [f"{side}_{finger}_{j}" for j in range(5)]
-            role = names[k]
-            if role not in self.map:
-                continue
-            parent = self.role_parent(role)
-            if parent is None or parent not in self.delta:
-                continue
-            roles.append(role)
-            parents.append(parent)
-            if k == 4:   # tip bone: no data direction, follows its parent
-                continue
-            toward = self.next_bone(names[k + 1:])
-            rest_dirs.append(self.rest_direction(self.map[role], toward))
-            # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
-            last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
-            pairs.append((chain[k], chain[4] if last else chain[k + 1]))
-        if not roles:
+        plans = [self._phalanx_plan(side, finger, k) for side, finger in fingers]
+        plans = [p for p in plans if p is not None and p[1] in self.delta]
+        if not plans:
             return
+        roles, parents, rest_dirs, pairs, offsets = zip(*plans)
         d_prev = np.stack([self.delta[p] for p in parents])                  # (R, T, 3, 3)
         if k == 4:
             d = d_prev
@@ -825,15 +850,41 @@ class _Solver:
             a, b = np.array(pairs).T
             target = unit(self.JM[b] - self.JM[a])
             if self._hand_turn:     # a hand turned onto the wrist limit carries its fingers
-                for i, role in enumerate(roles):
-                    turn = self._hand_turn.get(role.split("_", 1)[0])
-                    if turn is not None:
-                        target[i] = np.einsum("tij,tj->ti", turn, target[i])
+                for side, turn in self._hand_turn.items():   # all fingers of a hand at once
+                    rows = [i for i, role in enumerate(roles) if role.split("_", 1)[0] == side]
+                    if rows:
+                        target[rows] = np.einsum("tij,rtj->rti", turn, target[rows])
             inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
             d = rotation_between(inherited, target) @ d_prev
-        offsets = np.array([self.rest_head(r) - self.rest_head(p) for r, p in zip(roles, parents)])
+        offsets = np.array(offsets)
         heads = np.stack([self.head[p] for p in parents]) + (d_prev @ offsets[:, None, :, None])[..., 0]
-        self.set_roles(roles, d, heads)
+        self.set_roles(list(roles), d, heads)
+
+    def _phalanx_plan(self, side: str, finger: str, k: int) -> tuple | None:
+        """Rig-only part of phalanx k of one finger (kept in the rig setup): (role, parent
+        role, rest direction, keypoint pair a -> b, rest head offset from the parent); rest
+        direction and pair None for the tip bone; None without the bone or a parent role."""
+        return self.setup.get(("phalanx", side, finger, k),
+                              lambda: self._measure_phalanx(side, finger, k))
+
+    def _measure_phalanx(self, side: str, finger: str, k: int) -> tuple | None:
+        root = HAND_START[side]
+        chain = [root] + [root + j for j in FINGER_CHAINS[finger]]   # wrist + 4 points
+        names = [f"{side}_{finger}_{j}" for j in range(5)]
+        role = names[k]
+        if role not in self.map:
+            return None
+        parent = self.role_parent(role)
+        if parent is None:
+            return None
+        offset = self.rest_head(role) - self.rest_head(parent)
+        if k == 4:   # tip bone: no data direction, follows its parent
+            return role, parent, None, None, offset
+        toward = self.next_bone(names[k + 1:])
+        rest_dir = self.rest_direction(self.map[role], toward)
+        # The last phalanx of a shorter finger (2 bones) spans the rest of it, to the tip.
+        last = k >= 1 and not any(r in self.map for r in names[k + 1:4])
+        return role, parent, rest_dir, (chain[k], chain[4] if last else chain[k + 1]), offset
 
     def rest_direction(self, name: str, toward: str | None = None) -> np.ndarray:
         """`Rig.effective_direction`, kept in the rig setup."""
@@ -934,9 +985,11 @@ class _Solver:
                 continue
             names = [self.map[r] for r in level]
             posed = self.fk.unposed_many(names) @ np.stack([self.basis[n] for n in names])
+            rest_t = np.stack([self.rest_rotation(n).T for n in names])[:, None]   # (R, 1, 3, 3)
+            delta = posed[..., :3, :3] @ rest_t
             for i, (role, name) in enumerate(zip(level, names)):
                 self.fk.remember(name, posed[i])
-                self.delta[role] = posed[i, :, :3, :3] @ self.rest_rotation(name).T
+                self.delta[role] = delta[i]
                 self.head[role] = posed[i, :, :3, 3]
 
     def _flat_gap_rotations(self, roles: list[str], names: list[str], basis: np.ndarray,
@@ -982,6 +1035,7 @@ class _Solver:
             return None
         root = HAND_START[side]
         bases, base_pts, seg_a, seg_b, seg_len, seg_finger = self._hand_segments(side)
+        gather, rows, cols, ends = self._hand_walk(side)
         along, radial, _ = self.palm(side)
         delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
         base = np.einsum("tij,bj->tbi", delta, bases)                         # (F, B, 3)
@@ -990,12 +1044,31 @@ class _Solver:
         out = np.full((len(frames), HAND_SIZE, 3), np.nan)
         out[:, 0] = 0.0
         out[:, np.array(base_pts) - root] = base
-        point = {}
-        for s_i, (a, b, f) in enumerate(zip(seg_a, seg_b, seg_finger)):
-            start = base[:, f] if a == base_pts[f] else point[a]
-            point[b] = start + steps[s_i]
-            out[:, b - root] = point[b]
+        # every finger walked at once: base, then its phalanx steps summed in order (cumsum
+        # adds one step after the other, as a walk does; short fingers padded with zero steps)
+        steps = np.concatenate([steps, np.zeros((1,) + steps.shape[1:])])
+        walk = np.concatenate([base.transpose(1, 0, 2)[:, None], steps[gather]], axis=1)
+        points = np.cumsum(walk, axis=1)[:, 1:]                              # (B, L, F, 3)
+        out[:, ends - root] = points[rows, cols].transpose(1, 0, 2)
         return out[:, list(_CONTACT_POINTS)]
+
+    def _hand_walk(self, side: str) -> tuple:
+        """`_hand_segments` laid out per finger (cached): (B, L) segment indices in walking
+        order (the zero step S past the end), and for every segment its (finger, position)
+        and end keypoint."""
+        def measure() -> tuple:
+            segs = self._hand_segments(side)
+            seg_b, seg_finger = segs[3], segs[5]
+            n_fingers, n = len(segs[1]), len(seg_b)
+            per = [[s for s in range(n) if seg_finger[s] == f] for f in range(n_fingers)]
+            width = max((len(p) for p in per), default=0)
+            gather = np.full((n_fingers, width), n, dtype=np.intp)
+            rows, cols = np.zeros(n, np.intp), np.zeros(n, np.intp)
+            for f, p in enumerate(per):
+                gather[f, :len(p)] = p
+                rows[p], cols[p] = f, np.arange(len(p))
+            return gather, rows, cols, np.array(seg_b, dtype=np.intp)
+        return self.setup.get(("hand_walk", side), measure)
 
     def _hand_segments(self, side: str) -> tuple:
         """The rig's hand as `_hand_offsets` walks it (cached): finger-base offsets from the
@@ -1065,9 +1138,7 @@ class _Solver:
             return None
         shift = np.zeros((self.T, 3))
         shift[frames] = along * move[:, None] / 2
-        kernel = np.array([0.25, 0.5, 0.25])
-        shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
-                          for c in range(3)], axis=-1)
+        shift = _smooth3(shift)
         self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
         return shift
 
@@ -1081,25 +1152,33 @@ class _Solver:
         up, ahead = self.opt.rig_nose or DEFAULT_NOSE
         rig_nose = np.array([0.0, up, ahead]) if src_nose is not None else None
         out = dict(targets)
-        kernel = np.array([0.25, 0.5, 0.25])
+        hands = []         # (side, frames, signer's points, nose, rig points, distances)
         for i, side in enumerate(SIDES):
             if side not in targets:
                 continue
             src = (J[:, [HAND_START[side] + k for k in _CONTACT_POINTS]] - mid[:, None]) / dw
-            near = proximity.to_segment(src, *proximity.STERNUM)[0] < proximity.FAR["sternum"]
-            if src_nose is not None:
-                near |= proximity.to_point(src, src_nose)[0] < proximity.FAR["face"]
+            d_sternum, d_face = proximity.source_distances(src, src_nose)
+            near = d_sternum < proximity.FAR["sternum"]
+            if d_face is not None:
+                near |= d_face < proximity.FAR["face"]
             frames = np.flatnonzero(self.tracked[:, i] & near)
             offsets = self._hand_offsets_at(side, frames) if len(frames) else None
             if offsets is None:
                 continue
             rig = ((targets[side][frames, None] + offsets - self.centre) @ self.M) / self.width
-            moved = proximity.keep_distances(
-                src[frames], None if src_nose is None else src_nose[frames], rig, rig_nose)
+            hands.append((side, frames, src[frames], None if src_nose is None else src_nose[frames],
+                          rig, d_sternum[frames], None if d_face is None else d_face[frames]))
+        if not hands:
+            return out
+        # both hands in one call: every frame's shift is its own (rows never mix)
+        cat = [None if any(h[k] is None for h in hands) else np.concatenate([h[k] for h in hands])
+               for k in range(2, 7)]
+        moved_all = proximity.keep_distances(cat[0], cat[1], cat[2], rig_nose, (cat[3], cat[4]))
+        ends = np.cumsum([len(h[1]) for h in hands])
+        for (side, frames, *_), moved in zip(hands, np.split(moved_all, ends[:-1])):
             shift = np.zeros((self.T, 3))
             shift[frames] = (moved @ self.M.T) * self.width
-            shift = np.stack([np.convolve(np.pad(shift[:, c], 1, mode="edge"), kernel, "valid")
-                              for c in range(3)], axis=-1)
+            shift = _smooth3(shift)
             out[side] = targets[side] + shift
             self.report.append(f"{side} hand: distance to face and sternum kept in "
                                f"{len(frames)} frames")
@@ -1134,37 +1213,40 @@ class _Solver:
         """(T, 50, 3) armature-space joints of the posed rig: at the bone ends core.roles
         names for them (the points the rig layer's KALS check measures), data-shaped where the
         rig has no bone (the neck, the nose, hand points of a rig without fingers)."""
-        heads = {r: self.fk.matrix(b)[:, :3, 3] for r, b in self.map.items()}
         out = np.empty((self.T, NUM_JOINTS, 3))
         anchor, joint = self.centre, NECK
         if not any(f"{s}_upper_arm" in self.map for s in SIDES):
             # A hand-only rig: the rest of the signer hangs off its (posed) wrist.
-            side = next((s for s in SIDES if f"{s}_hand" in heads), None)
+            side = next((s for s in SIDES if f"{s}_hand" in self.map), None)
             if side is not None:
-                anchor, joint = heads[f"{side}_hand"], HAND_START[side]
+                anchor = self.fk.matrix(self.map[f"{side}_hand"])[:, :3, 3]
+                joint = HAND_START[side]
         anchor = np.broadcast_to(anchor, (self.T, 3))[:, None, :]
         jm = self.JM.transpose(1, 0, 2)                     # (T, 50, 3) armature axes
         out[:] = anchor + (jm - jm[:, joint:joint + 1]) * self.scale
         points = self.setup.get(("joint_points",), lambda: joint_points(self.map))
 
-        def end(bone: str, which: str) -> np.ndarray:
-            posed = self.fk.matrix(bone)
-            if which == "head":
-                return posed[:, :3, 3]
-            local = self.setup.get(("tail", bone), lambda: self._local_tail(bone))
-            return (posed @ local)[:, :3]
+        def ends(joints: list[int]) -> None:
+            """out[:, joints] = the bone ends `points` names for them (one product for the
+            tails)."""
+            heads = [j for j in joints if points[j][1] == "head"]
+            tails = [j for j in joints if points[j][1] != "head"]
+            for j in heads:
+                out[:, j] = self.fk.matrix(points[j][0])[:, :3, 3]
+            if tails:
+                posed = np.stack([self.fk.matrix(points[j][0]) for j in tails])   # (P, T, 4, 4)
+                local = np.stack([self.setup.get(("tail", points[j][0]),
+                                                 lambda b=points[j][0]: self._local_tail(b))
+                                  for j in tails])                                # (P, 4)
+                out[:, tails] = (posed @ local[:, None, :, None])[..., :3, 0].transpose(1, 0, 2)
 
         for side in SIDES:
             root = HAND_START[side]
-            for j in ARM_JOINTS[side] + (root,):
-                if j in points:
-                    out[:, j] = end(*points[j])
+            ends([j for j in ARM_JOINTS[side] + (root,) if j in points])
             # Hand points without bones: the data's hand shape on the wrist.
             hand = slice(root + 1, root + HAND_SIZE)
             out[:, hand] = out[:, root:root + 1] + (jm[:, hand] - jm[:, root:root + 1]) * self.scale
-            for j in range(root + 1, root + HAND_SIZE):
-                if j in points:
-                    out[:, j] = end(*points[j])
+            ends([j for j in range(root + 1, root + HAND_SIZE) if j in points])
         return out
 
     def _local_tail(self, bone: str) -> np.ndarray:
@@ -1224,6 +1306,13 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map), untracked=~self.tracked)
+
+
+def _smooth3(x: np.ndarray) -> np.ndarray:
+    """(T, ...) x smoothed over time by the kernel (1/4, 1/2, 1/4), edges held: one slice
+    sum for all columns (np.convolve per column costs ~30 us of call overhead each)."""
+    p = np.concatenate([x[:1], x, x[-1:]])
+    return 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:
