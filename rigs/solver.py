@@ -142,6 +142,18 @@ class RetargetResult:
     def num_frames(self) -> int:
         return int(self.fitted_joints.shape[0])
 
+    def basis_matrices(self) -> dict[str, np.ndarray]:
+        """bone -> (T, 4, 4) the keys as pose-bone matrix_basis (rotation, and the location
+        where the result has one): what `Rig.pose` takes to pose the rig by forward kinematics."""
+        out = {}
+        for name, q in self.rotations.items():
+            m = np.tile(np.eye(4), (len(q), 1, 1))
+            m[:, :3, :3] = quaternion_to_matrix(q)
+            if name in self.locations:
+                m[:, :3, 3] = self.locations[name]
+            out[name] = m
+        return out
+
 
 def fill_masked(joints: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Linear interpolation of masked joints over time (held before the first / after the

@@ -40,7 +40,6 @@ from signgen.core import kinematics as kin  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.skeleton import NOSE, NUM_JOINTS, SIDES  # noqa: E402
 from signgen.rigs import fidelity as fd  # noqa: E402
-from signgen.rigs.ik import quaternion_to_matrix  # noqa: E402
 from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.rigs.solver import RetargetOptions, retarget  # noqa: E402
 
@@ -66,14 +65,8 @@ def sequences(which: str) -> list:
 
 
 def posed_world(rig, result) -> dict:
-    basis = {}
-    for name, q in result.rotations.items():
-        m = np.tile(np.eye(4), (len(q), 1, 1))
-        m[:, :3, :3] = quaternion_to_matrix(q)
-        if name in result.locations:
-            m[:, :3, 3] = result.locations[name]
-        basis[name] = m
-    return {n: rig.world_matrix @ m for n, m in rig.pose(basis, frames=result.num_frames).items()}
+    posed = rig.pose(result.basis_matrices(), frames=result.num_frames)
+    return {n: rig.world_matrix @ m for n, m in posed.items()}
 
 
 def rig_layer_angles(rig, bone_map, posed, result, seq) -> np.ndarray:

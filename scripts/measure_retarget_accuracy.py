@@ -269,15 +269,8 @@ def fk_consistency(rig: Any, result: RetargetResult, posed: dict[str, np.ndarray
                    world: np.ndarray) -> float:
     """Largest angle (degrees, any posed bone incl. neck/head, any frame) between the bone's
     Y axis as Blender evaluated it and as the solver's FK model predicted it."""
-    from signgen.rigs.ik import quaternion_to_matrix
-    basis = {}
-    for n, q in result.rotations.items():
-        m = np.tile(np.eye(4), (len(q), 1, 1))
-        m[:, :3, :3] = quaternion_to_matrix(q)
-        if n in result.locations:
-            m[:, :3, 3] = result.locations[n]
-        basis[n] = m
-    model = rig.pose(basis, names=list(result.rotations), frames=result.num_frames)
+    model = rig.pose(result.basis_matrices(), names=list(result.rotations),
+                     frames=result.num_frames)
     worst = 0.0
     for n in result.rotations:
         a = _unit(model[n][:, :3, 1] @ world[:3, :3].T)

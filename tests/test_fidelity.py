@@ -9,7 +9,7 @@ import pytest
 from signgen.core.io import load_keypoints
 from signgen.rigs import fidelity as fd
 from signgen.rigs.gaps import apply_plan, plan_gaps
-from signgen.rigs.ik import matrix_to_quaternion, quaternion_to_matrix
+from signgen.rigs.ik import matrix_to_quaternion
 from signgen.rigs.rig_model import axis_angle_matrix
 from signgen.rigs.solver import RetargetOptions, retarget
 
@@ -25,13 +25,7 @@ synthetic_rig = _solver_tests.synthetic_rig
 
 def posed_world(rig, result, tamper=None):
     """bone -> (T, 4, 4) world matrices of the rig posed by the result's keys (FK model)."""
-    basis = {}
-    for name, q in result.rotations.items():
-        m = np.tile(np.eye(4), (len(q), 1, 1))
-        m[:, :3, :3] = quaternion_to_matrix(q)
-        if name in result.locations:
-            m[:, :3, 3] = result.locations[name]
-        basis[name] = m
+    basis = result.basis_matrices()
     if tamper:
         tamper(basis)
     model = rig.pose(basis, frames=result.num_frames)

@@ -58,20 +58,9 @@ def phoenix(shared_data):
     return load_keypoints(shared_data / "phoenix14t_pt50" / "dev.skels")[:2]
 
 
-def _basis(result, rig):
-    out = {}
-    for name, q in result.rotations.items():
-        m = np.tile(np.eye(4), (len(q), 1, 1))
-        m[:, :3, :3] = quaternion_to_matrix(q)
-        if name in result.locations:
-            m[:, :3, 3] = result.locations[name]
-        out[name] = m
-    return out
-
-
 def direction_errors(rig, bone_map, seq, result):
     """Degrees between each posed bone (FK of the result) and its keypoint segment."""
-    posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
+    posed = rig.pose(result.basis_matrices(), frames=seq.num_frames)
     src = canonical_to_blender(seq.joints)
     errs = []
     for role, nxt, a, b in roles.measured_segments(bone_map):
@@ -300,7 +289,7 @@ def test_shorter_fingers_and_metacarpals(phoenix, bones, metacarpals):
     rig, bone_map = _finger_variant(*synthetic_rig(), bones, metacarpals)
     seq = phoenix[0].slice_frames(0, 30)
     result = retarget(seq, rig, bone_map)
-    posed = rig.pose(_basis(result, rig), frames=seq.num_frames)
+    posed = rig.pose(result.basis_matrices(), frames=seq.num_frames)
     src = canonical_to_blender(seq.joints)
     root = HAND_START["left"]
     for finger in FINGERS:
