@@ -2,23 +2,18 @@
 generator checkpoint for the HLC checks."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
+from file_modules import load_script
+
 
 
 def _evaluate_module():
-    spec = importlib.util.spec_from_file_location("signgen_evaluate_script",
-                                                  ROOT / "scripts" / "evaluate.py")
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+    return load_script("evaluate.py", "signgen_evaluate_script")
 
 
 def _tiny_checkpoint(path: Path) -> Path:

@@ -3,6 +3,8 @@ the pure FK model from the solver's keyed rotations) with real PHOENIX14T and Me
 each metric is shown to catch a deliberately wrong pose."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -13,13 +15,10 @@ from signgen.rigs.ik import matrix_to_quaternion
 from signgen.rigs.rig_model import axis_angle_matrix
 from signgen.rigs.solver import RetargetOptions, retarget
 
-import importlib.util
-from pathlib import Path
+from file_modules import load_module
 
 # the synthetic rig of test_solver (tests/ is no package)
-_spec = importlib.util.spec_from_file_location("test_solver_rig", Path(__file__).with_name("test_solver.py"))
-_solver_tests = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_solver_tests)
+_solver_tests = load_module(Path(__file__).with_name("test_solver.py"), "test_solver_rig")
 synthetic_rig = _solver_tests.synthetic_rig
 
 

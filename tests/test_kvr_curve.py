@@ -4,7 +4,6 @@ Nothing here says what a real run learns (docs/evaluation.md has the measured cu
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import json
 import math
@@ -13,16 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from file_modules import load_script
+
 
 
 def _module():
-    spec = importlib.util.spec_from_file_location("signgen_kvr_curve",
-                                                  ROOT / "scripts" / "kvr_curve.py")
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
+    return load_script("kvr_curve.py", "signgen_kvr_curve")
 
 
 @pytest.fixture(scope="module")

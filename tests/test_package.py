@@ -3,7 +3,6 @@ into a fresh user extensions repository with `bpy.ops.extensions.package_install
 and used as a user would (in a subprocess, so the install never touches this Blender)."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -15,17 +14,15 @@ from pathlib import Path
 
 import pytest
 
+from file_modules import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = [pytest.mark.bpy, pytest.mark.slow]
 
 
 def _builder():
-    spec = importlib.util.spec_from_file_location("build_extension",
-                                                  ROOT / "scripts" / "build_extension.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("build_extension.py", "build_extension")
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,6 @@ the reason; nothing here is skipped.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -28,18 +27,14 @@ import pytest
 
 from signgen.core.io import load_keypoints
 
+from file_modules import load_module, load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 SENTENCE = "Guten Morgen, wie geht es dir?"
 
 pytestmark = [pytest.mark.real_blender, pytest.mark.slow]
 
-
-def _load(path: Path, name: str):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="session")
@@ -68,7 +63,7 @@ def run_blender(blender: Path, *args: str, cwd: Path, env: dict | None = None,
 @pytest.fixture(scope="module")
 def installed(blender, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("real_installed")
-    builder = _load(ROOT / "scripts" / "build_extension.py", "build_extension_real")
+    builder = load_script("build_extension.py", "build_extension_real")
     (zip_path,) = builder.build(tmp / "dist", wheels=True, build_dir=tmp / "build")
     user, out_dir = tmp / "user", tmp / "exports"
     out_dir.mkdir()
@@ -78,7 +73,7 @@ def installed(blender, tmp_path_factory):
                           "user_default", "-e", str(zip_path), cwd=tmp, env=env)
     # The operators, from the installed package (the script re-installs the same zip first).
     script = tmp / "user.py"
-    script.write_text(_load(ROOT / "tests" / "test_installed_operators.py",
+    script.write_text(load_module(ROOT / "tests" / "test_installed_operators.py",
                             "installed_ops_script")._SCRIPT, encoding="utf-8")
     result = tmp / "result.json"
     proc = run_blender(blender, "-b", "--python-exit-code", "1", "--python", str(script), "--",

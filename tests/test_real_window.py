@@ -11,7 +11,6 @@ here is skipped.
 """
 from __future__ import annotations
 
-import importlib.util
 import shutil
 from pathlib import Path
 
@@ -19,17 +18,15 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from file_modules import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 
 pytestmark = [pytest.mark.real_blender, pytest.mark.slow]
 
 
 def _window_module():
-    spec = importlib.util.spec_from_file_location("real_window", ROOT / "scripts" /
-                                                  "real_window.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("real_window.py", "real_window")
 
 
 def _pixels(path: Path) -> np.ndarray:

@@ -2,7 +2,6 @@
 on every rig in ../shared/rigs and Blender's generated Rigify human, and measured accuracy."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -16,11 +15,9 @@ from signgen.rigs.presets import detect_preset  # noqa: E402
 from signgen.rigs.rig_model import RigError, axis_angle_matrix  # noqa: E402
 from signgen.rigs.solver import retarget  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location(
-    "measure_retarget_accuracy", ROOT / "scripts" / "measure_retarget_accuracy.py")
-measure_mod = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(measure_mod)
+from file_modules import load_script
+
+measure_mod = load_script("measure_retarget_accuracy.py", "measure_retarget_accuracy")
 
 RIG_FILES = ["mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb", "mpfb_mixamo.glb",
              "mpfb_openpose.glb", "mpfb_rigify.blend", "webxr_generic_hand_left.glb",

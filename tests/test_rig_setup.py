@@ -3,7 +3,6 @@ a kept setup equals one computed from scratch, bit for bit, and any change to th
 content is a new key (so an edited rig is never solved with the values of the old one)."""
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +13,9 @@ from signgen.rigs import rig_setup
 from signgen.rigs.rig_model import Rig
 from signgen.rigs.solver import retarget
 
-_spec = importlib.util.spec_from_file_location("_solver_tests", Path(__file__).with_name("test_solver.py"))
-_solver_tests = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_solver_tests)
+from file_modules import load_module
+
+_solver_tests = load_module(Path(__file__).with_name("test_solver.py"), "_solver_tests")
 synthetic_rig = _solver_tests.synthetic_rig
 
 

@@ -10,7 +10,6 @@
 """
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -26,10 +25,10 @@ from signgen.rigs.ik import quaternion_to_matrix, rotation_angle
 from signgen.rigs.rig_model import Rig, affine_inverse, inverse3, nearest_rotations, orthonormalise
 from signgen.rigs.solver import RetargetOptions, quaternion_pairs, retarget
 
+from file_modules import load_module
+
 # The synthetic A-pose rig of test_solver.py (tests are not a package: load it by path).
-_spec = importlib.util.spec_from_file_location("_solver_tests", Path(__file__).with_name("test_solver.py"))
-_solver_tests = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(_solver_tests)
+_solver_tests = load_module(Path(__file__).with_name("test_solver.py"), "_solver_tests")
 FINGERS, synthetic_rig = _solver_tests.FINGERS, _solver_tests.synthetic_rig
 
 

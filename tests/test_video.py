@@ -2,7 +2,6 @@
 truth), read back by MediaPipe Holistic; the .pose it writes; bad videos; operator and batch."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import subprocess
 import sys
@@ -16,6 +15,8 @@ from signgen.core.io.posefile import read_pose
 from signgen.core.io.video import read_video
 from signgen.core.sequence import KeypointError
 
+from file_modules import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
 FRAMES = 6  # a 2-core machine: ~10 s of rendering, ~2 s of Holistic
 
@@ -23,11 +24,7 @@ pytestmark = [pytest.mark.bpy, pytest.mark.slow]
 
 
 def _measure_module():
-    spec = importlib.util.spec_from_file_location(
-        "measure_video_route", ROOT / "scripts" / "measure_video_route.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("measure_video_route.py", "measure_video_route")
 
 
 @pytest.fixture(scope="module")
