@@ -44,10 +44,7 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
         if not path or os.path.isdir(path) or (not os.path.exists(path) and self.directory):
             path = bpy.path.abspath(self.directory) if self.directory else path
         path = path.rstrip("/\\") or path
-        obj = target_of(context) if self.bake else None  # check the rig before any change
-        options = take_options(context)
-        if obj is not None:  # a rig SignGen cannot drive is refused before anything changes
-            match_rig(obj, options.preset, options.default_preset)
+        obj, options = bake_target(context, self.bake)
         seq, count = load_keypoint_file(path, self.clip_index)
         progress(0.3)
         name = os.path.basename(path.rstrip("/\\"))
@@ -57,6 +54,16 @@ class SIGNGEN_OT_import_keypoints(SignGenOperatorMixin, bpy.types.Operator):
         msg = f"Imported {name}{clip}: {seq.num_frames} frames at {seq.fps:g} fps{baked}"
         self.report({'INFO'}, msg)
         return {'FINISHED'}
+
+
+def bake_target(context: bpy.types.Context, bake: bool) -> tuple:
+    """(the rig an importer will bake onto or None, the take's options). A rig SignGen cannot
+    drive is refused here, before the importer reads, tracks or changes anything."""
+    obj = target_of(context) if bake else None
+    options = take_options(context)
+    if obj is not None:
+        match_rig(obj, options.preset, options.default_preset)
+    return obj, options
 
 
 def place_clip(operator: bpy.types.Operator, context: bpy.types.Context, seq, label: str,

@@ -8,10 +8,9 @@ import os
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
-from ..app.take import match_rig
 from ..app.video_import import hands_summary, holistic_pose_path, import_video_file
-from .common import SignGenOperatorMixin, take_options, target_of
-from .io_ops import place_clip
+from .common import SignGenOperatorMixin
+from .io_ops import bake_target, place_clip
 
 VIDEO_GLOB = "*.mp4;*.mov;*.avi;*.mkv;*.webm;*.m4v;*.mpg;*.mpeg;*.wmv"
 
@@ -40,10 +39,7 @@ class SIGNGEN_OT_import_video(SignGenOperatorMixin, bpy.types.Operator):
 
     def run(self, context, progress) -> set[str]:
         path = bpy.path.abspath(self.filepath) if self.filepath else ""
-        obj = target_of(context) if self.bake else None
-        options = take_options(context)
-        if obj is not None:  # a rig SignGen cannot drive is refused before the slow tracking
-            match_rig(obj, options.preset, options.default_preset)
+        obj, options = bake_target(context, self.bake)  # refused before the slow tracking
         folder = bpy.path.abspath(self.pose_folder) if self.pose_folder else (
             os.path.dirname(bpy.data.filepath) if bpy.data.filepath else "")
         pose_out = holistic_pose_path(path, folder) if path else None
