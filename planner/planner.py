@@ -153,16 +153,21 @@ def _segments(text: str) -> list[tuple[str, str]]:
     return out
 
 
-def spoken_language_for(lexicon: Lexicon, sign_language: str, spoken_language: str = "auto") -> str:
-    """The spoken language the text is read in: the user's choice, or ("auto") the one the
-    lexicon's entries for `sign_language` were glossed from ("" where nothing says)."""
+def check_spoken_language(spoken_language: str) -> str:
+    """The normalised code ('de', 'en', ... or 'auto'), else PlanError. For checking arguments
+    early too (the batch's --language)."""
     chosen = (spoken_language or "auto").strip().lower()
-    if chosen == "auto":
-        return _spoken_language(lexicon, sign_language)
-    if not re.fullmatch(r"[a-z]{2,3}", chosen):
+    if not re.fullmatch(r"auto|[a-z]{2,3}", chosen):
         raise PlanError(f"spoken language must be a 2- or 3-letter language code or 'auto', "
                         f"got {spoken_language!r}")
     return chosen
+
+
+def spoken_language_for(lexicon: Lexicon, sign_language: str, spoken_language: str = "auto") -> str:
+    """The spoken language the text is read in: the user's choice, or ("auto") the one the
+    lexicon's entries for `sign_language` were glossed from ("" where nothing says)."""
+    chosen = check_spoken_language(spoken_language)
+    return _spoken_language(lexicon, sign_language) if chosen == "auto" else chosen
 
 
 def plan_text(text: str, sign_language: str, lexicon: Lexicon,

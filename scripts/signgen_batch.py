@@ -254,14 +254,16 @@ def check_names(args: argparse.Namespace, items: list[Item]) -> None:
             raise UsageError(f"--preset {args.preset!r}: unknown; choose from "
                              f"{', '.join(repr(n) for n in names)} (or leave it out to detect)")
     if any(item.text for item in items):
-        from signgen.planner.planner import check_sign_language
+        from signgen.planner.planner import PlanError, check_sign_language, check_spoken_language
         try:
             check_sign_language(args.sign_language)
         except Exception as exc:  # noqa: BLE001 - LexiconError: its message lists the codes
             raise UsageError(f"--sign-language: {exc}") from None
-        if not re.fullmatch(r"auto|[a-z]{2,3}", args.language.strip().lower()):
+        try:
+            check_spoken_language(args.language)
+        except PlanError:
             raise UsageError(f"--language {args.language!r}: expected a 2- or 3-letter "
-                             "language code (de, en, zh, ...) or auto")
+                             "language code (de, en, zh, ...) or auto") from None
 
 
 class UsageError(Exception):
