@@ -13,8 +13,6 @@ Two callers choose how the swing runs over time, because their ends differ:
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
 from . import kals
@@ -104,18 +102,20 @@ def needed_swing(joints: np.ndarray, side: str, margin: float,
 
 
 def clear_with_bump(joints: np.ndarray, side: str, margin: float,
-                    excused: np.ndarray | None = None,
-                    score: Callable[[np.ndarray], int] | None = None) -> np.ndarray:
+                    excused: np.ndarray | None = None) -> np.ndarray:
     """`joints` (an in-between, (T, 50, 3)) with `side`'s arm swung by one half-sine bump
     (zero at the fixed poses just before and after it): the weakest bump (amplitude from
     `SWING_STEPS`) that leaves no frame with the hand inside; if none does, the one that leaves
     the fewest.
 
     Half-sine rather than sin^2: on the 89 fingerspelled names of the 20 alphabets (tests/
-    test_torso.py) it leaves 22 in-between frames with a hand inside instead of 69, and fewer
+    test_lexicon_joins.py) it leaves 22 in-between frames with a hand inside instead of 69, and fewer
     joins above their speed cap (2 vs 6); the sin^2 bump is too weak near the ends."""
     joints = np.asarray(joints, dtype=np.float64)
-    count = score or (lambda j: int(hand_inside(j, side, margin, excused).sum()))
+
+    def count(trial: np.ndarray) -> int:
+        return int(hand_inside(trial, side, margin, excused).sum())
+
     best, best_count = joints, count(joints)
     if best_count == 0:
         return joints
