@@ -18,13 +18,15 @@ def unit(v: np.ndarray) -> np.ndarray:
 
 # np.cross / np.linalg.norm cost ~20-40 us of argument handling per call on small arrays;
 # these do the same arithmetic on (..., 3) vectors in a few ufunc calls.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])   # index arrays built once
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(..., 3) cross product of broadcastable (..., 3) arrays."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    a1, a2 = a[..., [1, 2, 0]], a[..., [2, 0, 1]]
-    b1, b2 = b[..., [1, 2, 0]], b[..., [2, 0, 1]]
-    return a1 * b2 - a2 * b1
+    # `take` with prebuilt indices: half the cost of list fancy-indexing on small arrays
+    return a.take(_NEXT, -1) * b.take(_AFTER, -1) - a.take(_AFTER, -1) * b.take(_NEXT, -1)
 
 
 def norm(v: np.ndarray) -> np.ndarray:
@@ -33,33 +35,36 @@ def norm(v: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("...i,...i->...", v, v))
 
 
+# skew(v) = v @ _SKEW (flattened 3x3): [v]x in one product
+_SKEW = np.zeros((3, 3, 3))
+_SKEW[0, 2, 1] = _SKEW[1, 0, 2] = _SKEW[2, 1, 0] = 1.0
+_SKEW[0, 1, 2] = _SKEW[1, 2, 0] = _SKEW[2, 0, 1] = -1.0
+_SKEW = _SKEW.reshape(3, 9)
+_EYE9 = np.eye(3).reshape(9)
+
+
 def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(..., 3, 3) minimal rotation taking unit directions a to b (any shape (..., 3));
     for opposite vectors it turns 180 degrees about an axis perpendicular to a."""
-    a = unit(np.asarray(a, dtype=np.float64))
-    b = unit(np.asarray(b, dtype=np.float64))
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    length_a, length_b = norm(a), norm(b)
+    a = a / np.maximum(length_a, _EPS)[..., None]
+    b = b / np.maximum(length_b, _EPS)[..., None]
     a, b = np.broadcast_arrays(a, b)
     v = cross(a, b)
-    c = np.sum(a * b, axis=-1)
+    c = np.einsum("...i,...i->...", a, b)
     # Rodrigues with sin = |v|, cos = c: R = c I + [v]x + v v^T / (1 + c), no trigonometry;
     # near-opposite directions (1 + c small) take the axis-angle route below.
     h = 1.0 / np.maximum(1.0 + c, 0.1)
-    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
-    hx, hy, hz = h * vx, h * vy, h * vz
-    out = np.empty(v.shape[:-1] + (3, 3))
-    out[..., 0, 0] = c + hx * vx
-    out[..., 0, 1] = hx * vy - vz
-    out[..., 0, 2] = hx * vz + vy
-    out[..., 1, 0] = hx * vy + vz
-    out[..., 1, 1] = c + hy * vy
-    out[..., 1, 2] = hy * vz - vx
-    out[..., 2, 0] = hx * vz - vy
-    out[..., 2, 1] = hy * vz + vx
-    out[..., 2, 2] = c + hz * vz
+    out = v @ _SKEW
+    out += c[..., None] * _EYE9
+    out = out.reshape(v.shape[:-1] + (3, 3))
+    out += (h[..., None] * v)[..., :, None] * v[..., None, :]
     far = c < -0.9
     # A zero vector (coincident keypoints: 2-D footage, detector collapse) has no direction:
-    # no turn rather than a singular matrix.
-    degenerate = (norm(a) < 0.5) | (norm(b) < 0.5)
+    # no turn rather than a singular matrix (unit() leaves it shorter than 0.5).
+    degenerate = (length_a < 0.5 * _EPS) | (length_b < 0.5 * _EPS)
     far &= ~degenerate
     if far.any():
         out[far] = _rotation_between_axis_angle(a[far], b[far])

@@ -18,7 +18,9 @@ def frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
     a = unit(primary)
     b = np.asarray(secondary, dtype=np.float64)
     b = unit(b - np.sum(b * a, axis=-1, keepdims=True) * a)
-    return np.stack([a, b, cross(a, b)], axis=-1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape) + (3,))
+    out[..., 0], out[..., 1], out[..., 2] = a, b, cross(a, b)
+    return out
 
 
 def rotation_angle(r: np.ndarray) -> np.ndarray:

@@ -43,13 +43,26 @@ def weight(d: np.ndarray, part: str) -> np.ndarray:
 def _nearest(gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distance (T,), unit direction (T, 3)) of the shortest of (T, K, 3) gap vectors
     (NaN rows: points the hand has no bone for)."""
-    d = np.linalg.norm(gap, axis=-1)
+    d = np.sqrt(np.sum(gap * gap, axis=-1))
     bad = np.isnan(d)
     k = np.argmin(np.where(bad, np.inf, d), axis=1)
     t = np.arange(len(gap))
     g = gap[t, k]
     # a row with no point at all: zero direction (np.nan_to_num's result, without its cost)
     return d[t, k], unit(np.where(bad[t, k, None], 0.0, g))
+
+
+def _nearest_distance(gap: np.ndarray) -> np.ndarray:
+    """`_nearest`'s distance alone (NaN where no point has a bone)."""
+    d = np.sqrt(np.sum(gap * gap, axis=-1))
+    nearest = np.where(np.isnan(d), np.inf, d).min(axis=1)
+    return np.where(np.isinf(nearest), d[:, 0], nearest)
+
+
+def _segment_gaps(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    ab = b - a
+    s = np.clip(((points - a) @ ab) / float(ab @ ab), 0.0, 1.0)
+    return points - (a + s[..., None] * ab)
 
 
 def to_point(points: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,17 +74,15 @@ def to_point(points: np.ndarray, anchor: np.ndarray) -> tuple[np.ndarray, np.nda
 def to_segment(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest distance of (T, K, 3) points to the segment a-b ((3,) each), and the direction
     in which moving the hand increases it."""
-    ab = b - a
-    s = np.clip(((points - a) @ ab) / float(ab @ ab), 0.0, 1.0)
-    return _nearest(points - (a + s[..., None] * ab))
+    return _nearest(_segment_gaps(points, a, b))
 
 
 def source_distances(src_points: np.ndarray, src_nose: np.ndarray | None
                      ) -> tuple[np.ndarray, np.ndarray | None]:
     """The signer's (T,) nearest distances of (T, K, 3) hand points to the sternum and to the
     nose (None without a nose), body coordinates."""
-    return (to_segment(src_points, *STERNUM)[0],
-            None if src_nose is None else to_point(src_points, src_nose)[0])
+    return (_nearest_distance(_segment_gaps(src_points, *STERNUM)),
+            None if src_nose is None else _nearest_distance(src_points - src_nose[:, None]))
 
 
 def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,

@@ -1123,8 +1123,8 @@ class _Solver:
         if not (both.any() and all(s in targets for s in SIDES)):
             return None
         idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
-        gap_src = np.linalg.norm(self.J[:, idx["left"], None] - self.J[:, None, idx["right"]], axis=-1)
-        d_src = gap_src.reshape(self.T, -1).min(axis=1) / self.data_width
+        gap = self.J[:, idx["left"], None] - self.J[:, None, idx["right"]]
+        d_src = np.sqrt(np.sum(gap * gap, axis=-1).reshape(self.T, -1).min(axis=1)) / self.data_width
         near = both & (d_src < 2 * _HAND_CONTACT)   # the rig differs by < ~0.1 sw: no further
         if not near.any():
             return None

@@ -67,12 +67,15 @@ def excess(angles: np.ndarray, bounds: np.ndarray) -> np.ndarray:
 def _spread(share: np.ndarray, frames: int = 2) -> np.ndarray:
     """Swivel shares dilated by `frames` either side, then smoothed: the elbow eases into and
     out of a swivel instead of jumping for one frame."""
-    padded = np.pad(share, frames, mode="edge")
-    window = np.lib.stride_tricks.sliding_window_view(padded, 2 * frames + 1)
-    out = window.max(axis=-1)
-    kernel = np.array([0.25, 0.5, 0.25])
-    for _ in range(2):
-        out = np.convolve(np.pad(out, 1, mode="edge"), kernel, "valid")
+    # slices, not np.pad / sliding windows / np.convolve: their call overhead was most of
+    # the cost on ~100 frames
+    out = share.copy()
+    for k in range(1, frames + 1):          # the max over +-frames (edges held)
+        np.maximum(out[k:], share[:-k], out=out[k:])
+        np.maximum(out[:-k], share[k:], out=out[:-k])
+    for _ in range(2):                      # (1/4, 1/2, 1/4), edges held
+        p = np.concatenate([out[:1], out, out[-1:]])
+        out = 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
     return np.maximum(out, share)
 
 

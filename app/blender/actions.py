@@ -37,6 +37,7 @@ class ActionWriter:
         self.action = action
         self.slot: Any = slot
         self._groups: dict[str, Any] = {}
+        self._keyed: dict[tuple, bpy.types.FCurve] = {}   # write_channels' copy sources
         if has_slotted_actions():
             if self.slot is None:
                 if owner is None:
@@ -70,6 +71,30 @@ class ActionWriter:
         curve = self._container.fcurves.new(data_path, index=index)
         if group:
             curve.group = self._group(group)
+        return curve
+
+    def keyed_fcurve(self, data_path: str, index: int, group: str | None, co: np.ndarray,
+                     modes: np.ndarray) -> bpy.types.FCurve:
+        """A new F-curve holding the keys `co` (flat frame, value pairs) with interpolations
+        `modes`. Where the API can copy a curve (Blender 5.0+: `new_from_fcurve`), a curve
+        with the same index, frames and interpolations written before is copied and only the
+        values are set: the keys' other fields are not written one RNA item at a time."""
+        key = (index, co[0::2].tobytes(), modes.tobytes())
+        source = self._keyed.get(key)
+        if source is not None:
+            curve = self._container.fcurves.new_from_fcurve(source, data_path=data_path)
+            if group:
+                curve.group = self._group(group)
+            curve.keyframe_points.foreach_set("co", co)
+        else:
+            curve = self.fcurve(data_path, index, group=group)
+            points = curve.keyframe_points
+            points.add(len(modes))
+            points.foreach_set("co", co)
+            points.foreach_set("interpolation", modes)
+            if hasattr(self._container.fcurves, "new_from_fcurve"):
+                self._keyed[key] = curve
+        curve.update()  # sorts and recomputes the (auto) handles from the new keys
         return curve
 
 
@@ -119,12 +144,7 @@ def write_channels(writer: ActionWriter, data_path: str, frames: np.ndarray, cha
     co[:, 0::2], co[:, 1::2] = frames, channels.T
     modes = _interpolations(n, interpolation)
     for k in range(channels.shape[1]):
-        curve = writer.fcurve(data_path, k, group=group)
-        points = curve.keyframe_points
-        points.add(n)
-        points.foreach_set("co", co[k])
-        points.foreach_set("interpolation", modes)
-        curve.update()  # sorts and recomputes the (auto) handles from the new keys
+        writer.keyed_fcurve(data_path, k, group, co[k], modes)
 
 
 _MODES: dict[tuple[int, str], np.ndarray] = {}
