@@ -258,3 +258,20 @@ def test_fk_model_inherit_rotation_off():
     posed = rig.pose(basis, frames=1)
     for name in ("root", "child"):
         assert np.allclose(posed[name][0], np.array(obj.pose.bones[name].matrix), atol=1e-5), name
+
+
+def test_mesh_nose_is_the_same_point_in_both_rest_poses(shared_rigs):
+    """The MPFB human exported in A-pose and in T-pose has one face: its measured nose tip,
+    relative to the head bone, must be the same point. (Before the midline rule the T-pose
+    export's most forward vertices were its eyes: 2.7 cm to the side, 3.6 cm higher.)"""
+    from signgen.app.blender.rig_measures import mesh_nose
+
+    offsets = {}
+    for spec in ("mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb"):
+        obj = load(spec, shared_rigs)
+        bone_map = dict(detect_preset(rig_from_armature(obj)).mapped)
+        head = obj.matrix_world @ obj.data.bones[bone_map["head"]].head_local
+        offsets[spec] = np.asarray(mesh_nose(obj, bone_map)) - np.array(head)
+    a, t = offsets.values()
+    assert abs(a[0]) < 1e-3 and abs(t[0]) < 1e-3, offsets      # on the midline
+    assert np.linalg.norm(a - t) < 2e-3, offsets                # measured: 0.0 mm

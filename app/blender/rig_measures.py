@@ -22,6 +22,7 @@ from ...core.roles import shoulder_frame
 _NOSE_HEIGHT = (0.2, 1.5)
 _NOSE_FORWARD = (-0.2, 1.2)
 _UPRIGHT_DEG = 45.0   # as the solver's upright check (rigs.solver._Solver._body_up)
+_MIDLINE = 0.04       # shoulder widths either side of the midline where the nose tip is sought
 
 
 def _rest_positions(mesh: Any) -> np.ndarray:
@@ -40,8 +41,11 @@ def _rest_positions(mesh: Any) -> np.ndarray:
 
 def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
     """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
-    left x world up) above the head bone's head, over the meshes this armature deforms; None
-    without such a mesh (Blender's generated Rigify has none)."""
+    left x world up) above the head bone's head and within _MIDLINE shoulder widths of the
+    midline between the shoulders, over the meshes this armature deforms; None without such a
+    mesh (Blender's generated Rigify has none). The midline keeps eyes, brows or glasses that
+    stand as far forward as the nose from being taken for it (the MPFB T-pose export's most
+    forward vertices are its eyes, 0.08-0.10 shoulder widths to the side)."""
     import bpy
 
     if "head" not in bone_map or "left_upper_arm" not in bone_map \
@@ -53,8 +57,11 @@ def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
     def w(p: Any) -> np.ndarray:
         return world[:3, :3] @ np.array(p) + world[:3, 3]
 
-    left = w(bones[bone_map["left_upper_arm"]].head_local) - w(bones[bone_map["right_upper_arm"]].head_local)
-    left /= max(float(np.linalg.norm(left)), 1e-12)
+    l_head = w(bones[bone_map["left_upper_arm"]].head_local)
+    r_head = w(bones[bone_map["right_upper_arm"]].head_local)
+    mid, left = (l_head + r_head) / 2, l_head - r_head
+    width = max(float(np.linalg.norm(left)), 1e-12)
+    left /= width
     forward = np.cross(left, [0.0, 0.0, 1.0])
     head_z = w(bones[bone_map["head"]].head_local)[2]
     best = None
@@ -65,7 +72,7 @@ def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
         co = _rest_positions(mesh.data)
         mw = np.array(mesh.matrix_world)
         pts = co @ mw[:3, :3].T + mw[:3, 3]
-        pts = pts[pts[:, 2] > head_z]
+        pts = pts[(pts[:, 2] > head_z) & (np.abs((pts - mid) @ left) < _MIDLINE * width)]
         if len(pts):
             cand = pts[np.argmax(pts @ forward)]
             if best is None or cand @ forward > best @ forward:
