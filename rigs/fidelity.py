@@ -55,6 +55,7 @@ from ..core.kinematics import ANGLE_NAMES, palm_frame, wrist_angles
 from ..core.skeleton import (ARM_JOINTS, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START,
                              L_SHOULDER, NOSE, R_SHOULDER, SIDES)
 from .presets import role_parent
+from .shoulders import DEFAULT_NOSE, relaxed_shoulders
 
 # Palm points (wrist, index/middle/ring/pinky MCP): a hand is tracked when all are seen.
 PALM_POINTS = (0, 5, 9, 13, 17)
@@ -451,9 +452,6 @@ def rig_joints(posed: dict[str, np.ndarray], rig: Any, bone_map: dict[str, str],
     return out
 
 
-# Where a rig has no mesh to measure its nose on: the MPFB human's (shoulder widths above and
-# in front of the mid-shoulders, measured on its mesh).
-DEFAULT_NOSE = (0.58, 0.41)
 
 
 @dataclasses.dataclass
@@ -490,7 +488,9 @@ def rig_body(rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None =
         return RigBody(centre=world(rig.bones[hand].head), left=(u @ vt) @ np.array([1.0, 0, 0]),
                        up=np.array([0.0, 0.0, 1.0]), width=1.0, measures=None, shoulders=None,
                        nose_rest=None)
-    heads = {s: world(rig.bones[bone_map[f"{s}_upper_arm"]].head) for s in SIDES}
+    # the shoulders with the arms down (rigs.shoulders): a T-pose rig's rest ones are raised
+    heads = {s: world(p) for s, p in relaxed_shoulders(
+        rig, bone_map, rig.direction_to_armature(np.array([0.0, 0.0, 1.0]))).items()}
     centre = (heads["left"] + heads["right"]) / 2
     left = heads["left"] - heads["right"]
     width = float(np.linalg.norm(left))

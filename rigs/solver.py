@@ -40,7 +40,8 @@ from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
-from . import proximity, wrist_limits
+from . import proximity, shoulders, wrist_limits
+from .shoulders import DEFAULT_NOSE
 from .gaps import apply_plan, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
@@ -56,7 +57,6 @@ _TORSO_ROLES = ("hips", "spine", "chest")   # chest: only with RetargetOptions(t
 
 
 ARM_MODES = ("place", "direction", "reach")
-DEFAULT_NOSE = (0.58, 0.41)  # MPFB human's nose tip: above / in front of the mid-shoulders, sw
 _HAND_CONTACT = 0.12   # sw: the signer's hands touch when their nearest points are closer
 _CONTACT_POINTS = (0, 4, 5, 8, 9, 12, 13, 16, 17, 20)   # wrist, MCPs, tips of a hand
 _FACE_NEAR, _FACE_FAR = 0.35, 0.55   # sw from the signer's nose: a hand placed by the face
@@ -73,7 +73,7 @@ class RetargetOptions:
     shoulders scaled by shoulder width only).
     rig_nose: the rig's nose tip (height above its shoulder line, distance in front of it) in
     its shoulder widths, measured from its mesh where the caller can; default the MPFB
-    human's (0.58, 0.41). Hands near the signer's face are placed relative to it.
+    human's (rigs.shoulders.DEFAULT_NOSE). Hands near the signer's face are placed relative to it.
     short_gap_s / ease_s: untracked hands (see rigs.gaps): gaps up to short_gap_s are
     interpolated, longer ones ease to the rest hand over ease_s and back.
     joint_limits: clamp to the rig's own rotation limits (IK limits / Limit Rotation).
@@ -330,15 +330,19 @@ class _Solver:
         self.data_width = max(data_width, 1e-6)
         if "left_upper_arm" in m and "right_upper_arm" in m:
             # the canonical frame on the rig's shoulders (core.roles: the one definition)
+            # on the shoulders with the arms down (rigs.shoulders: a T-pose's are raised)
+            self._drops, heads = self.setup.get(("relaxed", up_world.tobytes(), self.opt.clavicles),
+                                                lambda: self._relaxed(up_world))
+            self.shoulders = heads
             try:
-                placed = shoulder_frame(rig.bones[m["left_upper_arm"]].head,
-                                        rig.bones[m["right_upper_arm"]].head, up_world)
+                placed = shoulder_frame(heads["left"], heads["right"], up_world)
             except ValueError as exc:
                 raise RigError(f"rig {rig.name!r}: {exc}") from exc
             self.M = placed.rotation                       # canonical direction -> armature
             self.width, self.centre = placed.scale, placed.origin
             self.scale = self.width / max(data_width, 1e-6)   # data length -> armature length
         else:
+            self._drops, self.shoulders = {}, {}
             left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
             hand = next((m[f"{s}_hand"] for s in SIDES if f"{s}_hand" in m), None)
             self.centre = rig.bones[hand].head if hand else np.zeros(3)
@@ -351,6 +355,14 @@ class _Solver:
         flat = self.J.reshape(-1, 3) @ self.M.T                 # 2-D: one BLAS call
         self.JM = np.ascontiguousarray(flat.reshape(self.J.shape).transpose(1, 0, 2))
         self.left, self.up, self.forward = left, up, forward
+
+    def _relaxed(self, up_world: np.ndarray) -> tuple[dict, dict]:
+        """(side -> clavicle drop rotation, side -> upper-arm head) with the arms down: the
+        rest heads where clavicles are not posed (nothing would lower them)."""
+        if not self.opt.clavicles:
+            return {}, {s: self.rig.bones[self.map[f"{s}_upper_arm"]].head for s in SIDES}
+        return (shoulders.clavicle_drops(self.rig, self.map, up_world),
+                shoulders.relaxed_shoulders(self.rig, self.map, up_world))
 
     def _hand_only_scale(self) -> float:
         """Data length -> armature length for a rig without arms: from the palm length."""
@@ -471,15 +483,22 @@ class _Solver:
         parts += [(f"{side}_shoulder", ARM_JOINTS[side][0], self.opt.max_clavicle_deg)
                   for side in SIDES if f"{side}_shoulder" in m and self.opt.clavicles
                   and self.seen[ARM_JOINTS[side][0]]]
-        if not parts:
+        drops = {f"{side}_shoulder": d for side, d in self._drops.items()
+                 if not np.allclose(d, np.eye(3))}
+        if not parts and not drops:
             return
-        joints = np.array([j for _, j, _ in parts])
-        v = unit(self.JM[joints] - self.JM[NECK])                           # (P, T, 3)
-        ref = unit(np.median(self.J[:, joints] - self.J[:, NECK:NECK + 1], axis=0) @ self.M.T)
-        turn = rotation_between(np.broadcast_to(ref[:, None], v.shape), v)
-        limit = np.array([deg for _, _, deg in parts])[:, None] * _DEG
-        turn = scale_rotation(turn, 1.0, limit)
-        deltas = dict(zip((role for role, _, _ in parts), turn))
+        deltas: dict[str, np.ndarray] = {}
+        if parts:
+            joints = np.array([j for _, j, _ in parts])
+            v = unit(self.JM[joints] - self.JM[NECK])                       # (P, T, 3)
+            ref = unit(np.median(self.J[:, joints] - self.J[:, NECK:NECK + 1], axis=0) @ self.M.T)
+            turn = rotation_between(np.broadcast_to(ref[:, None], v.shape), v)
+            limit = np.array([deg for _, _, deg in parts])[:, None] * _DEG
+            deltas = dict(zip((role for role, _, _ in parts), scale_rotation(turn, 1.0, limit)))
+        # the rest clavicle lowered to a hanging arm's first, then the signer's own motion
+        for role, drop in drops.items():
+            deltas[role] = deltas[role] @ drop if role in deltas else \
+                np.broadcast_to(drop, (self.T, 3, 3)).copy()
         if "head" in deltas:
             d = deltas.pop("head")
             if "neck" in m:
@@ -1206,7 +1225,7 @@ class _Solver:
             # What the rig can reach, from its REST shoulder (the clavicle moves the posed one
             # a little): 0.25 (an elbow folded ~150 deg) to 0.98 of its arm.
             for s, (_, _, _, l1, l2) in zip(sides, consts):
-                sh = self.rig.bones[self.map[f"{s}_upper_arm"]].head
+                sh = self.shoulders[s]
                 d = targets[s] - sh
                 dist = np.linalg.norm(d, axis=-1, keepdims=True)
                 reach = np.clip(dist, 0.25 * (l1 + l2), 0.98 * (l1 + l2))

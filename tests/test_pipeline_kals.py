@@ -360,8 +360,8 @@ def test_take_reports_untracked_hands_apart_from_violations(addon, rig_blend, cl
     """The right hand masked in clip frames 30-59: the take lists that one span in its own
     "untracked" category (scene frames too), apart from the KALS spans; the rig's nose measured
     on its mesh is what the solver was given (measured, sw above / in front of the
-    mid-shoulders: MPFB glTF 0.580 / 0.413; the default character's low-poly head, whose most
-    forward point is higher, 0.757 / 0.426)."""
+    mid-shoulders with the arms down, rigs.shoulders: MPFB glTF 0.615 / 0.417; the default
+    character's low-poly head, whose most forward point is higher, 0.875 / 0.431)."""
     from signgen.app.blender.rig_measures import rig_nose
     seq = load_keypoints(clips["original"])[0]
     rig = _open(rig_blend)
@@ -379,6 +379,6 @@ def test_take_reports_untracked_hands_apart_from_violations(addon, rig_blend, cl
     assert any("right hand untracked in 30" in line for line in gap.report), gap.report
     assert all(s.rule != "untracked" for s in gap.spans)
     nose = rig_nose(rig, gap.match.rig, gap.match.bone_map)
-    want = (0.757, 0.426) if rig.name == "SignGen Character" else (0.580, 0.413)
+    want = (0.875, 0.431) if rig.name == "SignGen Character" else (0.615, 0.417)
     assert nose == pytest.approx(want, abs=0.01), nose
     assert pipeline.retarget_options(rig, gap.match).rig_nose == nose

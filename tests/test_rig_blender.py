@@ -275,3 +275,30 @@ def test_mesh_nose_is_the_same_point_in_both_rest_poses(shared_rigs):
     a, t = offsets.values()
     assert abs(a[0]) < 1e-3 and abs(t[0]) < 1e-3, offsets      # on the midline
     assert np.linalg.norm(a - t) < 2e-3, offsets                # measured: 0.0 mm
+
+
+def test_one_character_signs_alike_from_its_a_pose_and_its_t_pose(shared_rigs, sequences):
+    """The MPFB human exported in A-pose and in T-pose is one body: retargeted from the same
+    signing, its shoulders, wrists and index tips must land at the same world points. Measured
+    (2 sequences): <= 2.4 mm apart; before the clavicles were lowered to a hanging arm
+    (rigs.shoulders) the T-pose rig signed with its shoulders shrugged 39 mm higher."""
+    from signgen.app.blender.rig_measures import rig_nose
+    from signgen.rigs.solver import RetargetOptions
+
+    points = {}
+    for spec in ("mpfb_game_engine.glb", "mpfb_game_engine_tpose.glb"):
+        obj = load(spec, shared_rigs)
+        rig = rig_from_armature(obj)
+        bone_map = dict(detect_preset(rig).mapped)
+        options = RetargetOptions(rig_nose=rig_nose(obj, rig, bone_map))
+        bones = [bone_map[f"{s}_{p}"] for s in ("left", "right") for p in ("upper_arm", "hand")]
+        bones += [bone_map[f"{s}_index_3"] for s in ("left", "right")]
+        for i, seq in enumerate(sequences):
+            seq = seq.slice_frames(0, min(60, seq.num_frames))
+            result = retarget(seq, rig, bone_map, options=options)
+            posed = rig.pose(result.basis_matrices(), frames=seq.num_frames)
+            points[spec, i] = np.stack([(rig.world_matrix @ posed[b])[:, :3, 3] for b in bones])
+    for i in range(len(sequences)):
+        apart = np.linalg.norm(points["mpfb_game_engine.glb", i]
+                               - points["mpfb_game_engine_tpose.glb", i], axis=-1)
+        assert apart.max() < 0.006, (i, apart.max(axis=1))

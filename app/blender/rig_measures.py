@@ -16,6 +16,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ...core.roles import shoulder_frame
+from ...rigs.shoulders import relaxed_shoulders
 
 # A measured nose outside these (shoulder widths) is not a nose (a hat, a prop, a rig that
 # does not stand upright): the solver's default is used instead.
@@ -23,6 +24,7 @@ _NOSE_HEIGHT = (0.2, 1.5)
 _NOSE_FORWARD = (-0.2, 1.2)
 _UPRIGHT_DEG = 45.0   # as the solver's upright check (rigs.solver._Solver._body_up)
 _MIDLINE = 0.04       # shoulder widths either side of the midline where the nose tip is sought
+_MIDLINE_BEHIND = 0.05  # ... unless the midline's best stands this much further back (sw)
 
 
 def _rest_positions(mesh: Any) -> np.ndarray:
@@ -41,11 +43,13 @@ def _rest_positions(mesh: Any) -> np.ndarray:
 
 def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
     """World position of the rig's nose tip at rest: the most forward vertex (along the rig's
-    left x world up) above the head bone's head and within _MIDLINE shoulder widths of the
-    midline between the shoulders, over the meshes this armature deforms; None without such a
-    mesh (Blender's generated Rigify has none). The midline keeps eyes, brows or glasses that
-    stand as far forward as the nose from being taken for it (the MPFB T-pose export's most
-    forward vertices are its eyes, 0.08-0.10 shoulder widths to the side)."""
+    left x world up) above the head bone's head, over the meshes this armature deforms,
+    preferring the vertices within _MIDLINE shoulder widths of the midline between the
+    shoulders unless they all stand more than _MIDLINE_BEHIND further back (a low-poly head
+    with no vertex column down its middle); None without such a mesh (Blender's generated
+    Rigify has none). The midline keeps eyes, brows or glasses that stand as far forward as
+    the nose from being taken for it (the MPFB T-pose export's most forward vertices are its
+    eyes, 0.08-0.10 shoulder widths to the side and 0.1 above the nose)."""
     import bpy
 
     if "head" not in bone_map or "left_upper_arm" not in bone_map \
@@ -64,7 +68,7 @@ def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
     left /= width
     forward = np.cross(left, [0.0, 0.0, 1.0])
     head_z = w(bones[bone_map["head"]].head_local)[2]
-    best = None
+    heads = []
     for mesh in bpy.data.objects:
         if mesh.type != "MESH" or not any(m.type == "ARMATURE" and m.object is obj
                                           for m in mesh.modifiers):
@@ -72,11 +76,17 @@ def mesh_nose(obj: Any, bone_map: Mapping[str, str]) -> np.ndarray | None:
         co = _rest_positions(mesh.data)
         mw = np.array(mesh.matrix_world)
         pts = co @ mw[:3, :3].T + mw[:3, 3]
-        pts = pts[(pts[:, 2] > head_z) & (np.abs((pts - mid) @ left) < _MIDLINE * width)]
-        if len(pts):
-            cand = pts[np.argmax(pts @ forward)]
-            if best is None or cand @ forward > best @ forward:
-                best = cand
+        heads.append(pts[pts[:, 2] > head_z])
+    pts = np.concatenate(heads) if heads else np.zeros((0, 3))
+    if not len(pts):
+        return None
+    ahead = pts @ forward
+    best = pts[np.argmax(ahead)]
+    middle = np.abs((pts - mid) @ left) < _MIDLINE * width
+    if middle.any():
+        on_midline = pts[middle][np.argmax(ahead[middle])]
+        if on_midline @ forward >= best @ forward - _MIDLINE_BEHIND * width:
+            return on_midline
     return best
 
 
@@ -88,7 +98,9 @@ def rig_nose(obj: Any, rig: Any, bone_map: Mapping[str, str]) -> tuple[float, fl
     if None in arms:
         return None
     wm = rig.world_matrix
-    left, right = (wm[:3, :3] @ rig.bones[b].head + wm[:3, 3] for b in arms)
+    # relative to the shoulders with the arms down (rigs.shoulders), as the solver's sign space
+    relaxed = relaxed_shoulders(rig, bone_map, rig.direction_to_armature(np.array([0.0, 0.0, 1.0])))
+    left, right = (wm[:3, :3] @ relaxed[s] + wm[:3, 3] for s in ("left", "right"))
     if low is not None:   # mesh_nose looks along world up: only for a standing rig
         spine = (left + right) / 2 - (wm[:3, :3] @ rig.bones[low].head + wm[:3, 3])
         length = float(np.linalg.norm(spine))
