@@ -13,7 +13,9 @@ joint positions) and by the evaluation's KVR. The rules and their sizes:
     torso        a hand joint is inside the torso box deeper than `torso_margin`; peak = depth
 
 KVR (kinematic validity rate) counts the frames whose every bone and every angle is valid, as the
-thesis defines it (symmetry and torso are reported but do not enter KVR).
+thesis defines it (symmetry and torso are reported but do not enter KVR), over the frames where
+at least one bone or angle is measured: a frame without any detected bone (a detector that lost
+the signer) is no evidence of validity and is left out (`KalsResult.frame_measured`).
 """
 from __future__ import annotations
 
@@ -83,10 +85,14 @@ class KalsResult:
     frame_valid: np.ndarray     # (T,) every bone and angle valid (the KVR rule)
     joint_flags: np.ndarray     # (T, 50) the joint breaks some rule on that frame
     spans: list[ViolationSpan]
+    frame_measured: np.ndarray | None = None   # (T,) some bone or angle measured (None: all)
 
     @property
     def kvr(self) -> float:
-        return float(self.frame_valid.mean()) if self.frame_valid.size else 1.0
+        """Share of the measured frames that are valid (1.0 when no frame is measured)."""
+        valid = self.frame_valid if self.frame_measured is None else \
+            self.frame_valid[self.frame_measured]
+        return float(valid.mean()) if valid.size else 1.0
 
     def rule_flags(self, rule: str) -> np.ndarray:
         """(T, 50) where `rule` flags each joint."""
@@ -207,13 +213,15 @@ def check(joints: np.ndarray, mask: np.ndarray | None = None,
     np.logical_or.at(joint_flags, (slice(None), _HAND_JOINTS), torso_bad)
 
     frame_valid = ~(bone_bad.any(axis=1) | angle_bad.any(axis=1))
-    return KalsResult(bone_error, angle_excess, symmetry, depth, frame_valid, joint_flags, spans)
+    measured = seen_bones.any(axis=1) | seen_angles.any(axis=1)
+    return KalsResult(bone_error, angle_excess, symmetry, depth, frame_valid, joint_flags, spans,
+                      measured)
 
 
 def kvr(joints: np.ndarray, mask: np.ndarray | None = None,
         reference_lengths: np.ndarray | None = None,
         thresholds: KalsThresholds | None = None) -> float:
-    """Kinematic validity rate: share of frames with every bone and angle valid."""
+    """Kinematic validity rate: share of the measured frames with every bone and angle valid."""
     return check(joints, mask, reference_lengths, thresholds).kvr
 
 
@@ -223,7 +231,10 @@ def spans_to_json(spans: list[ViolationSpan]) -> list[dict]:
 
 def write_report(result: KalsResult, path: str | Path, **extra: object) -> None:
     """JSON report with every span, the KVR and whatever context `extra` adds (source, rig...)."""
+    measured = result.frame_valid.size if result.frame_measured is None else \
+        int(result.frame_measured.sum())
     payload = {"kvr": result.kvr, "num_frames": int(result.frame_valid.size),
+               "num_frames_measured": int(measured),
                "num_spans": len(result.spans), "spans": spans_to_json(result.spans), **extra}
     Path(path).write_text(json.dumps(payload, indent=2, ensure_ascii=False), encoding="utf-8")
 

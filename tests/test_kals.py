@@ -169,3 +169,22 @@ def test_masked_joints_are_never_flagged(phoenix):
     mask[:, sk.RIGHT_HAND] = False  # ...and said so
     result = kals.check(joints, mask)
     assert not result.joint_flags[:, sk.RIGHT_HAND.start + 1:sk.RIGHT_HAND.stop].any()
+
+
+def test_kvr_leaves_out_frames_with_nothing_measured(phoenix):
+    """A frame where the detector saw no joint is no evidence of validity: KVR is taken over
+    the frames with some bone or angle measured (DGS ground truth's "1 %" valid frames were
+    exactly such empty frames)."""
+    seq = phoenix[0]
+    limits = kals.KalsThresholds(limits=kals.calibrated_limits())
+    full = kals.check(seq.joints, seq.mask, thresholds=limits)
+    assert full.frame_measured.all() and 0.05 < full.kvr < 0.95
+    mask = seq.mask.copy()
+    mask[:20] = False                              # twenty frames with no joint detected
+    blind = kals.check(seq.joints, mask, thresholds=limits)
+    assert not blind.frame_measured[:20].any() and blind.frame_measured[20:].all()
+    assert blind.frame_valid[:20].all()            # nothing there to break a rule ...
+    assert blind.kvr == pytest.approx(blind.frame_valid[20:].mean())   # ... and not counted
+    assert blind.kvr < blind.frame_valid.mean()    # what counting them would have claimed
+    mask[:] = False
+    assert kals.check(seq.joints, mask).kvr == 1.0   # nothing measured at all: nothing broken

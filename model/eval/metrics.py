@@ -111,16 +111,20 @@ def kvr_rules(joints: np.ndarray, mask: np.ndarray | None = None,
               limits: np.ndarray | None = None) -> dict[str, float]:
     """KVR's two rules apart, from the same core.kals.check as `kvr` (so kvr <= both shares):
     bone_rule_pct = % frames with every seen bone within the tolerance of its median,
-    angle_rule_pct = % frames with every measured angle inside the limits, bones_off = mean
+    angle_rule_pct = % frames with every measured angle inside the limits (both over the frames
+    with something measured, as KVR), bones_off = mean
     number of bones per frame beyond the tolerance (of `bones_seen` seen ones). KVR is 0 as
     soon as one bone per frame is off; bones_off shows how far a take is from the rule,
     bones_off_hands / bones_off_body split it into the 40 finger/palm bones and the 7 others."""
     thresholds = kals.KalsThresholds(limits=kals.calibrated_limits() if limits is None else limits,
                                      torso_margin=None)
     result = kals.check(np.asarray(joints, dtype=np.float64), mask, thresholds=thresholds)
-    seen = np.isfinite(result.bone_error)
-    off = seen & (np.abs(np.nan_to_num(result.bone_error)) > thresholds.bone_tolerance)
-    angles_ok = ~(result.angle_excess > 0).any(axis=1)
+    # over the frames KVR counts: those with something measured
+    measured = np.ones(result.frame_valid.shape, bool) if result.frame_measured is None \
+        else result.frame_measured
+    seen = np.isfinite(result.bone_error)[measured]
+    off = seen & (np.abs(np.nan_to_num(result.bone_error[measured])) > thresholds.bone_tolerance)
+    angles_ok = ~(result.angle_excess[measured] > 0).any(axis=1)
     frames = max(off.shape[0], 1)
     return {"bone_rule_pct": float(100.0 * (~off.any(axis=1)).sum() / frames),
             "angle_rule_pct": float(100.0 * angles_ok.sum() / frames),
