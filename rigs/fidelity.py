@@ -4,8 +4,9 @@ the errors of a posed rig against them. Pure numpy, no bpy.
 
 Everything is in BODY coordinates: origin at the mid-point of the shoulders, axes the body's
 left / up / forward, unit = that body's own shoulder width. The source's body frame is taken
-per frame from its shoulder keypoints (the canonical axes); the rig's from its rest shoulders
-(the caller converts Blender-evaluated joints with `to_body`).
+per frame from its shoulder keypoints (the canonical axes); the rig's from its shoulders with
+the arms down (`rigs.shoulders.relaxed_shoulders`: its rest clavicles lowered to a hanging arm;
+the caller converts Blender-evaluated joints with `to_body`).
 
 Sign-space mapping (what "the hand is where the signer's is, in the rig's proportions" means
 here): a source point q (body coords) maps to
@@ -472,7 +473,8 @@ class RigBody:
 
 def rig_body(rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None = None
              ) -> RigBody:
-    """Body frame and measures of a rig at rest: centre = mid-point of the upper-arm heads,
+    """Body frame and measures of a rig at rest: centre = mid-point of the upper-arm heads
+    with the arms down (rigs.shoulders),
     left = right -> left head, up = world Z, width = their distance, arm = upper arm + forearm
     (head -> next joint), nose = `nose_world` (e.g. measured on the mesh) or DEFAULT_NOSE."""
     w = rig.world_matrix

@@ -329,11 +329,11 @@ class _Solver:
         data_width = float(np.median(sw)) if self.seen[L_SHOULDER] and self.seen[R_SHOULDER] else 1.0
         self.data_width = max(data_width, 1e-6)
         if "left_upper_arm" in m and "right_upper_arm" in m:
-            # the canonical frame on the rig's shoulders (core.roles: the one definition)
-            # on the shoulders with the arms down (rigs.shoulders: a T-pose's are raised)
+            # the canonical frame (core.roles: the one definition) on the rig's shoulders with
+            # the arms down (rigs.shoulders: a T-pose rest raises them)
             self._drops, heads = self.setup.get(("relaxed", up_world.tobytes(), self.opt.clavicles),
                                                 lambda: self._relaxed(up_world))
-            self.shoulders = heads
+            self.shoulder_heads = heads
             try:
                 placed = shoulder_frame(heads["left"], heads["right"], up_world)
             except ValueError as exc:
@@ -342,7 +342,7 @@ class _Solver:
             self.width, self.centre = placed.scale, placed.origin
             self.scale = self.width / max(data_width, 1e-6)   # data length -> armature length
         else:
-            self._drops, self.shoulders = {}, {}
+            self._drops, self.shoulder_heads = {}, {}
             left = rig.direction_to_armature(np.array([1.0, 0.0, 0.0]))
             hand = next((m[f"{s}_hand"] for s in SIDES if f"{s}_hand" in m), None)
             self.centre = rig.bones[hand].head if hand else np.zeros(3)
@@ -1222,10 +1222,11 @@ class _Solver:
             sides = [s for s in SIDES if f"{s}_upper_arm" in self.map and f"{s}_forearm" in self.map]
             consts = [self._arm_constants(s) for s in sides]
             targets = {s: self.place_target(ARM_JOINTS[s][2], consts) for s in sides}
-            # What the rig can reach, from its REST shoulder (the clavicle moves the posed one
-            # a little): 0.25 (an elbow folded ~150 deg) to 0.98 of its arm.
+            # What the rig can reach, from its shoulder with the arms down (the signer's own
+            # shoulder motion moves the posed one a little): 0.25 (an elbow folded ~150 deg)
+            # to 0.98 of its arm.
             for s, (_, _, _, l1, l2) in zip(sides, consts):
-                sh = self.shoulders[s]
+                sh = self.shoulder_heads[s]
                 d = targets[s] - sh
                 dist = np.linalg.norm(d, axis=-1, keepdims=True)
                 reach = np.clip(dist, 0.25 * (l1 + l2), 0.98 * (l1 + l2))
