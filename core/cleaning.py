@@ -194,6 +194,13 @@ def savgol(values: np.ndarray, window: int, polyorder: int) -> np.ndarray:
     return _savgol_numpy(np.asarray(values, dtype=np.float64), window, polyorder)
 
 
+def smooth3(values: np.ndarray) -> np.ndarray:
+    """(T, ...) values smoothed along axis 0 by the kernel (1/4, 1/2, 1/4), edges held: three
+    slice products (np.convolve per column costs ~30 us of call overhead each)."""
+    p = np.concatenate([values[:1], values, values[-1:]])
+    return 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
+
+
 def smooth(seq: KeypointSequence, window: int = 5, polyorder: int = 2) -> KeypointSequence:
     """Savitzky-Golay smoothing of every joint track (`savgol`).
 

@@ -48,7 +48,7 @@ def drop_deg(abduction_deg: float) -> float:
 def clavicle_drops(rig, bone_map: Mapping[str, str], up: np.ndarray) -> dict[str, np.ndarray]:
     """side -> the armature-space rotation (about the clavicle's head) that lowers the rest
     clavicle to the hanging-arm shoulder, for each side with a clavicle, upper arm and
-    forearm bone (identity where the rest arm already hangs within SETTING_DEG)."""
+    forearm bone whose rest arm is lifted beyond SETTING_DEG (other sides: none)."""
     out: dict[str, np.ndarray] = {}
     up = unit(np.asarray(up, float))
     for side in SIDES:
@@ -60,7 +60,6 @@ def clavicle_drops(rig, bone_map: Mapping[str, str], up: np.ndarray) -> dict[str
         axis = cross(along, up)
         angle = drop_deg(arm_abduction_deg(rig.effective_end(ua, fa) - shoulder, up))
         if angle <= 0.0 or np.linalg.norm(axis) < 1e-9 * max(np.linalg.norm(along), 1e-12):
-            out[side] = np.eye(3)
             continue
         # a rotation about along x up by +angle raises `along`: lower it
         out[side] = axis_angle_matrix(unit(axis), np.radians(-angle))
@@ -69,7 +68,7 @@ def clavicle_drops(rig, bone_map: Mapping[str, str], up: np.ndarray) -> dict[str
 
 def relaxed_shoulders(rig, bone_map: Mapping[str, str], up: np.ndarray) -> dict[str, np.ndarray]:
     """side -> (3,) armature-space upper-arm head with the clavicle lowered (`clavicle_drops`);
-    the rest head for a side without a clavicle bone (nothing lowers it)."""
+    the rest head for a side without a drop (no clavicle bone, or an arm already hanging)."""
     drops = clavicle_drops(rig, bone_map, up)
     out: dict[str, np.ndarray] = {}
     for side in SIDES:

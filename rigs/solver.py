@@ -35,6 +35,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..core.cleaning import smooth3
 from ..core.kinematics import palm_frame, wrist_angles
 from ..core.roles import joint_points, shoulder_frame
 from ..core.sequence import KeypointSequence
@@ -483,8 +484,7 @@ class _Solver:
         parts += [(f"{side}_shoulder", ARM_JOINTS[side][0], self.opt.max_clavicle_deg)
                   for side in SIDES if f"{side}_shoulder" in m and self.opt.clavicles
                   and self.seen[ARM_JOINTS[side][0]]]
-        drops = {f"{side}_shoulder": d for side, d in self._drops.items()
-                 if not np.allclose(d, np.eye(3))}
+        drops = {f"{side}_shoulder": d for side, d in self._drops.items()}
         if not parts and not drops:
             return
         deltas: dict[str, np.ndarray] = {}
@@ -1169,7 +1169,7 @@ class _Solver:
             return None
         shift = np.zeros((self.T, 3))
         shift[frames] = along * move[:, None] / 2
-        shift = _smooth3(shift)
+        shift = smooth3(shift)
         self.report.append(f"hand-to-hand contact kept in {int(moved.sum())} frames")
         return shift
 
@@ -1209,7 +1209,7 @@ class _Solver:
         for (side, frames, *_), moved in zip(hands, np.split(moved_all, ends[:-1])):
             shift = np.zeros((self.T, 3))
             shift[frames] = (moved @ self.M.T) * self.width
-            shift = _smooth3(shift)
+            shift = smooth3(shift)
             out[side] = targets[side] + shift
             self.report.append(f"{side} hand: distance to face and sternum kept in "
                                f"{len(frames)} frames")
@@ -1338,13 +1338,6 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map), untracked=~self.tracked)
-
-
-def _smooth3(x: np.ndarray) -> np.ndarray:
-    """(T, ...) x smoothed over time by the kernel (1/4, 1/2, 1/4), edges held: one slice
-    sum for all columns (np.convolve per column costs ~30 us of call overhead each)."""
-    p = np.concatenate([x[:1], x, x[-1:]])
-    return 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:

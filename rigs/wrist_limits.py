@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.cleaning import smooth3
 from ..core.kals import calibrated_limits
 from ..core.kinematics import ANGLE_NAMES, wrist_angles
 from ..core.rotations import axis_angle_matrix, cross, rotation_between, unit
@@ -67,16 +68,13 @@ def excess(angles: np.ndarray, bounds: np.ndarray) -> np.ndarray:
 def _spread(share: np.ndarray, frames: int = 2) -> np.ndarray:
     """Swivel shares dilated by `frames` either side, then smoothed: the elbow eases into and
     out of a swivel instead of jumping for one frame."""
-    # slices, not np.pad / sliding windows / np.convolve: their call overhead was most of
-    # the cost on ~100 frames
+    # slices, not np.pad / sliding windows: their call overhead was most of the cost on
+    # ~100 frames
     out = share.copy()
     for k in range(1, frames + 1):          # the max over +-frames (edges held)
         np.maximum(out[k:], share[:-k], out=out[k:])
         np.maximum(out[:-k], share[k:], out=out[:-k])
-    for _ in range(2):                      # (1/4, 1/2, 1/4), edges held
-        p = np.concatenate([out[:1], out, out[-1:]])
-        out = 0.25 * p[:-2] + 0.5 * p[1:-1] + 0.25 * p[2:]
-    return np.maximum(out, share)
+    return np.maximum(smooth3(smooth3(out)), share)
 
 
 def bends_too_far(elbow: np.ndarray, wrist: np.ndarray,

@@ -37,7 +37,7 @@ class ActionWriter:
         self.action = action
         self.slot: Any = slot
         self._groups: dict[str, Any] = {}
-        self._keyed: dict[tuple, bpy.types.FCurve] = {}   # write_channels' copy sources
+        self._keyed: dict[tuple, bpy.types.FCurve] = {}   # keyed_fcurve's copy sources
         if has_slotted_actions():
             if self.slot is None:
                 if owner is None:
@@ -46,6 +46,7 @@ class ActionWriter:
             self._container = _ensure_channelbag(action, self.slot)
         else:  # Blender 4.2/4.3: the action's own F-curves and groups
             self._container = action
+        self._can_copy = hasattr(self._container.fcurves, "new_from_fcurve")   # Blender 5.0+
 
     def remove_fcurve(self, curve: bpy.types.FCurve) -> None:
         self._container.fcurves.remove(curve)
@@ -86,15 +87,12 @@ class ActionWriter:
             if group:
                 curve.group = self._group(group)
             curve.keyframe_points.foreach_set("co", co)
+            curve.update()  # sorts and recomputes the (auto) handles from the new keys
         else:
             curve = self.fcurve(data_path, index, group=group)
-            points = curve.keyframe_points
-            points.add(len(modes))
-            points.foreach_set("co", co)
-            points.foreach_set("interpolation", modes)
-            if hasattr(self._container.fcurves, "new_from_fcurve"):
+            _fill_keys(curve, co, modes)
+            if self._can_copy:
                 self._keyed[key] = curve
-        curve.update()  # sorts and recomputes the (auto) handles from the new keys
         return curve
 
 
@@ -120,14 +118,18 @@ def write_keys(curve: bpy.types.FCurve, frames: np.ndarray, values: np.ndarray,
     if frames.shape != values.shape:
         raise ValueError(f"{curve.data_path}[{curve.array_index}]: {frames.size} frames but "
                          f"{values.size} values")
-    n = frames.size
-    points = curve.keyframe_points
-    points.add(n)
-    co = np.empty(2 * n, dtype=np.float32)
+    co = np.empty(2 * frames.size, dtype=np.float32)
     co[0::2], co[1::2] = frames, values
+    _fill_keys(curve, co, _interpolations(frames.size, interpolation))
+
+
+def _fill_keys(curve: bpy.types.FCurve, co: np.ndarray, modes: np.ndarray) -> None:
+    """Add len(modes) keys to an empty F-curve: positions `co` (flat frame, value pairs),
+    interpolations `modes` (RNA values)."""
+    points = curve.keyframe_points
+    points.add(len(modes))
     points.foreach_set("co", co)
-    points.foreach_set("interpolation",
-                       np.full(n, INTERPOLATION_VALUES[interpolation], dtype=np.int32))
+    points.foreach_set("interpolation", modes)
     curve.update()  # sorts and recomputes the (auto) handles from the new keys
 
 
