@@ -13,7 +13,6 @@ like Rigify's DEF- bones, cannot).
 from __future__ import annotations
 
 import dataclasses
-import fnmatch
 import json
 import os
 import re
@@ -287,9 +286,15 @@ def load_preset(path: str | Path) -> Preset:
         stat = path.stat()
     except OSError as exc:
         raise PresetError(f"preset {path}: cannot read ({exc.strerror})") from exc
-    key = (os.path.abspath(path), stat.st_mtime_ns, stat.st_size)   # no realpath: syscalls
+    return _preset_at(os.path.abspath(path), stat)   # no realpath: syscalls
+
+
+def _preset_at(path: str, stat: os.stat_result) -> Preset:
+    """The preset in the file at absolute `path` whose stat is `stat`, parsed once per
+    (path, modification time, size)."""
+    key = (path, stat.st_mtime_ns, stat.st_size)
     if key not in _PRESET_CACHE:
-        _PRESET_CACHE[key] = _parse_preset(path, stat.st_size)
+        _PRESET_CACHE[key] = _parse_preset(Path(path), stat.st_size)
     return _PRESET_CACHE[key]
 
 
@@ -309,19 +314,33 @@ def load_presets(extra_dirs: Iterable[str | Path] = ()) -> list[Preset]:
     by_name: dict[str, Preset] = {}
     folders = [PRESET_DIR] + [Path(d) for d in extra_dirs]
     for folder in folders:
-        for path in _preset_files(folder):
-            preset = load_preset(path)
+        for path, stat in _preset_entries(folder):
+            preset = _preset_at(path, stat)
             by_name[preset.name] = preset
     return list(by_name.values())
 
 
 def _preset_files(folder: Path) -> list[Path]:
-    """The folder's *.json entries, sorted: what `sorted(folder.glob("*.json"))` gives, through
-    one os.scandir (pathlib's glob machinery costs more than the listing on every take)."""
+    """The folder's *.json entries, sorted: what `sorted(folder.glob("*.json"))` gives."""
+    return [Path(path) for path, _ in _preset_entries(folder)]
+
+
+def _preset_entries(folder: Path) -> list[tuple[str, os.stat_result]]:
+    """(absolute path, stat) of the folder's *.json files in name order, from one os.scandir
+    (pathlib's glob and path objects cost more than the listing on every take)."""
     if not folder.is_dir():
         raise PresetError(f"preset folder {folder} does not exist")
-    with os.scandir(folder) as entries:
-        return sorted(folder / e.name for e in entries if fnmatch.fnmatchcase(e.name, "*.json"))
+    base = os.path.abspath(folder)
+    with os.scandir(base) as entries:
+        found = sorted((e.name, e) for e in entries if e.name.endswith(".json"))
+    out = []
+    for name, entry in found:
+        path = os.path.join(base, name)
+        try:
+            out.append((path, entry.stat()))
+        except OSError as exc:
+            raise PresetError(f"preset {path}: cannot read ({exc.strerror})") from exc
+    return out
 
 
 def _posable(rig: Rig, bone: str) -> bool:

@@ -19,6 +19,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from ..core.rotations import axis_angle_matrix, cross, norm, rotation_between  # noqa: F401 (solver)
+from ..core.rotations import times_constant, times_frames
 from ..core.rotations import unit as _unit
 
 _EPS = 1e-9
@@ -422,7 +423,7 @@ class PoseEvaluator:
                 local = np.broadcast_to(bone.matrix, (self.frames, 4, 4))
             else:
                 rel = self.rest_offset(name)
-                local = self.matrix(bone.parent, depth + 1) @ rel
+                local = times_constant(self.matrix(bone.parent, depth + 1), rel)
                 if not bone.inherit_rotation:
                     # Blender: the head goes where the posed parent carries it, the
                     # orientation stays what the parent's REST orientation gives.
@@ -448,7 +449,7 @@ class PoseEvaluator:
         if plain:
             parents = np.array([self._cache[self.rig.bones[names[i]].parent] for i in plain])
             rels = np.array([self.rest_offset(names[i]) for i in plain])[:, None]
-            locals_ = parents @ rels
+            locals_ = times_constant(parents, rels)
             if len(plain) == len(names):
                 for i in plain:
                     self._local[names[i]] = locals_[i]
@@ -468,7 +469,7 @@ class PoseEvaluator:
             return posed
         local = self.unposed(name, depth)
         b = self.basis.get(name)
-        posed = local @ b if b is not None else np.array(local)
+        posed = times_frames(local, b) if b is not None else np.array(local)
         self._cache[name] = posed
         return posed
 

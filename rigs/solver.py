@@ -38,6 +38,7 @@ import numpy as np
 from ..core.cleaning import smooth3
 from ..core.kinematics import palm_frame, wrist_angles
 from ..core.roles import joint_points, shoulder_frame
+from ..core.rotations import times_constant, times_frames
 from ..core.sequence import KeypointSequence
 from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZE, HAND_START, L_SHOULDER,
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
@@ -397,11 +398,11 @@ class _Solver:
         local = self.fk.unposed_many(names)                                  # posed parents
         # basis = inv(local) @ target, target = local with the new rotation (and head).
         inv = inverse3(local[..., :3, :3])
-        rotation = delta @ rest                                              # target rotation
+        rotation = times_constant(delta, rest)                               # target rotation
         basis = np.zeros(local.shape)
-        basis[..., :3, :3] = inv @ rotation
+        basis[..., :3, :3] = times_frames(inv, rotation)
         if head is not None:
-            basis[..., :3, 3] = (inv @ (head - local[..., :3, 3])[..., None])[..., 0]
+            basis[..., :3, 3] = np.einsum("...ij,...j->...i", inv, head - local[..., :3, 3])
         basis[..., 3, 3] = 1.0
         clamped = False
         if self.opt.joint_limits:
@@ -414,7 +415,7 @@ class _Solver:
         if clamped:
             # What the bones really do after clamping (children follow the clamped pose).
             posed = local @ basis
-            done = posed[..., :3, :3] @ rest_t
+            done = times_constant(posed[..., :3, :3], rest_t)
         else:
             # local @ basis is the target itself (to rounding): skip the products.
             posed = np.zeros(local.shape)
@@ -509,7 +510,7 @@ class _Solver:
         roles = list(deltas)
         owner = {m[r]: r for r in roles}
         if head is not None:
-            owner[m["head"]] = "neck" if "neck" in owner else "head"
+            owner[m["head"]] = "neck" if "neck" in deltas else "head"
         if len(owner) > 1 and self._coupled(owner):
             # The unbatched order: neck, head, then the clavicles.
             order = [("neck", deltas["neck"])] if "neck" in deltas else []
@@ -730,7 +731,7 @@ class _Solver:
         bend = cross(u, f)
         w = _bend_weight(bend)
         n = unit(w * unit(bend) + (1 - w) * fallback)
-        d_ua = frame(u, n) @ np.ascontiguousarray(np.swapaxes(frame(e0, n0), -1, -2))
+        d_ua = times_constant(frame(u, n), np.swapaxes(frame(e0, n0), -1, -2))
         self.set_roles(ua_roles, d_ua, shoulder)
         # Forearm: direction from the data, twist from the palm (radial side), else the hinge.
         m_data, m0 = [], []
@@ -746,7 +747,7 @@ class _Solver:
                 m_data.append(n[i])
                 m0.append(n0[i, 0])
         m0 = np.array(m0)[:, None]
-        d_fa = frame(f, np.array(m_data)) @ np.ascontiguousarray(np.swapaxes(frame(f0, m0), -1, -2))
+        d_fa = times_constant(frame(f, np.array(m_data)), np.swapaxes(frame(f0, m0), -1, -2))
         self.set_roles(fa_roles, d_fa, np.array([self.chain_head(r) for r in fa_roles]))
 
     def _limits_wrist(self, side: str) -> bool:
@@ -824,7 +825,7 @@ class _Solver:
             else:
                 a0, r0 = palm
             roles.append(role)
-            deltas.append(frame(along, radial) @ frame(a0, r0).T.copy())
+            deltas.append(times_constant(frame(along, radial), frame(a0, r0).T))
             heads.append(self.chain_head(role))
             if self.opt.fingers:
                 self._hands_solved.add(side)   # its fingers follow in solve_fingers
@@ -862,17 +863,84 @@ class _Solver:
                  if f"{side}_{f}_{k}" in self.map}
         groups = [[sf] for sf in fingers] if self._coupled(owner, down=True) else [fingers]
         for group in groups:
+            if self._chain_poseable(group):
+                # Every level's rotation follows from its parent's alone (the posed parent
+                # IS the target when nothing is clamped), so the levels are planned first and
+                # all phalanges posed in one batch.
+                levels = [self._plan_phalanges(group, k) for k in range(5)]
+                self._set_chain([level for level in levels if level is not None])
+                continue
             for k in range(5):
-                self._solve_phalanges(group, k)
+                level = self._plan_phalanges(group, k, provisional=False)
+                if level is not None:
+                    self.set_roles(*level)
 
-    def _solve_phalanges(self, fingers: list[tuple[str, str]], k: int) -> None:
+    def _chain_poseable(self, fingers: list[tuple[str, str]]) -> bool:
+        """Whether `_set_chain` can pose these fingers' phalanges: each bone hangs directly
+        from its role parent's bone (inheriting its rotation, no copy constraint) and no
+        bone is clamped to joint limits (rig-only: kept in the rig setup)."""
+        def measure() -> bool:
+            for side, finger in fingers:
+                for k in range(5):
+                    role = f"{side}_{finger}_{k}"
+                    if role not in self.map:
+                        continue
+                    parent = self.role_parent(role)
+                    bone = self.rig.bones[self.map[role]]
+                    if (parent is None or bone.parent != self.map[parent]
+                            or not bone.inherit_rotation or bone.copy_rotations):
+                        return False
+                    if self.opt.joint_limits and bone.rotation_limits:
+                        return False
+            return True
+        return self.setup.get(("chain_poseable", tuple(fingers), self.opt.joint_limits), measure)
+
+    def _set_chain(self, levels: list[tuple[list[str], np.ndarray, np.ndarray]]) -> None:
+        """`set_roles` of several parent-before-child levels (roles, delta, head) in one
+        batch, for bones `_chain_poseable` accepts: a bone's posed parent is its parent's
+        target (rotation delta @ rest, head as given), or the bone already posed outside the
+        batch; basis = inv(parent posed @ rest offset) @ target."""
+        if not levels:
+            return
+        roles = [r for level in levels for r in level[0]]
+        names = [self.map[r] for r in roles]
+        delta = np.concatenate([level[1] for level in levels])               # (R, T, 3, 3)
+        head = np.concatenate([level[2] for level in levels])                # (R, T, 3)
+        rest, _, _ = self._role_rests(tuple(names))
+        rotation = times_constant(delta, rest)
+        posed = np.zeros(delta.shape[:2] + (4, 4))
+        posed[..., :3, :3] = rotation
+        posed[..., :3, 3] = head
+        posed[..., 3, 3] = 1.0
+        row = {name: i for i, name in enumerate(names)}
+        parents = [self.rig.bones[n].parent for n in names]
+        parent_posed = np.array([posed[row[p]] if p in row else self.fk.matrix(p) for p in parents])
+        rels = np.array([self.fk.rest_offset(n) for n in names])[:, None]
+        local = times_constant(parent_posed, rels)
+        inv = inverse3(local[..., :3, :3])
+        basis = np.zeros(local.shape)
+        basis[..., :3, :3] = times_frames(inv, rotation)
+        basis[..., :3, 3] = np.einsum("...ij,...j->...i", inv, head - local[..., :3, 3])
+        basis[..., 3, 3] = 1.0
+        for i, name in enumerate(names):
+            self.basis[name] = basis[i]
+            self.fk.invalidate(name)
+        for i, (role, name) in enumerate(zip(roles, names)):
+            self.fk.remember(name, posed[i])
+            self.delta[role] = delta[i]
+            self.head[role] = head[i]
+
+    def _plan_phalanges(self, fingers: list[tuple[str, str]], k: int, provisional: bool = True
+                        ) -> tuple[list[str], np.ndarray, np.ndarray] | None:
         """Phalanx k (0 metacarpal .. 4 tip bone) of `fingers` ((side, finger) pairs): the
         smallest rotation that takes the bone, carried by its posed parent, onto the data
-        direction."""
+        direction; (roles, delta, head) for `set_roles` / `_set_chain`. `provisional`: the
+        deltas and heads are recorded at once (what posing would record unclamped), so the
+        next level can be planned before any is posed."""
         plans = [self._phalanx_plan(side, finger, k) for side, finger in fingers]
         plans = [p for p in plans if p is not None and p[1] in self.delta]
         if not plans:
-            return
+            return None
         roles, parents, rest_dirs, pairs, offsets = zip(*plans)
         d_prev = np.stack([self.delta[p] for p in parents])                  # (R, T, 3, 3)
         if k == 4:
@@ -885,11 +953,16 @@ class _Solver:
                     rows = [i for i, role in enumerate(roles) if role.split("_", 1)[0] == side]
                     if rows:
                         target[rows] = np.einsum("tij,rtj->rti", turn, target[rows])
-            inherited = (d_prev @ np.array(rest_dirs)[:, None, :, None])[..., 0]
-            d = rotation_between(inherited, target) @ d_prev
+            inherited = times_constant(d_prev, np.array(rest_dirs)[:, None, :, None])[..., 0]
+            d = times_frames(rotation_between(inherited, target), d_prev)
         offsets = np.array(offsets)
-        heads = np.stack([self.head[p] for p in parents]) + (d_prev @ offsets[:, None, :, None])[..., 0]
-        self.set_roles(list(roles), d, heads)
+        heads = (np.stack([self.head[p] for p in parents])
+                 + times_constant(d_prev, offsets[:, None, :, None])[..., 0])
+        if provisional:
+            for i, role in enumerate(roles):
+                self.delta[role] = d[i]
+                self.head[role] = heads[i]
+        return list(roles), d, heads
 
     def _phalanx_plan(self, side: str, finger: str, k: int) -> tuple | None:
         """Rig-only part of phalanx k of one finger (kept in the rig setup): (role, parent
@@ -1015,9 +1088,9 @@ class _Solver:
                     self.head[role] = posed[:, :3, 3]
                 continue
             names = [self.map[r] for r in level]
-            posed = self.fk.unposed_many(names) @ np.stack([self.basis[n] for n in names])
+            posed = times_frames(self.fk.unposed_many(names), np.stack([self.basis[n] for n in names]))
             rest_t = np.stack([self.rest_rotation(n).T for n in names])[:, None]   # (R, 1, 3, 3)
-            delta = posed[..., :3, :3] @ rest_t
+            delta = times_constant(posed[..., :3, :3], rest_t)
             for i, (role, name) in enumerate(zip(level, names)):
                 self.fk.remember(name, posed[i])
                 self.delta[role] = delta[i]
@@ -1068,7 +1141,7 @@ class _Solver:
         bases, base_pts, seg_a, seg_b, seg_len, seg_finger = self._hand_segments(side)
         gather, rows, cols, ends = self._hand_walk(side)
         along, radial, _ = self.palm(side)
-        delta = frame(along[frames] @ self.M.T, radial[frames] @ self.M.T) @ frame(*palm).T
+        delta = times_constant(frame(along[frames] @ self.M.T, radial[frames] @ self.M.T), frame(*palm).T)
         base = np.einsum("tij,bj->tbi", delta, bases)                         # (F, B, 3)
         jm = self.JM[:, frames]
         steps = unit(jm[seg_b] - jm[seg_a]) * seg_len[:, None, None]          # (S, F, 3)
@@ -1270,7 +1343,7 @@ class _Solver:
                 local = np.stack([self.setup.get(("tail", points[j][0]),
                                                  lambda b=points[j][0]: self._local_tail(b))
                                   for j in tails])                                # (P, 4)
-                out[:, tails] = (posed @ local[:, None, :, None])[..., :3, 0].transpose(1, 0, 2)
+                out[:, tails] = times_constant(posed, local[:, None, :, None])[..., :3, 0].transpose(1, 0, 2)
 
         for side in SIDES:
             root = HAND_START[side]
