@@ -501,8 +501,10 @@ def rig_body(rig: Any, bone_map: dict[str, str], nose_world: np.ndarray | None =
     for s in SIDES:
         ua, fa, hand = (bone_map.get(f"{s}_{p}") for p in ("upper_arm", "forearm", "hand"))
         if ua and fa:
+            # bone lengths at rest: the lowered shoulder (heads) is not joined to the rest elbow
+            shoulder = world(rig.bones[ua].head)
             elbow, wrist = world(rig.effective_end(ua, fa)), world(rig.effective_end(fa, hand))
-            arms.append(np.linalg.norm(elbow - heads[s]) + np.linalg.norm(wrist - elbow))
+            arms.append(np.linalg.norm(elbow - shoulder) + np.linalg.norm(wrist - elbow))
     if nose_world is None:
         l_ = _unit(left)
         u_ = _unit(up - np.dot(up, l_) * l_)

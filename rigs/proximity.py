@@ -8,7 +8,9 @@ each body's own shoulder widths, to within TOLERANCE: where the rig's differs by
 whole hand moves by the excess along the direction that changes that distance (so the wrist
 moves no more than needed, and MAX_SHIFT at most); fully while the signer's hand is within
 NEAR of the part, easing out (smoothstep) by FAR. No contact threshold: distances are kept, whatever a contact is
-taken to be.
+taken to be. And no new contact: where the signer's hand is at least FLOOR from a part, the rig's is
+pushed out to FLOOR, at any distance of the signer's (neither the fade nor MAX_SHIFT
+apply), by MAX_FLOOR_SHIFT at most.
 
 Body parts, in body coordinates (origin mid-shoulders, axes left / up / forward, unit = that
 body's shoulder width):
@@ -33,6 +35,11 @@ STERNUM = (np.array([0.0, -0.15, 0.1]), np.array([0.0, -0.85, 0.1]))   # body co
 ROUNDS = 2
 MAX_SHIFT = 0.05         # sw: the most a hand is moved (where face and chest ask for more,
 #                          the two bodies' proportions disagree and the wrist stays near its place)
+FLOOR = 0.27             # sw: where the signer's hand is at least this far from a part, so is
+#   the rig's, whatever the distance fade and MAX_SHIFT (no new contact: a
+#   bigger hand, or a face further forward than the signer's, would otherwise touch it; a
+#   hand this far from the nose or the sternum clears a face or a chest)
+MAX_FLOOR_SHIFT = 0.08   # sw: the most the floor moves a hand (beyond MAX_SHIFT's keeping)
 
 
 def weight(d: np.ndarray, part: str) -> np.ndarray:
@@ -92,7 +99,7 @@ def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,
     """(T, 3) shift (rig body coordinates) of a hand whose (T, K, 3) points sit at `rig_points`
     so that its nearest distances to the rig's face and sternum are within TOLERANCE of the
     signer's (`src_points`, `src_nose` in the signer's body coordinates; `src_distances`:
-    their `source_distances` where the caller has them already)."""
+    their `source_distances` where the caller has them already; `rig_nose`: (3,) or (T, 3))."""
     frames = len(rig_points)
     if src_distances is None:
         src_distances = source_distances(src_points, src_nose)
@@ -111,4 +118,9 @@ def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,
             excess = np.sign(off) * np.maximum(np.abs(off) - TOLERANCE, 0.0)
             shift += (w * excess)[:, None] * direction
     size = np.linalg.norm(shift, axis=-1, keepdims=True)
-    return shift * np.minimum(1.0, MAX_SHIFT / np.maximum(size, 1e-12))
+    shift = shift * np.minimum(1.0, MAX_SHIFT / np.maximum(size, 1e-12))
+    for part, d_src in zip(parts, want):
+        d, direction = part(rig_points + shift[:, None])
+        push = np.where(d_src >= FLOOR, np.clip(FLOOR - d, 0.0, MAX_FLOOR_SHIFT), 0.0)
+        shift += push[:, None] * direction
+    return shift

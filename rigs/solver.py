@@ -1254,7 +1254,7 @@ class _Solver:
         mid = (J[:, L_SHOULDER] + J[:, R_SHOULDER]) / 2
         src_nose = (J[:, NOSE] - mid) / dw if self.seen[NOSE] else None
         up, ahead = self.opt.rig_nose or DEFAULT_NOSE
-        rig_nose = np.array([0.0, up, ahead]) if src_nose is not None else None
+        rig_nose = self._posed_nose(np.array([0.0, up, ahead])) if src_nose is not None else None
         out = dict(targets)
         hands = []         # (side, frames, signer's points, nose, rig points, distances)
         for i, side in enumerate(SIDES):
@@ -1262,10 +1262,8 @@ class _Solver:
                 continue
             src = (J[:, [HAND_START[side] + k for k in _CONTACT_POINTS]] - mid[:, None]) / dw
             d_sternum, d_face = proximity.source_distances(src, src_nose)
-            near = d_sternum < proximity.FAR["sternum"]
-            if d_face is not None:
-                near |= d_face < proximity.FAR["face"]
-            frames = np.flatnonzero(self.tracked[:, i] & near)
+            # every tracked frame: beyond FAR no distance is kept, but no new contact is made
+            frames = np.flatnonzero(self.tracked[:, i])
             offsets = self._hand_offsets_at(side, frames) if len(frames) else None
             if offsets is None:
                 continue
@@ -1277,16 +1275,32 @@ class _Solver:
         # both hands in one call: every frame's shift is its own (rows never mix)
         cat = [None if any(h[k] is None for h in hands) else np.concatenate([h[k] for h in hands])
                for k in range(2, 7)]
-        moved_all = proximity.keep_distances(cat[0], cat[1], cat[2], rig_nose, (cat[3], cat[4]))
+        nose = None if rig_nose is None else np.concatenate([rig_nose[h[1]] for h in hands])
+        moved_all = proximity.keep_distances(cat[0], cat[1], cat[2], nose, (cat[3], cat[4]))
         ends = np.cumsum([len(h[1]) for h in hands])
         for (side, frames, *_), moved in zip(hands, np.split(moved_all, ends[:-1])):
+            count = int((np.abs(moved).max(axis=1) > 1e-9).sum())
+            if not count:
+                continue
             shift = np.zeros((self.T, 3))
             shift[frames] = (moved @ self.M.T) * self.width
             shift = smooth3(shift)
             out[side] = targets[side] + shift
-            self.report.append(f"{side} hand: distance to face and sternum kept in "
-                               f"{len(frames)} frames")
+            self.report.append(f"{side} hand moved to keep its distance to face and sternum "
+                               f"(or off them) in {count} frames")
         return out
+
+    def _posed_nose(self, rest: np.ndarray) -> np.ndarray:
+        """(T, 3) the rig's nose (`rest`: rig body coordinates at rest) carried by the posed
+        head (or neck) bone, rig body coordinates: the face the hands must keep their
+        distance to is where the head turned it."""
+        anchor = next((self.map[r] for r in ("head", "neck") if r in self.delta), None)
+        if anchor is None:
+            return np.broadcast_to(rest, (self.T, 3))
+        point = self.centre + (rest @ self.M.T) * self.width                  # armature space
+        local = affine_inverse(self.rig.bones[anchor].matrix) @ np.append(point, 1.0)
+        posed = (self.fk.matrix(anchor) @ local)[:, :3]
+        return ((posed - self.centre) @ self.M) / self.width
 
     def place_targets(self) -> dict[str, np.ndarray]:
         """side -> (T, 3) wrist targets of place mode (`place_target`, then the hand-to-hand

@@ -34,10 +34,22 @@ def test_within_tolerance_or_far_away_nothing_moves():
 
 
 def test_the_shift_is_capped():
-    src = _hand(NOSE - [0, 0.3, 0])
-    rig = _hand(NOSE - [0, 0.05, 0])                 # 0.25 too near: moved MAX_SHIFT only
+    src = _hand(NOSE - [0, 0.2, 0])                  # a contact (nearer than FLOOR) ...
+    rig = _hand(NOSE - [0, 0.05, 0])                 # 0.15 too near: moved MAX_SHIFT only
     shift = px.keep_distances(src, np.broadcast_to(NOSE, (4, 3)), rig, NOSE)
     assert np.allclose(np.linalg.norm(shift, axis=1), px.MAX_SHIFT)
+
+
+def test_no_new_contact_whatever_the_signers_distance():
+    nose = np.broadcast_to(NOSE, (4, 3))
+    src = _hand(NOSE + [1.2, 0, 0])                  # far beyond the fade (FAR): nothing kept
+    near = px.keep_distances(src, nose, _hand(NOSE - [0, 0.22, 0]), NOSE)
+    d = px.to_point(_hand(NOSE - [0, 0.22, 0]) + near[:, None], nose)[0]
+    assert np.allclose(d, px.FLOOR), d               # ... but pushed out to FLOOR
+    inside = px.keep_distances(src, nose, _hand(NOSE - [0, 0.1, 0]), NOSE)
+    assert np.allclose(np.linalg.norm(inside, axis=1), px.MAX_FLOOR_SHIFT)   # at most this
+    apart = px.keep_distances(src, nose, _hand(NOSE - [0, 0.3, 0]), NOSE)
+    assert np.abs(apart).max() < 1e-9                # clear of the face: left alone
 
 
 def test_sternum_distance():
