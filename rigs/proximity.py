@@ -103,24 +103,32 @@ def keep_distances(src_points: np.ndarray, src_nose: np.ndarray | None,
     frames = len(rig_points)
     if src_distances is None:
         src_distances = source_distances(src_points, src_nose)
-    parts = [lambda p: to_segment(p, *STERNUM)]
     want = [src_distances[0]]
+    nose = None
     if src_nose is not None and rig_nose is not None:
         nose = np.broadcast_to(rig_nose, (frames, 3))
-        parts.append(lambda p: to_point(p, nose))
         want.append(src_distances[1])
+
+    def measure(part: int, points: np.ndarray, rows: np.ndarray | slice) -> tuple:
+        return to_segment(points, *STERNUM) if part == 0 else to_point(points, nose[rows])
+
     weights = [weight(d, part) for d, part in zip(want, ("sternum", "face"))]
     shift = np.zeros((frames, 3))
-    for _ in range(ROUNDS):
-        for part, d_src, w in zip(parts, want, weights):
-            d, direction = part(rig_points + shift[:, None])
-            off = d_src - d
-            excess = np.sign(off) * np.maximum(np.abs(off) - TOLERANCE, 0.0)
-            shift += (w * excess)[:, None] * direction
-    size = np.linalg.norm(shift, axis=-1, keepdims=True)
-    shift = shift * np.minimum(1.0, MAX_SHIFT / np.maximum(size, 1e-12))
-    for part, d_src in zip(parts, want):
-        d, direction = part(rig_points + shift[:, None])
+    # distances are kept only where a weight is not 0 (rows are independent: solved apart)
+    rows = np.flatnonzero(np.any([w > 0 for w in weights], axis=0))
+    if rows.size:
+        points, kept = rig_points[rows], np.zeros((rows.size, 3))
+        for _ in range(ROUNDS):
+            for part, (d_src, w) in enumerate(zip(want, weights)):
+                d, direction = measure(part, points + kept[:, None], rows)
+                off = d_src[rows] - d
+                excess = np.sign(off) * np.maximum(np.abs(off) - TOLERANCE, 0.0)
+                kept += (w[rows] * excess)[:, None] * direction
+        size = np.linalg.norm(kept, axis=-1, keepdims=True)
+        shift[rows] = kept * np.minimum(1.0, MAX_SHIFT / np.maximum(size, 1e-12))
+    every = slice(None)
+    for part, d_src in enumerate(want):
+        d, direction = measure(part, rig_points + shift[:, None], every)
         push = np.where(d_src >= FLOOR, np.clip(FLOOR - d, 0.0, MAX_FLOOR_SHIFT), 0.0)
         shift += push[:, None] * direction
     return shift
