@@ -1217,10 +1217,9 @@ class _Solver:
         idx = {s: [HAND_START[s] + k for k in _CONTACT_POINTS] for s in SIDES}
         gap = self.J[:, idx["left"], None] - self.J[:, None, idx["right"]]
         d_src = np.sqrt(np.sum(gap * gap, axis=-1).reshape(self.T, -1).min(axis=1)) / self.data_width
-        near = both & (d_src < 2 * _HAND_CONTACT)   # the rig differs by < ~0.1 sw: no further
-        if not near.any():
-            return None
-        frames = np.flatnonzero(near)
+        # every frame both hands are seen: a bigger hand than the signer's touches the other
+        # from further apart than any fixed margin of the signer's distance
+        frames = np.flatnonzero(both)
         offsets = {s: self._hand_offsets_at(s, frames) for s in SIDES}
         if any(o is None for o in offsets.values()):
             return None
