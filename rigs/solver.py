@@ -738,10 +738,10 @@ class _Solver:
         for i, side in enumerate(sides):
             palm = self.rest_palm(side)
             if palm is not None and self.hand_seen(side):
-                m_data.append(self.palm(side)[1] @ self.M.T)
+                m_data.append(twist_reference(f[i], *self.arm_palm(side)[:2]))
                 m0.append(palm[1])
             elif f"{side}_hand" in m and self.hand_seen(side):
-                m_data.append(self.palm(side)[1] @ self.M.T)
+                m_data.append(twist_reference(f[i], *self.arm_palm(side)[:2]))
                 m0.append(self.forward)             # palms-down rest: thumb forward
             else:
                 m_data.append(n[i])
@@ -1424,6 +1424,18 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map), untracked=~self.tracked)
+
+
+def twist_reference(forearm: np.ndarray, along: np.ndarray, radial: np.ndarray) -> np.ndarray:
+    """(T, 3) what the forearm's roll follows (its secondary axis, made orthogonal to it by
+    `frame`): the palm's radial axis carried onto the forearm by the smallest turn from the
+    palm's along axis to the forearm. For a wrist only flexed or only deviated that is the
+    radial axis made orthogonal to the forearm (the reference before); unlike that one it
+    stays defined, and continuous, where the forearm comes near the radial axis (a wrist
+    deviated ~90 deg: the orthogonal part vanishes and the twist flipped from frame to frame,
+    136-168 deg between two frames of a generated take), and is singular only for a forearm
+    pointing back along the fingers (a wrist bent 180 deg)."""
+    return np.einsum("...ij,...j->...i", rotation_between(along, forearm), radial)
 
 
 def smooth_palm_roll(along: np.ndarray, radial: np.ndarray, sigma: float) -> np.ndarray:

@@ -326,3 +326,27 @@ def test_nla_tweak_mode_is_refused(mpfb):
     finally:
         anim.use_tweak_mode = False
     assert bpy.data.actions.get("b") is None
+
+
+def test_resampling_takes_the_nearer_frame_across_a_flip():
+    """Retimed (25 -> 24/30 fps) keys between two source frames where a bone flips (turns
+    > FLIP_DEG) are the nearer source frame for every bone, not a slerp that poses a forearm
+    and its hand halfway through their flips apart (wrist angles no frame has); elsewhere
+    the keys are the slerp."""
+    T = 6
+    angle = np.radians([0, 10, 20, 200, 210, 220])       # bone 0 flips 180 deg between 2 and 3
+    flipping = np.stack([np.cos(angle / 2), np.zeros(T), np.zeros(T), np.sin(angle / 2)], -1)
+    slow = np.stack([np.cos(angle / 20), np.sin(angle / 20), np.zeros(T), np.zeros(T)], -1)
+    positions = bake.resample_times(T, 25.0, 30.0)
+    out = bake.resample_quaternions(np.stack([flipping, slow]), positions)
+    for k, pos in enumerate(positions):
+        lo = int(np.floor(pos))
+        if 2 < pos < 3:      # inside the flip: the nearer source frame, both bones
+            near = int(round(pos))
+            for bone, q in enumerate((flipping, slow)):
+                assert abs(abs(np.dot(out[bone, k], q[near])) - 1.0) < 1e-12, (pos, bone)
+        elif pos != lo:      # elsewhere the slerp
+            hi = min(lo + 1, T - 1)
+            expect = bake.slerp(slow[lo:lo + 1], slow[hi:hi + 1], np.array([pos - lo]))[0]
+            assert abs(abs(np.dot(out[1, k], expect)) - 1.0) < 1e-12, pos
+    assert any(2 < p < 3 for p in positions)

@@ -469,3 +469,28 @@ def test_export_glb_of_an_nla_take(addon, character, skels, tmp_path):
     channels = max((len(a["channels"]) for a in gltf.get("animations", [])), default=0)
     assert channels > 40, channels  # arms, hands and fingers of the take
     assert character.animation_data.action is None
+
+
+@pytest.mark.skipif(not (_BUNDLED.is_file() or _BUNDLED.with_suffix(".onnx").is_file()),
+                    reason="the bundled generator (model/assets/bundled.*) is not built yet")
+@pytest.mark.parametrize("fps", [24, 30])
+def test_retimed_sign_adds_no_rig_only_wrist_violation(addon, shared_rigs, fps):
+    """Sign on a scene at another rate than the clip's 25 fps (Blender's default is 24): the
+    baked rig must not bend a wrist past the KALS limit where the source does not. This take
+    did, 23-47 deg, while the forearm's twist flipped where it lay along the palm's radial
+    axis and the retiming slerped forearm and hand apart through the flip."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(shared_rigs / "mpfb_mixamo.glb"))
+    rig = next(o for o in bpy.data.objects if o.type == 'ARMATURE')
+    bpy.context.scene.render.fps = fps
+    settings = bpy.context.scene.signgen
+    settings.target_rig = rig
+    bpy.context.view_layer.objects.active = rig
+    settings.sign_language, settings.text = "gsg", "am montag regnet es im norden"
+    assert bpy.ops.signgen.sign() == {'FINISHED'}
+    assert settings.fps_mode == 'KEEP' and rig.animation_data.action.name == settings.last_action
+    wrist = [(v.layer, v.frame_start, v.frame_end, v.peak) for v in settings.violations
+             if v.rule == "joint_angle" and "wrist" in v.detail]
+    source = {t for layer, a, b, _ in wrist if layer == "source" for t in range(a, b + 1)}
+    rig_only = [w for w in wrist if w[0] == "rig" and not set(range(w[1], w[2] + 1)) <= source]
+    assert not rig_only, rig_only

@@ -442,3 +442,31 @@ def test_collapsed_keypoints_never_become_singular_rotations(shared_data):
         result = retarget(seq, rig, bone_map)
     assert result.rotations and all(np.isfinite(q).all() for q in result.rotations.values())
     assert any("masked keypoints interpolated" in line for line in result.report)
+
+
+def test_forearm_twist_does_not_flip_where_the_forearm_passes_the_palms_radial_axis():
+    """The forearm's roll follows the palm's radial axis; where the forearm comes near that
+    axis (a wrist deviated ~90 deg) its part across the forearm vanishes and the roll flips
+    (136-168 deg between two frames of a generated take). twist_reference carries the radial
+    axis onto the forearm by the smallest turn from the palm's along axis, so a forearm
+    sweeping through the radial axis rolls smoothly, and for a wrist only flexed it is the
+    radial axis itself (the old reference)."""
+    from signgen.rigs.ik import frame
+    from signgen.rigs.solver import twist_reference
+    T = 61
+    along, radial = np.tile([1.0, 0.0, 0.0], (T, 1)), np.tile([0.0, 1.0, 0.0], (T, 1))
+    # the forearm swings from along the hand, over the radial axis (t = 30), out past it
+    a = np.radians(np.linspace(-10.0, 170.0, T))
+    forearm = np.stack([np.cos(a), np.sin(a), np.full(T, 0.02)], -1)
+    forearm /= np.linalg.norm(forearm, axis=-1, keepdims=True)
+
+    def max_roll_step(reference):
+        f = frame(forearm, reference)
+        rel = np.swapaxes(f[:-1], -1, -2) @ f[1:]
+        return np.degrees(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1))).max()
+
+    assert max_roll_step(radial) > 90.0                                 # the old reference flips
+    ref = twist_reference(forearm, along, radial)
+    assert max_roll_step(ref) < 10.0                                    # a 3 deg step sweep
+    flexed = np.stack([np.cos(a), np.zeros(T), np.sin(a)], -1)          # bent towards the palm
+    assert np.allclose(twist_reference(flexed, along, radial), radial, atol=1e-12)

@@ -63,15 +63,27 @@ def resample_times(num_frames: int, src_fps: float, dst_fps: float) -> np.ndarra
     return np.arange(n_out, dtype=np.float64) * src_fps / dst_fps
 
 
+# A bone turning more than this between two source frames is flipping (a detector flip of the
+# palm, a twist that changes sides), not moving: no pose between the two is the signer's.
+FLIP_DEG = 90.0
+
+
 def resample_quaternions(q: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """(..., T, 4) -> (..., len(positions), 4): slerp at fractional source frames."""
+    """(..., T, 4) -> (..., len(positions), 4): slerp at fractional source frames. Between two
+    source frames where any bone turns more than FLIP_DEG, every bone takes the nearer source
+    frame instead: slerping a forearm and its hand apart across a flip invents wrist angles
+    no frame has (up to ~90 deg past the KALS limit on retimed real takes)."""
     q = continuous_quaternions(q)
     n = q.shape[-2]
     if positions.shape[0] == n and np.array_equal(positions, np.arange(n)):
         return q  # same rate: nothing to interpolate
     lo = np.clip(np.floor(positions).astype(int), 0, n - 1)
     hi = np.clip(lo + 1, 0, n - 1)
-    return continuous_quaternions(slerp(q[..., lo, :], q[..., hi, :], positions - lo))
+    u = positions - lo
+    a, b = q[..., lo, :], q[..., hi, :]
+    dots = np.abs(np.sum(a * b, axis=-1)).reshape(-1, len(positions))
+    flip = (dots < np.cos(np.radians(FLIP_DEG) / 2)).any(axis=0)
+    return continuous_quaternions(slerp(a, b, np.where(flip, np.round(u), u)))
 
 
 def resample_linear(values: np.ndarray, positions: np.ndarray) -> np.ndarray:
