@@ -73,23 +73,39 @@ def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
     return plan
 
 
-def apply_plan(quats: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.ndarray:
-    """(..., T, 4) wxyz rotations with the plan applied: untracked frames interpolated
-    between their tracked neighbours, then blended towards identity (the rest pose) by
-    `plan.neutral` (skipped with neutral=False)."""
-    q = np.asarray(quats, dtype=np.float64)
+def bridge_frames(plan: GapPlan) -> np.ndarray:
+    """The tracked frames the plan's gaps are bridged from (sorted): what `gap_rotations`
+    needs the rotations of."""
     gap = plan.untracked
-    if not gap.any():
-        return q
-    out = q.copy()
-    a = q[..., plan.prev[gap], :]
-    b = q[..., plan.next[gap], :]
+    return np.unique(np.concatenate([plan.prev[gap], plan.next[gap]]))
+
+
+def gap_rotations(bridge: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.ndarray:
+    """(..., G, 4) wxyz rotations of the plan's G untracked frames, from `bridge` (..., F, 4):
+    the rotations at `bridge_frames(plan)` (a caller converts those frames only): each gap
+    frame interpolated between its tracked neighbours, then blended towards identity (the
+    rest pose) by `plan.neutral` (skipped with neutral=False)."""
+    gap = plan.untracked
+    where = np.searchsorted(bridge_frames(plan), np.arange(len(gap)))
+    a = bridge[..., where[plan.prev[gap]], :]
+    b = bridge[..., where[plan.next[gap]], :]
     mid = slerp(a, b, np.broadcast_to(plan.alpha[gap], a.shape[:-1]))
     if neutral:
         rest = np.zeros_like(mid)
         rest[..., 0] = 1.0
         mid = slerp(mid, rest, np.broadcast_to(plan.neutral[gap], mid.shape[:-1]))
-    out[..., gap, :] = mid
+    return mid
+
+
+def apply_plan(quats: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.ndarray:
+    """(..., T, 4) wxyz rotations with the plan applied (`gap_rotations` on the untracked
+    frames, the tracked ones as they are)."""
+    q = np.asarray(quats, dtype=np.float64)
+    gap = plan.untracked
+    if not gap.any():
+        return q
+    out = q.copy()
+    out[..., gap, :] = gap_rotations(q[..., bridge_frames(plan), :], plan, neutral)
     return out
 
 

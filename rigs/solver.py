@@ -44,7 +44,7 @@ from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZ
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
 from . import proximity, shoulders, wrist_limits
 from .shoulders import DEFAULT_NOSE
-from .gaps import apply_plan, hands_tracked, plan_gaps
+from .gaps import apply_plan, bridge_frames, gap_rotations, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
@@ -1056,9 +1056,10 @@ class _Solver:
             new = basis.copy()
             if flat:
                 new[..., :3, :3] = self._flat_gap_rotations(roles, names, basis, plan)
-            else:
-                q = apply_plan(matrix_to_quaternion(basis[..., :3, :3]), plan, neutral=True)
-                new[..., :3, :3] = quaternion_to_matrix(q)
+            else:   # only the gap frames change: only their bridges are converted
+                bridge = matrix_to_quaternion(basis[:, bridge_frames(plan), :3, :3])
+                new[:, plan.untracked, :3, :3] = quaternion_to_matrix(
+                    gap_rotations(bridge, plan, neutral=True))
             if flat:   # flat rigs carry locations too: interpolate them the same way
                 gap = plan.untracked
                 loc = basis[..., :3, 3]                                      # (B, T, 3)
