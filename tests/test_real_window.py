@@ -93,9 +93,11 @@ def test_viewport_draws_the_red_highlight(window):
     before = _highlight_red(_box(_pixels(window["before"]), ready["WINDOW"]))
     after = _highlight_red(_box(_pixels(window["after"]), ready["WINDOW"]))
     # measured: 9-12 before (anti-aliased axis pixels), after: 148-177 with the previous model,
-    # 57 with the retrained one, 36 once the solver keeps the rig's wrists inside the limits
-    # (issue 9: fewer violating bones on this sentence)
-    assert before < 20 and after > 25 and after > 2.5 * before, (before, after)
+    # 57 with the retrained one, 36 once the solver keeps the rig's wrists inside the limits,
+    # 29 once the forearm's twist no longer flips (issue 9: fewer violating bones on this
+    # sentence each time); the highlight is what is tested, not how many bones break a rule:
+    # at least 12 red pixels more than before (4x the 3-pixel spread of `before`)
+    assert before < 20 and after - before >= 12, (before, after)
 
 
 def test_sidebar_shows_signgen_with_the_selected_violation(window):
