@@ -32,6 +32,9 @@ class GapPlan:
     untracked: np.ndarray
     short_gaps: int = 0
     long_gaps: int = 0
+    # the tracked frames the gaps are bridged from (sorted): what `gap_rotations` takes the
+    # rotations of, so a caller converts those frames only
+    bridge: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def hands_tracked(mask: np.ndarray) -> np.ndarray:
@@ -49,9 +52,9 @@ def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
     prev, nxt = t.copy(), t.copy()
     alpha, neutral = np.zeros(T), np.zeros(T)
     plan = GapPlan(prev, nxt, alpha, neutral, ~tracked)
-    if tracked.all() or not tracked.any():
-        return plan
-    edges = np.flatnonzero(np.diff(np.r_[0, (~tracked).astype(np.int8), 0]))
+    # all tracked: no gap; none tracked: nothing to bridge from (each frame its own)
+    partly = tracked.any() and not tracked.all()
+    edges = np.flatnonzero(np.diff(np.r_[0, (~tracked).astype(np.int8), 0])) if partly else []
     for a, b in zip(edges[::2], edges[1::2]):          # untracked frames a .. b-1
         before = a - 1 if a > 0 else None
         after = b if b < T else None
@@ -70,23 +73,17 @@ def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
         d_out = b - span if after is not None else np.full(len(span), ease)
         x = np.clip(np.minimum(d_in, d_out) / max(ease, 1), 0.0, 1.0)
         neutral[span] = x * x * (3 - 2 * x)            # smoothstep: no kink at the edges
+    plan.bridge = np.unique(np.concatenate([prev[plan.untracked], nxt[plan.untracked]]))
     return plan
-
-
-def bridge_frames(plan: GapPlan) -> np.ndarray:
-    """The tracked frames the plan's gaps are bridged from (sorted): what `gap_rotations`
-    needs the rotations of."""
-    gap = plan.untracked
-    return np.unique(np.concatenate([plan.prev[gap], plan.next[gap]]))
 
 
 def gap_rotations(bridge: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.ndarray:
     """(..., G, 4) wxyz rotations of the plan's G untracked frames, from `bridge` (..., F, 4):
-    the rotations at `bridge_frames(plan)` (a caller converts those frames only): each gap
+    the rotations at `plan.bridge` (a caller converts those frames only): each gap
     frame interpolated between its tracked neighbours, then blended towards identity (the
     rest pose) by `plan.neutral` (skipped with neutral=False)."""
     gap = plan.untracked
-    where = np.searchsorted(bridge_frames(plan), np.arange(len(gap)))
+    where = np.searchsorted(plan.bridge, np.arange(len(gap)))
     a = bridge[..., where[plan.prev[gap]], :]
     b = bridge[..., where[plan.next[gap]], :]
     mid = slerp(a, b, np.broadcast_to(plan.alpha[gap], a.shape[:-1]))
@@ -105,7 +102,7 @@ def apply_plan(quats: np.ndarray, plan: GapPlan, neutral: bool = True) -> np.nda
     if not gap.any():
         return q
     out = q.copy()
-    out[..., gap, :] = gap_rotations(q[..., bridge_frames(plan), :], plan, neutral)
+    out[..., gap, :] = gap_rotations(q[..., plan.bridge, :], plan, neutral)
     return out
 
 

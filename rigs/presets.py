@@ -320,14 +320,10 @@ def load_presets(extra_dirs: Iterable[str | Path] = ()) -> list[Preset]:
     return list(by_name.values())
 
 
-def _preset_files(folder: Path) -> list[Path]:
-    """The folder's *.json entries, sorted: what `sorted(folder.glob("*.json"))` gives."""
-    return [Path(path) for path, _ in _preset_entries(folder)]
-
-
 def _preset_entries(folder: Path) -> list[tuple[str, os.stat_result]]:
-    """(absolute path, stat) of the folder's *.json files in name order, from one os.scandir
-    (pathlib's glob and path objects cost more than the listing on every take)."""
+    """(absolute path, stat) of the folder's *.json files in name order (the files of
+    `sorted(folder.glob("*.json"))`), from one os.scandir (pathlib's glob and path objects
+    cost more than the listing on every take)."""
     if not folder.is_dir():
         raise PresetError(f"preset folder {folder} does not exist")
     base = os.path.abspath(folder)

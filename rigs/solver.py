@@ -44,7 +44,7 @@ from ..core.skeleton import (ARM_JOINTS, BONES, FINGER_CHAINS, FINGERS, HAND_SIZ
                              NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
 from . import proximity, shoulders, wrist_limits
 from .shoulders import DEFAULT_NOSE
-from .gaps import apply_plan, bridge_frames, gap_rotations, hands_tracked, plan_gaps
+from .gaps import apply_plan, gap_rotations, hands_tracked, plan_gaps
 from .ik import (axis_angle_matrix, continuous_quaternions, euler_xyz_to_matrix, frame, matrix_to_euler_xyz,
                  matrix_to_quaternion, quaternion_to_matrix, rotation_angle, rotation_between, scale_rotation,
                  two_bone_ik, unit)
@@ -396,36 +396,34 @@ class _Solver:
         names = [self.map[r] for r in roles]
         rest, rest_t, limited = self._role_rests(tuple(names))
         local = self.fk.unposed_many(names)                                  # posed parents
-        # basis = inv(local) @ target, target = local with the new rotation (and head).
-        inv = inverse3(local[..., :3, :3])
         rotation = times_constant(delta, rest)                               # target rotation
-        basis = np.zeros(local.shape)
-        basis[..., :3, :3] = times_frames(inv, rotation)
-        if head is not None:
-            basis[..., :3, 3] = np.einsum("...ij,...j->...i", inv, head - local[..., :3, 3])
-        basis[..., 3, 3] = 1.0
+        basis = _basis_to(local, rotation, head)
         clamped = False
         if self.opt.joint_limits:
             for i, limits in limited:
                 basis[i] = self._clamp(basis[i], limits)
                 clamped = True
-        for i, name in enumerate(names):
-            self.basis[name] = basis[i]
-            self.fk.invalidate(name)
         if clamped:
             # What the bones really do after clamping (children follow the clamped pose).
             posed = local @ basis
             done = times_constant(posed[..., :3, :3], rest_t)
         else:
             # local @ basis is the target itself (to rounding): skip the products.
-            posed = np.zeros(local.shape)
-            posed[..., :3, :3] = rotation
-            posed[..., :3, 3] = local[..., :3, 3] if head is None else head
-            posed[..., 3, 3] = 1.0
+            posed = _pose(rotation, local[..., :3, 3] if head is None else head)
             done = delta
+        self._commit(roles, names, basis, posed, done)
+
+    def _commit(self, roles: list[str], names: list[str], basis: np.ndarray, posed: np.ndarray,
+                delta: np.ndarray) -> None:
+        """Record a batch of posed roles: each bone's basis (its dependents' cached poses
+        dropped first, all of them before any new pose is remembered), posed matrix,
+        armature-space delta from rest and head."""
+        for i, name in enumerate(names):
+            self.basis[name] = basis[i]
+            self.fk.invalidate(name)
         for i, (role, name) in enumerate(zip(roles, names)):
             self.fk.remember(name, posed[i])
-            self.delta[role] = done[i]
+            self.delta[role] = delta[i]
             self.head[role] = posed[i, :, :3, 3]
 
     def _role_rests(self, names: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, list]:
@@ -737,12 +735,10 @@ class _Solver:
         m_data, m0 = [], []
         for i, side in enumerate(sides):
             palm = self.rest_palm(side)
-            if palm is not None and self.hand_seen(side):
+            if self.hand_seen(side) and (palm is not None or f"{side}_hand" in m):
                 m_data.append(twist_reference(f[i], *self.arm_palm(side)[:2]))
-                m0.append(palm[1])
-            elif f"{side}_hand" in m and self.hand_seen(side):
-                m_data.append(twist_reference(f[i], *self.arm_palm(side)[:2]))
-                m0.append(self.forward)             # palms-down rest: thumb forward
+                # without finger roots: a palms-down rest, thumb forward
+                m0.append(palm[1] if palm is not None else self.forward)
             else:
                 m_data.append(n[i])
                 m0.append(n0[i, 0])
@@ -908,27 +904,13 @@ class _Solver:
         head = np.concatenate([level[2] for level in levels])                # (R, T, 3)
         rest, _, _ = self._role_rests(tuple(names))
         rotation = times_constant(delta, rest)
-        posed = np.zeros(delta.shape[:2] + (4, 4))
-        posed[..., :3, :3] = rotation
-        posed[..., :3, 3] = head
-        posed[..., 3, 3] = 1.0
+        posed = _pose(rotation, head)
         row = {name: i for i, name in enumerate(names)}
         parents = [self.rig.bones[n].parent for n in names]
         parent_posed = np.array([posed[row[p]] if p in row else self.fk.matrix(p) for p in parents])
         rels = np.array([self.fk.rest_offset(n) for n in names])[:, None]
         local = times_constant(parent_posed, rels)
-        inv = inverse3(local[..., :3, :3])
-        basis = np.zeros(local.shape)
-        basis[..., :3, :3] = times_frames(inv, rotation)
-        basis[..., :3, 3] = np.einsum("...ij,...j->...i", inv, head - local[..., :3, 3])
-        basis[..., 3, 3] = 1.0
-        for i, name in enumerate(names):
-            self.basis[name] = basis[i]
-            self.fk.invalidate(name)
-        for i, (role, name) in enumerate(zip(roles, names)):
-            self.fk.remember(name, posed[i])
-            self.delta[role] = delta[i]
-            self.head[role] = head[i]
+        self._commit(roles, names, _basis_to(local, rotation, head), posed, delta)
 
     def _plan_phalanges(self, fingers: list[tuple[str, str]], k: int, provisional: bool = True
                         ) -> tuple[list[str], np.ndarray, np.ndarray] | None:
@@ -1057,7 +1039,7 @@ class _Solver:
             if flat:
                 new[..., :3, :3] = self._flat_gap_rotations(roles, names, basis, plan)
             else:   # only the gap frames change: only their bridges are converted
-                bridge = matrix_to_quaternion(basis[:, bridge_frames(plan), :3, :3])
+                bridge = matrix_to_quaternion(basis[:, plan.bridge, :3, :3])
                 new[:, plan.untracked, :3, :3] = quaternion_to_matrix(
                     gap_rotations(bridge, plan, neutral=True))
             if flat:   # flat rigs carry locations too: interpolate them the same way
@@ -1132,7 +1114,7 @@ class _Solver:
         """(F, 10, 3) where the rig's hand puts its wrist/MCP/tip points (_CONTACT_POINTS)
         relative to its wrist in `frames`, armature space, predicted before solving: the rig's
         palm turned by the hand's delta (as solve_hands sets it), each phalanx at the rig's
-        length along the data direction (as _solve_phalanges aims it). NaN for points
+        length along the data direction (as _plan_phalanges aims it). NaN for points
         without bones."""
         m, rig = self.map, self.rig
         hand, palm = m.get(f"{side}_hand"), self.rest_palm(side)
@@ -1425,6 +1407,28 @@ class _Solver:
         return RetargetResult(rotations=rotations, root_location=None, fps=0.0,
                               report=self.report, fitted_joints=fitted, locations=locations,
                               bone_map=dict(self.map), untracked=~self.tracked)
+
+
+def _pose(rotation: np.ndarray, head: np.ndarray) -> np.ndarray:
+    """(..., 4, 4) posed matrices of (..., 3, 3) rotations and (..., 3) heads."""
+    posed = np.zeros(rotation.shape[:-2] + (4, 4))
+    posed[..., :3, :3] = rotation
+    posed[..., :3, 3] = head
+    posed[..., 3, 3] = 1.0
+    return posed
+
+
+def _basis_to(local: np.ndarray, rotation: np.ndarray, head: np.ndarray | None) -> np.ndarray:
+    """(..., 4, 4) matrix_basis that takes bones posed by their parents at `local` to the
+    armature-space `rotation` (and `head`; None: the head stays where the parent puts it):
+    inv(local) @ target."""
+    inv = inverse3(local[..., :3, :3])
+    basis = np.zeros(local.shape)
+    basis[..., :3, :3] = times_frames(inv, rotation)
+    if head is not None:
+        basis[..., :3, 3] = np.einsum("...ij,...j->...i", inv, head - local[..., :3, 3])
+    basis[..., 3, 3] = 1.0
+    return basis
 
 
 def twist_reference(forearm: np.ndarray, along: np.ndarray, radial: np.ndarray) -> np.ndarray:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -182,11 +183,15 @@ def test_rig_index_answers_what_the_rig_does():
 
 
 def test_preset_files_are_the_folders_json_files(tmp_path):
-    from signgen.rigs.presets import PRESET_DIR, _preset_files
-    assert _preset_files(PRESET_DIR) == sorted(PRESET_DIR.glob("*.json"))
+    from signgen.rigs.presets import PRESET_DIR, _preset_entries
+
+    def files(folder):
+        return [Path(path) for path, _stat in _preset_entries(folder)]
+
+    assert files(PRESET_DIR) == sorted(PRESET_DIR.glob("*.json"))
     for name in ("b.json", "a.json", ".hidden.json", "c.JSON", "d.txt"):
         (tmp_path / name).write_text("{}")
-    assert _preset_files(tmp_path) == sorted(tmp_path.glob("*.json"))
+    assert files(tmp_path) == sorted(tmp_path.glob("*.json"))
 
 
 def test_kept_detections_are_the_fresh_ones():
