@@ -35,6 +35,9 @@ class GapPlan:
     # the tracked frames the gaps are bridged from (sorted): what `gap_rotations` takes the
     # rotations of, so a caller converts those frames only
     bridge: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=int))
+    # per frame: the frame of its gap where the neutral weight peaks (itself outside long
+    # gaps): the pose there decides, for the whole gap, which way round it eases to rest
+    peak: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, dtype=int))
 
 
 def hands_tracked(mask: np.ndarray) -> np.ndarray:
@@ -51,7 +54,7 @@ def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
     t = np.arange(T)
     prev, nxt = t.copy(), t.copy()
     alpha, neutral = np.zeros(T), np.zeros(T)
-    plan = GapPlan(prev, nxt, alpha, neutral, ~tracked)
+    plan = GapPlan(prev, nxt, alpha, neutral, ~tracked, peak=t.copy())
     # all tracked: no gap; none tracked: nothing to bridge from (each frame its own)
     partly = tracked.any() and not tracked.all()
     edges = np.flatnonzero(np.diff(np.r_[0, (~tracked).astype(np.int8), 0])) if partly else []
@@ -73,6 +76,7 @@ def plan_gaps(tracked: np.ndarray, short: int, ease: int) -> GapPlan:
         d_out = b - span if after is not None else np.full(len(span), ease)
         x = np.clip(np.minimum(d_in, d_out) / max(ease, 1), 0.0, 1.0)
         neutral[span] = x * x * (3 - 2 * x)            # smoothstep: no kink at the edges
+        plan.peak[span] = a + int(np.argmax(neutral[span]))
     plan.bridge = np.unique(np.concatenate([prev[plan.untracked], nxt[plan.untracked]]))
     return plan
 
@@ -88,9 +92,20 @@ def gap_rotations(bridge: np.ndarray, plan: GapPlan, neutral: bool = True) -> np
     b = bridge[..., where[plan.next[gap]], :]
     mid = slerp(a, b, np.broadcast_to(plan.alpha[gap], a.shape[:-1]))
     if neutral:
+        # One way round to the rest pose per gap, the one the pose at the gap's peak takes:
+        # slerp's shorter arc swaps sides where the interpolated pose passes half a turn from
+        # rest (a finger bent 155 deg backwards at a gap's edge did), a jump of up to 180 deg
+        # between two untracked frames.
+        frames = np.flatnonzero(gap)
+        at_peak = mid[..., np.searchsorted(frames, plan.peak[gap]), 0]
         rest = np.zeros_like(mid)
-        rest[..., 0] = 1.0
-        mid = slerp(mid, rest, np.broadcast_to(plan.neutral[gap], mid.shape[:-1]))
+        rest[..., 0] = np.where(at_peak < 0, -1.0, 1.0)
+        weight = np.broadcast_to(plan.neutral[gap], mid.shape[:-1])
+        along = slerp(mid, rest, weight, shorter=False)
+        # (within a few degrees of the far side of that arc no way round is continuous:
+        # the shorter arc there)
+        far = np.sum(mid * rest, axis=-1) < -0.99
+        mid = np.where(far[..., None], slerp(mid, rest, weight), along)
     return mid
 
 

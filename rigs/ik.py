@@ -135,15 +135,17 @@ def euler_xyz_to_matrix(e: np.ndarray) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
+def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray, shorter: bool = True) -> np.ndarray:
     """(..., 4) spherical interpolation of unit wxyz quaternions, t (...) in [0, 1], along the
-    shorter arc (so an interpolated gap never turns the long way round)."""
+    shorter arc (so an interpolated gap never turns the long way round); shorter=False: from
+    q0 to q1 as given (the caller has chosen q1's sign, e.g. one arc for a whole gap)."""
     q0 = np.asarray(q0, dtype=np.float64)
     q1 = np.asarray(q1, dtype=np.float64)
     t = np.asarray(t, dtype=np.float64)[..., None]
     dot = np.sum(q0 * q1, axis=-1, keepdims=True)
-    q1 = np.where(dot < 0, -q1, q1)
-    dot = np.abs(dot)
+    if shorter:
+        q1 = np.where(dot < 0, -q1, q1)
+        dot = np.abs(dot)
     angle = np.arccos(np.clip(dot, -1.0, 1.0))
     s = np.sin(angle)
     near = s < 1e-6

@@ -155,6 +155,27 @@ def test_gap_plan_short_and_long():
     assert steps.max() < 60     # the 4-frame ease of 170 deg: smoothstep's steepest step
 
 
+@pytest.mark.parametrize("gap", [12, 23])
+def test_long_gap_eases_one_way_round(gap):
+    """A long gap from a finger bent 46 deg to one bent 155 deg backwards (a detector's garbage
+    at the gap's edge, seen on DGS train_12): the interpolated pose passes half a turn from
+    rest, where slerp's shorter arc to rest swaps sides. One way round per gap: every step
+    <= 50 deg (the 6-frame ease of ~205 deg; measured 50), not 134-143 as before."""
+    x = np.array([1.0, 0.0, 0.0])
+    tracked = np.ones(60, bool)
+    tracked[10:10 + gap] = False
+    plan = plan_gaps(tracked, short=8, ease=6)
+    assert plan.long_gaps == 1
+    q = np.zeros((60, 4))
+    q[:10] = matrix_to_quaternion(axis_angle_matrix(x, np.radians(46)))
+    q[10 + gap:] = matrix_to_quaternion(axis_angle_matrix(x, np.radians(-155)))
+    out = apply_plan(q, plan)
+    steps = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(out[1:] * out[:-1], -1)), 0, 1)))
+    assert steps.max() < 52, steps.round()
+    assert np.allclose(np.abs(out[10 + gap // 2, 0]), 1.0)      # mid-gap: the rest hand
+    assert np.allclose(out[:10], q[:10]) and np.allclose(out[10 + gap:], q[10 + gap:])
+
+
 def test_real_mediapipe_with_missing_hands(asl):
     """Real MediaPipe signs with hands missing (one-handed signs: the other hand is never
     detected): measured wrist median <= 0.03, hand shape p95 <= 6, palm median <= 2 deg,

@@ -160,6 +160,29 @@ def test_sign_fidelity_in_blender(spec, shared_rigs, sequences):
         assert r["missing_jump_max_deg"] <= 90.0, r
 
 
+def test_half_untracked_capture_in_blender(shared_rigs, shared_data, tmp_path):
+    """A real MediaPipe take (DGS train_12, 152 frames) with its hands untracked in about half
+    of the frames (scripts/drop_hand_tracking.py: the fastest frames, both ends, random runs;
+    a stand-in for a phone capture), written and read back as a .pose file, on the
+    depsgraph-evaluated MPFB rig: untracked share 0.42 after core.io fills the <= 10-frame
+    gaps; no missing-data jump over 90 deg (measured 50; 134 before the gap policy kept one
+    way round to the rest hand per gap: a ring finger bent 155 deg backwards at a gap's edge),
+    the tracked frames' wrists where the signer's are (measured 0.000 / 0.050 sw)."""
+    drop = load_script("drop_hand_tracking.py", "drop_hand_tracking")
+    raw = load_keypoints(shared_data / "dgs_corpus_sample" / "train" / "train_12_original.pose",
+                         fill_gaps=False)[0]
+    path = tmp_path / "half_untracked.pose"
+    from signgen.core.io import save_keypoints
+    save_keypoints(drop.drop_hands(raw, 0.5, seed=0), path)
+    seq = load_keypoints(path)[0]
+    obj = load("mpfb_game_engine.glb", shared_rigs)
+    r = measure_mod.measure(obj, seq, frames=seq.num_frames)
+    assert abs(r["fid_untracked_share"] - 0.42) < 0.01, r
+    assert r["missing_jump_max_deg"] <= 90.0, r
+    assert r["fid_wrist_err_sw_median"] <= 0.01 and r["fid_wrist_err_sw_p95"] <= 0.06, r
+    assert r["fid_handshape_deg_p95"] <= 1.0 and r["fid_palm_deg_median"] <= 1.0, r
+
+
 def test_wrist_limit_in_blender(shared_rigs, shared_data):
     """On the depsgraph-evaluated MPFB rig (rigs.fidelity's wrist_new_*: KALS wrist angles of
     the posed joints past core.kals' limit where the signer's are within it): without the
