@@ -3,11 +3,14 @@ and the pure FK model (rigs.rig_model, which matches Blender to < 0.5 deg) inste
 Blender's evaluation per frame (scripts/measure_retarget_accuracy.py does that).
 
     .venv/bin/python scripts/measure_fidelity_wide.py [--rig FILE|rigify ...]
-        [--data all|doc] [--frames 200] [--no-wrist-limit] [--no-body-contacts] [--json OUT]
+        [--data all|doc] [--frames 200] [--no-wrist-limit] [--no-body-contacts]
+        [--drop-hands SHARE [--seed S]] [--json OUT]
 
 --data all: every PHOENIX14T dev sentence, every DGS test clip (.pose) and every ASL sign of
 asl_signs_mediapipe (read without gap filling); doc: the 11 sequences of docs/retargeting.md's
-Blender table. Per rig, worst over sequences (rigs.fidelity, tracked frames only): wrist error
+Blender table. --drop-hands SHARE: each sequence with its hands untracked in ~SHARE of its
+frames first (scripts/drop_hand_tracking.py, seed S), read as core.io reads a file (gaps up to
+10 frames filled; the ASL signs without filling, as above). Per rig, worst over sequences (rigs.fidelity, tracked frames only): wrist error
 median / p95 (shoulder widths), palm-normal median / p95 (degrees), contact F1 min and pooled
 (every contact frame of every sequence together) with the sequences below 0.95, lost / new
 contact frames per kind (hand-hand, hand-face, hand-chest); and the KALS wrist check on both
@@ -37,6 +40,7 @@ from signgen.app.blender.rig_files import load_rig_scene  # noqa: E402
 from signgen.app.blender.rig_measures import mesh_nose, rig_nose  # noqa: E402
 from signgen.core import kals, roles  # noqa: E402
 from signgen.core import kinematics as kin  # noqa: E402
+from signgen.core.cleaning import fill_gaps  # noqa: E402
 from signgen.core.io import load_keypoints  # noqa: E402
 from signgen.core.skeleton import NOSE, NUM_JOINTS, SIDES  # noqa: E402
 from signgen.rigs import fidelity as fd  # noqa: E402
@@ -51,17 +55,35 @@ WRIST = [kin.ANGLE_NAMES.index(f"{s}_wrist_{k}") for s in SIDES for k in ("flexi
 DOC_ASL = ("hello", "mother", "house", "when", "car", "g")
 
 
-def sequences(which: str) -> list:
-    phoenix = load_keypoints(DATA / "phoenix14t_pt50" / "dev.skels")
+def sequences(which: str, drop: float = 0.0, seed: int = 0) -> list:
+    """(name, sequence) pairs; `drop` > 0: hands untracked in ~that share of the frames
+    (drop_hand_tracking.drop_hands on the file as read, then core's gap filling as on load)."""
+    def load(path: Path, fill: bool = True) -> list:
+        if not drop:
+            return load_keypoints(path, fill_gaps=fill)
+        dropped = [_drop_hands()(s, drop, seed) for s in load_keypoints(path, fill_gaps=False)]
+        return [fill_gaps(s, max_gap_frames=10)[0] if fill else s for s in dropped]
+
+    phoenix = load(DATA / "phoenix14t_pt50" / "dev.skels")
     dgs = sorted((DATA / "dgs_corpus_sample" / "test").glob("*.pose"))
     signs = DATA / "asl_signs_mediapipe" / "signs"
     if which == "doc":
         out = [(f"phoenix dev {i}", s) for i, s in enumerate(phoenix[:3])]
-        out += [(p.stem, load_keypoints(p)[0]) for p in dgs if p.stem in ("test_10_original", "test_12_original")]
-        return out + [(n, load_keypoints(signs / f"{n}.json", fill_gaps=False)[0]) for n in DOC_ASL]
+        out += [(p.stem, load(p)[0]) for p in dgs if p.stem in ("test_10_original", "test_12_original")]
+        return out + [(n, load(signs / f"{n}.json", fill=False)[0]) for n in DOC_ASL]
     out = [(f"phoenix dev {i}", s) for i, s in enumerate(phoenix)]
-    out += [(p.stem, load_keypoints(p)[0]) for p in dgs]
-    return out + [(p.stem, load_keypoints(p, fill_gaps=False)[0]) for p in sorted(signs.glob("*.json"))]
+    out += [(p.stem, load(p)[0]) for p in dgs]
+    return out + [(p.stem, load(p, fill=False)[0]) for p in sorted(signs.glob("*.json"))]
+
+
+def _drop_hands():
+    """scripts/drop_hand_tracking.py's drop_hands (scripts/ is no package)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("drop_hand_tracking",
+                                                  Path(__file__).with_name("drop_hand_tracking.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.drop_hands
 
 
 def posed_world(rig, result) -> dict:
@@ -146,7 +168,8 @@ def summary(rows: list[dict]) -> dict:
             "kals_wrist_new": int(g("kals_wrist_new").sum()),
             "kals_wrist_new_max_deg": float(np.nanmax(g("kals_wrist_new_max_deg"))),
             "kals_wrist_worse_max_deg": float(np.nanmax(g("kals_wrist_worse_max_deg"))),
-            "missing_jump_max_deg": float(np.nanmax(g("missing_jump_max_deg")))}
+            "missing_jump_max_deg": float(np.nanmax(g("missing_jump_max_deg"))),
+            "untracked_share_mean": float(np.nanmean(g("untracked_share")))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,9 +180,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--no-wrist-limit", action="store_true")
     ap.add_argument("--no-body-contacts", action="store_true")
+    ap.add_argument("--drop-hands", type=float, default=0.0, metavar="SHARE",
+                    help="untrack each hand in ~SHARE of the frames first (a phone capture)")
+    ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
-    seqs = [(n, s.slice_frames(0, min(args.frames, s.num_frames))) for n, s in sequences(args.data)]
+    seqs = [(n, s.slice_frames(0, min(args.frames, s.num_frames)))
+            for n, s in sequences(args.data, args.drop_hands, args.seed)]
     out: dict = {}
     for spec in args.rig or DEFAULT_RIGS:
         obj = load_rig_scene(spec)
@@ -184,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
               f"KALS wrist frames source {s['kals_wrist_source_frames']} rig "
               f"{s['kals_wrist_rig_frames']}, new {s['kals_wrist_new']} (worst "
               f"{s['kals_wrist_new_max_deg']:.1f} deg), worse than the source by <= "
-              f"{s['kals_wrist_worse_max_deg']:.1f} deg", flush=True)
+              f"{s['kals_wrist_worse_max_deg']:.1f} deg; untracked {s['untracked_share_mean']:.2f}, "
+              f"missing-data jump <= {s['missing_jump_max_deg']:.0f} deg", flush=True)
     if args.json:
         args.json.write_text(json.dumps(out, indent=1, default=float))
     print(json.dumps({k: v["summary"] for k, v in out.items()}))
