@@ -4,7 +4,7 @@ Blender's evaluation per frame (scripts/measure_retarget_accuracy.py does that).
 
     .venv/bin/python scripts/measure_fidelity_wide.py [--rig FILE|rigify ...]
         [--data all|doc] [--frames 200] [--no-wrist-limit] [--no-body-contacts]
-        [--drop-hands SHARE [--seed S]] [--json OUT]
+        [--drop-hands SHARE [--seed S]] [--max-hand-turn DEG] [--json OUT]
 
 --data all: every PHOENIX14T dev sentence, every DGS test clip (.pose) and every ASL sign of
 asl_signs_mediapipe (read without gap filling); doc: the 11 sequences of docs/retargeting.md's
@@ -169,7 +169,9 @@ def summary(rows: list[dict]) -> dict:
             "kals_wrist_new_max_deg": float(np.nanmax(g("kals_wrist_new_max_deg"))),
             "kals_wrist_worse_max_deg": float(np.nanmax(g("kals_wrist_worse_max_deg"))),
             "missing_jump_max_deg": float(np.nanmax(g("missing_jump_max_deg"))),
-            "untracked_share_mean": float(np.nanmean(g("untracked_share")))}
+            "untracked_share_mean": float(np.nanmean(g("untracked_share"))),
+            "tracked_jump_max_deg": float(np.nanmax(g("tracked_jump_max_deg"))),
+            "sequences_tracked_jump_over_90": int((g("tracked_jump_max_deg") > 90).sum())}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -183,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drop-hands", type=float, default=0.0, metavar="SHARE",
                     help="untrack each hand in ~SHARE of the frames first (a phone capture)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-hand-turn", type=float, default=None, metavar="DEG",
+                    help="RetargetOptions.max_hand_turn_deg (re-fill palm flips; off by default)")
     ap.add_argument("--json", type=Path)
     args = ap.parse_args(argv)
     seqs = [(n, s.slice_frames(0, min(args.frames, s.num_frames)))
@@ -195,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
         nose = mesh_nose(obj, bone_map)
         options = RetargetOptions(rig_nose=rig_nose(obj, rig, bone_map),
                                   wrist_limit=not args.no_wrist_limit,
-                                  body_contacts=not args.no_body_contacts)
+                                  body_contacts=not args.no_body_contacts,
+                                  max_hand_turn_deg=args.max_hand_turn)
         rows = []
         for name, seq in seqs:
             r = one(rig, bone_map, nose, options, seq)
