@@ -315,3 +315,28 @@ def test_face_and_chest_distances_kept(shared_data, phoenix, source, index):
     assert off["contact_f1"] < 0.97 and on["contact_f1"] > max(0.985, off["contact_f1"] + 0.03), (off, on)
     assert on["contact_new_frames"] == 0 and on["contact_recall"] > 0.98, on
     assert on["wrist_err_sw_median"] < 0.03 and on["wrist_err_sw_p95"] < 0.052, on
+
+
+def test_drop_hand_tracking_makes_half_untracked_takes(shared_data):
+    """scripts/drop_hand_tracking.py (the phone-capture stand-in): each hand loses about the
+    share asked for (measured 0.50-0.56 on DGS train_12 for seeds 0-2), the arm keypoints and
+    every value are kept, the same seed gives the same take, a bad share is refused."""
+    from file_modules import load_script
+    from signgen.core.skeleton import ARM_JOINTS, HAND_SIZE, HAND_START, SIDES
+    drop = load_script("drop_hand_tracking.py", "drop_hand_tracking_test")
+    raw = load_keypoints(shared_data / "dgs_corpus_sample" / "train" / "train_12_original.pose",
+                         fill_gaps=False)[0]
+    for seed in (0, 1, 2):
+        out = drop.drop_hands(raw, 0.5, seed)
+        for side in SIDES:
+            lost = ~fd.tracked_hands(out.mask)[:, SIDES.index(side)]
+            assert 0.48 <= lost.mean() <= 0.6, (seed, side, lost.mean())
+            hand = slice(HAND_START[side], HAND_START[side] + HAND_SIZE)
+            assert (out.confidence[lost, hand] == 0).all()
+        arms = [j for side in SIDES for j in ARM_JOINTS[side]]
+        assert np.array_equal(out.confidence[:, arms], raw.confidence[:, arms])
+        assert np.array_equal(out.joints, raw.joints)
+    assert np.array_equal(drop.drop_hands(raw, 0.5, 1).confidence, drop.drop_hands(raw, 0.5, 1).confidence)
+    assert not np.array_equal(drop.drop_hands(raw, 0.5, 1).confidence, drop.drop_hands(raw, 0.5, 2).confidence)
+    with pytest.raises(ValueError):
+        drop.drop_hands(raw, 1.0)
