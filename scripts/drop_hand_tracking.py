@@ -26,6 +26,7 @@ import signgen_bootstrap  # noqa: E402
 
 signgen_bootstrap.load_package()
 
+from signgen.core.cleaning import _runs as true_runs  # noqa: E402 - (start, end) of True runs
 from signgen.core.io import load_keypoints, save_keypoints  # noqa: E402
 from signgen.core.sequence import KeypointSequence  # noqa: E402
 from signgen.core.skeleton import HAND_SIZE, HAND_START, SIDES  # noqa: E402
@@ -35,20 +36,12 @@ ENDS_SHARE = 0.2     # ... the hand's first / last frames
 RUN = (3, 30)        # frames: the random runs
 
 
-def _runs(marked: np.ndarray, min_len: int) -> np.ndarray:
+def _long_runs(marked: np.ndarray, min_len: int) -> np.ndarray:
     """`marked` without its runs shorter than `min_len` frames."""
     out = marked.copy()
-    t = 0
-    while t < len(marked):
-        if marked[t]:
-            end = t
-            while end < len(marked) and marked[end]:
-                end += 1
-            if end - t < min_len:
-                out[t:end] = False
-            t = end
-        else:
-            t += 1
+    for start, end in true_runs(marked):
+        if end - start + 1 < min_len:
+            out[start:end + 1] = False
     return out
 
 
@@ -67,7 +60,7 @@ def drop_hands(seq: KeypointSequence, share: float = 0.5, seed: int = 0) -> Keyp
         speed[1:] = np.linalg.norm(np.diff(seq.joints[:, HAND_START[side]], axis=0), axis=-1)
         fast = np.zeros(T, dtype=bool)
         fast[np.argsort(-speed)[:int(FAST_SHARE * want)]] = True
-        lost |= _runs(fast, 2)
+        lost |= _long_runs(fast, 2)
         ends = int(ENDS_SHARE * want / 2)
         lost[:ends] = lost[T - ends:] = True
         while lost.sum() < want:
