@@ -102,9 +102,9 @@ def gap_rotations(bridge: np.ndarray, plan: GapPlan, neutral: bool = True) -> np
         rest[..., 0] = np.where(at_peak < 0, -1.0, 1.0)
         weight = np.broadcast_to(plan.neutral[gap], mid.shape[:-1])
         along = slerp(mid, rest, weight, shorter=False)
-        # (within a few degrees of the far side of that arc no way round is continuous:
-        # the shorter arc there)
-        far = np.sum(mid * rest, axis=-1) < -0.99
+        # (a pose exactly at the far end of that arc, a full turn from rest, has no arc:
+        # the shorter one there)
+        far = np.sum(mid * rest, axis=-1) < -0.999999
         mid = np.where(far[..., None], slerp(mid, rest, weight), along)
     return mid
 

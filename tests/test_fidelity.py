@@ -155,6 +155,18 @@ def test_gap_plan_short_and_long():
     assert steps.max() < 60     # the 4-frame ease of 170 deg: smoothstep's steepest step
 
 
+def test_slerp_the_way_round_it_is_given():
+    """rigs.ik.slerp: the shorter arc by default; shorter=False goes from q0 to q1 as given
+    (q1's sign chosen by the caller), here the long way round: 10 deg -> 350 deg apart."""
+    from signgen.rigs.ik import slerp
+    q0 = np.array([1.0, 0.0, 0.0, 0.0])
+    q1 = -matrix_to_quaternion(axis_angle_matrix(np.array([0, 0, 1.0]), np.radians(10)))
+    angle = lambda q: np.degrees(2 * np.arccos(np.clip(abs(q[0]), 0, 1)))  # noqa: E731
+    assert np.isclose(angle(slerp(q0, q1, 0.5)), 5.0)
+    assert np.isclose(angle(slerp(q0, q1, 0.5, shorter=False)), 175.0)   # 185 deg round
+    assert np.allclose(slerp(q0, q1, 1.0, shorter=False), q1)
+
+
 @pytest.mark.parametrize("gap", [12, 23])
 def test_long_gap_eases_one_way_round(gap):
     """A long gap from a finger bent 46 deg to one bent 155 deg backwards (a detector's garbage
