@@ -97,15 +97,13 @@ def gap_rotations(bridge: np.ndarray, plan: GapPlan, neutral: bool = True) -> np
         # rest (a finger bent 155 deg backwards at a gap's edge did), a jump of up to 180 deg
         # between two untracked frames.
         frames = np.flatnonzero(gap)
-        at_peak = mid[..., np.searchsorted(frames, plan.peak[gap]), 0]
-        rest = np.zeros_like(mid)
-        rest[..., 0] = np.where(at_peak < 0, -1.0, 1.0)
-        weight = np.broadcast_to(plan.neutral[gap], mid.shape[:-1])
-        along = slerp(mid, rest, weight, shorter=False)
+        sign = np.where(mid[..., np.searchsorted(frames, plan.peak[gap]), 0] < 0, -1.0, 1.0)
         # (a pose exactly at the far end of that arc, a full turn from rest, has no arc:
         # the shorter one there)
-        far = np.sum(mid * rest, axis=-1) < -0.999999
-        mid = np.where(far[..., None], slerp(mid, rest, weight), along)
+        sign = np.where(mid[..., 0] * sign < -0.999999, -sign, sign)
+        rest = np.zeros_like(mid)
+        rest[..., 0] = sign
+        mid = slerp(mid, rest, np.broadcast_to(plan.neutral[gap], mid.shape[:-1]), shorter=False)
     return mid
 
 
