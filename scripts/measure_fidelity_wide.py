@@ -58,10 +58,12 @@ DOC_ASL = ("hello", "mother", "house", "when", "car", "g")
 def sequences(which: str, drop: float = 0.0, seed: int = 0) -> list:
     """(name, sequence) pairs; `drop` > 0: hands untracked in ~that share of the frames
     (drop_hand_tracking.drop_hands on the file as read, then core's gap filling as on load)."""
+    drop_hands = _drop_hands() if drop else None
+
     def load(path: Path, fill: bool = True) -> list:
         if not drop:
             return load_keypoints(path, fill_gaps=fill)
-        dropped = [_drop_hands()(s, drop, seed) for s in load_keypoints(path, fill_gaps=False)]
+        dropped = [drop_hands(s, drop, seed) for s in load_keypoints(path, fill_gaps=False)]
         return [fill_gaps(s, max_gap_frames=10)[0] if fill else s for s in dropped]
 
     phoenix = load(DATA / "phoenix14t_pt50" / "dev.skels")
