@@ -9,8 +9,10 @@ flexion axis (core.kinematics.palm_frame's radial axis, mirrored for the left ha
 clips, the ASL landmark signs): the share of joint-frames bent backwards by more than
 --threshold degrees (a hand bends its PIP / DIP backwards by a few degrees at most), and how
 often the signed bend changes sign by more than --flip degrees between two tracked frames.
-A detector that gets a finger segment's depth the wrong way round shows up as both. The last
-line is one JSON object.
+A detector that gets a finger segment's depth the wrong way round shows up as both. The
+MediaPipe sets are counted twice: as the detector gave them (`finger_depth=False`) and as
+SignGen loads them (core.finger_depth mirrors such segments back where that makes the bend
+plausible). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -28,29 +30,11 @@ import signgen_bootstrap  # noqa: E402
 signgen_bootstrap.load_package()
 
 from signgen.core.io import load_keypoints  # noqa: E402
-from signgen.core.kinematics import palm_frame  # noqa: E402
-from signgen.core.skeleton import FINGER_CHAINS, HAND_START, SIDES  # noqa: E402
+from signgen.core.finger_depth import signed_bends  # noqa: E402
+from signgen.core.skeleton import SIDES  # noqa: E402
 from signgen.rigs.fidelity import tracked_hands  # noqa: E402
 
 DATA = signgen_bootstrap.SHARED / "data"
-
-
-def signed_bends(joints: np.ndarray, side: str) -> np.ndarray:
-    """(T, 8) PIP and DIP bends (degrees) of index..pinky, positive towards the palm."""
-    joints = np.asarray(joints, dtype=np.float64)
-    _, radial, _ = palm_frame(joints, side)
-    hinge = radial if side == "right" else -radial
-    root = HAND_START[side]
-    out = []
-    for finger in ("index", "middle", "ring", "pinky"):
-        chain = [root + k for k in FINGER_CHAINS[finger]]          # MCP, PIP, DIP, tip
-        for a, b, c in zip(chain, chain[1:], chain[2:]):
-            u, v = joints[:, b] - joints[:, a], joints[:, c] - joints[:, b]
-            cos = np.sum(u * v, -1) / np.maximum(np.linalg.norm(u, axis=-1)
-                                                 * np.linalg.norm(v, axis=-1), 1e-12)
-            angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-            out.append(np.where(np.sum(np.cross(u, v) * hinge, -1) >= 0, angle, -angle))
-    return np.stack(out, axis=-1)
 
 
 def measure(sequences: list, threshold: float, flip: float) -> dict:
@@ -76,13 +60,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, default=30.0)
     ap.add_argument("--flip", type=float, default=60.0)
     args = ap.parse_args(argv)
-    sets = {
-        "phoenix14t_dev": load_keypoints(DATA / "phoenix14t_pt50" / "dev.skels"),
-        "dgs_test": [load_keypoints(p)[0]
-                     for p in sorted((DATA / "dgs_corpus_sample" / "test").glob("*.pose"))],
-        "asl_signs": [load_keypoints(p, fill_gaps=False)[0] for p in
-                      sorted((DATA / "asl_signs_mediapipe" / "signs").glob("*.json"))],
-    }
+    def mediapipe(on: bool) -> dict[str, list]:
+        return {"dgs_test": [load_keypoints(p, finger_depth=on)[0] for p in
+                             sorted((DATA / "dgs_corpus_sample" / "test").glob("*.pose"))],
+                "asl_signs": [load_keypoints(p, fill_gaps=False, finger_depth=on)[0] for p in
+                              sorted((DATA / "asl_signs_mediapipe" / "signs").glob("*.json"))]}
+    sets = {"phoenix14t_dev": load_keypoints(DATA / "phoenix14t_pt50" / "dev.skels"),
+            **{f"{k}_detector": v for k, v in mediapipe(False).items()},
+            **{f"{k}_loaded": v for k, v in mediapipe(True).items()}}
     out = {}
     for name, seqs in sets.items():
         out[name] = measure(seqs, args.threshold, args.flip)

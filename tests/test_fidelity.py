@@ -352,30 +352,3 @@ def test_drop_hand_tracking_makes_half_untracked_takes(shared_data):
     assert not np.array_equal(drop.drop_hands(raw, 0.5, 1).confidence, drop.drop_hands(raw, 0.5, 2).confidence)
     with pytest.raises(ValueError):
         drop.drop_hands(raw, 1.0)
-
-
-@pytest.mark.parametrize("side", ["right", "left"])
-def test_finger_bends_are_signed_towards_the_palm(side):
-    """scripts/measure_finger_bends.py: a finger curled towards the palm bends positive, one
-    bent backwards negative, on either hand (the left one the right's mirror image)."""
-    from file_modules import load_script
-    from signgen.core.skeleton import FINGER_CHAINS, HAND_START
-    bends = load_script("measure_finger_bends.py", "measure_finger_bends_test")
-    mirror = 1.0 if side == "right" else -1.0
-    root = HAND_START[side]
-
-    def hand(curl: float) -> np.ndarray:
-        joints = np.zeros((1, 50, 3))
-        mcp_x = {"thumb": 0.5, "index": 0.3, "middle": 0.0, "ring": -0.2, "pinky": -0.4}
-        for finger, chain in FINGER_CHAINS.items():
-            mcp = np.array([mirror * mcp_x[finger], 1.0, 0.0])
-            pip = mcp + [0.0, 0.5, 0.0]
-            step = np.array([0.0, np.cos(np.radians(45)), curl * np.sin(np.radians(45))]) * 0.4
-            for k, point in zip(chain, (mcp, pip, pip + step, pip + 2 * step)):
-                joints[0, root + k] = point
-        return joints
-
-    # index MCP towards +x (right) / -x (left), fingers along +y: the palm faces +z on both
-    assert np.allclose(bends.signed_bends(hand(+1.0), side)[0, 0::2], 45.0)    # PIPs curl in
-    assert np.allclose(bends.signed_bends(hand(-1.0), side)[0, 0::2], -45.0)   # bent back
-    assert np.allclose(bends.signed_bends(hand(+1.0), side)[0, 1::2], 0.0)     # DIPs straight

@@ -25,6 +25,8 @@ __all__ = ["load_keypoints", "save_keypoints", "detect_format", "read_skels", "r
 READERS = {"pt_skels": read_skels, "pose": read_pose, "openpose_json": read_openpose_folder,
            "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json,
            "video": read_video}
+# Readers of one camera's hand landmarks (MediaPipe), whose finger depth can be mirrored.
+MONOCULAR_FORMATS = ("pose", "mediapipe_json", "video")
 WRITERS = {".pose": write_pose, ".npz": write_npz, ".bvh": write_bvh}
 
 
@@ -63,17 +65,22 @@ def _gap_meta(report) -> dict:
 
 def load_keypoints(path: str | Path, *, normalise: bool = True, fill_gaps: bool = True,
                    max_gap_frames: int = 10, fps: float | None = None,
-                   **reader_options) -> list[KeypointSequence]:
+                   finger_depth: bool = True, **reader_options) -> list[KeypointSequence]:
     """Every sequence in a keypoint file or OpenPose folder, in the canonical frame.
 
     normalise: neck origin, shoulder width 1, facing +Z (core.cleaning.normalise).
     fill_gaps: interpolate missing runs up to `max_gap_frames`; longer ones stay missing and
                are listed in meta["gaps"]["unfilled"] as [joint, start, end, reason].
     fps:       resample to this rate (None keeps the file's).
+    finger_depth: on monocular hand data (MediaPipe .pose, landmark JSON, video), mirror the
+               depth of finger segments bent backwards where that makes the bend plausible
+               (core.finger_depth); meta["finger_depth_mirrored"] counts them.
     reader_options: passed to the reader (video: progress, pose_out; landmark JSON: aspect).
     Raises KeypointError naming the file and the problem; never returns a partial load.
     """
     fmt = detect_format(path)
+    if fmt in MONOCULAR_FORMATS:
+        reader_options["finger_depth"] = finger_depth
     sequences = READERS[fmt](path, normalise=normalise, **reader_options)
     out: list[KeypointSequence] = []
     for seq in sequences:

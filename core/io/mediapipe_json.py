@@ -91,10 +91,12 @@ def _part(frame: dict, name: str, size: int, where: str) -> tuple[np.ndarray, np
 
 
 def read_landmark_json(path: str | Path, *, normalise: bool = True,
-                       aspect: float | None = None) -> list[KeypointSequence]:
+                       aspect: float | None = None, finger_depth: bool = True
+                       ) -> list[KeypointSequence]:
     """One landmark JSON file as one canonical sequence (in a list, like every reader).
 
     aspect: the video's width / height when neither the file nor a metadata.json says it.
+    finger_depth: core.finger_depth's mirroring (points_to_sequence).
     Raises KeypointError naming the file (and frame) for anything malformed.
     """
     path = Path(path)
@@ -149,7 +151,8 @@ def read_landmark_json(path: str | Path, *, normalise: bool = True,
     meta["hand_detected"] = {side: round(float((conf[:, len(POSE_POINTS) + 21 * k] > 0).mean()), 4)
                              for k, side in enumerate(("left", "right"))}
     return [points_to_sequence(points, width=width, fps=fps, normalise=normalise,
-                               text=sign.replace("_", " "), meta=meta, fmt="mediapipe_json")]
+                               text=sign.replace("_", " "), meta=meta, fmt="mediapipe_json",
+                               finger_depth=finger_depth)]
 
 
 def _face_names(frames: list, meta_file: dict, path: Path) -> list[str]:

@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from ..finger_depth import plausible_finger_depth
 from ..sequence import KeypointError, KeypointSequence
 from ..skeleton import (BONES, HAND_POINT_NAMES, HAND_SIZE, HAND_START, JOINT_INDEX,
                         L_SHOULDER, NECK, NOSE, NUM_JOINTS, R_SHOULDER, SIDES)
@@ -321,9 +322,12 @@ def _sidecar(path: Path) -> tuple[str, str, dict[str, Any]]:
     return "", "", meta
 
 
-def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSequence]:
+def read_pose(path: str | Path, *, normalise: bool = True, finger_depth: bool = True
+              ) -> list[KeypointSequence]:
     """The first person of a `.pose` file as one canonical sequence (in a list, like every
-    reader). Raises KeypointError for unreadable files and unknown layouts."""
+    reader). finger_depth: mirror the depth of finger segments a monocular detector got the
+    wrong way round (core.finger_depth; MediaPipe layouts only). Raises KeypointError for
+    unreadable files and unknown layouts."""
     path = Path(path)
     pose, body, confidence = _load(path)
     points = NamedPoints.from_pose(pose, body, confidence, path)
@@ -331,14 +335,16 @@ def read_pose(path: str | Path, *, normalise: bool = True) -> list[KeypointSeque
     extra["people"] = int(body.shape[1])
     return [points_to_sequence(points, width=float(pose.header.dimensions.width or 1),
                                fps=float(pose.body.fps), normalise=normalise, text=text,
-                               gloss=gloss, meta=extra, fmt="pose")]
+                               gloss=gloss, meta=extra, fmt="pose", finger_depth=finger_depth)]
 
 
 def points_to_sequence(points: NamedPoints, *, width: float, fps: float, normalise: bool,
                        text: str = "", gloss: str = "", meta: dict[str, Any] | None = None,
-                       fmt: str = "pose") -> KeypointSequence:
+                       fmt: str = "pose", finger_depth: bool = True) -> KeypointSequence:
     """Named points of a known layout (SignGen's or MediaPipe Holistic) -> a checked sequence.
-    `width` is the image width in the points' x unit (MediaPipe z is in image widths)."""
+    `width` is the image width in the points' x unit (MediaPipe z is in image widths).
+    finger_depth: on MediaPipe points, core.finger_depth's mirroring of finger segments bent
+    backwards (in the camera's axes, before normalising); meta["finger_depth_mirrored"]."""
     path = points.path
     if points.dims not in (2, 3):
         raise KeypointError(f"{path}: points have {points.dims} dimensions, expected 2 or 3")
@@ -349,6 +355,8 @@ def points_to_sequence(points: NamedPoints, *, width: float, fps: float, normali
     else:
         joints, conf, info = from_mediapipe(points, width)
         out_meta.update(info)
+        if finger_depth and points.dims == 3:
+            joints, out_meta["finger_depth_mirrored"] = plausible_finger_depth(joints, conf > 0)
         out_meta["layout_detail"] = ", ".join(f"{n} {len(p)}" for n, p in points.components.items())
     if not (np.isfinite(fps) and fps > 0):
         raise KeypointError(f"{path}: the file's fps is {fps}")

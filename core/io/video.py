@@ -186,12 +186,14 @@ def hand_detection(conf: np.ndarray) -> dict[str, float]:
 
 def read_video(path: str | Path, *, normalise: bool = True, progress: Progress | None = None,
                pose_out: str | Path | None = None, max_frames: int = 0,
-               model_complexity: int = 1) -> list[KeypointSequence]:
+               model_complexity: int = 1, finger_depth: bool = True) -> list[KeypointSequence]:
     """A video as one canonical sequence (in a list, like every reader).
 
     pose_out: also write the Holistic landmarks there as a pose-format `.pose` (holistic
               layout, readable by sign.mt tools and by `read_pose`).
     meta: hand_detected (left/right/both/neither shares), frames, video_size, pose_file.
+    finger_depth: core.finger_depth's mirroring (points_to_sequence; the .pose keeps the
+              detector's own points).
     """
     path = Path(path)
     raw = run_holistic(path, progress=progress, max_frames=max_frames,
@@ -204,4 +206,5 @@ def read_video(path: str | Path, *, normalise: bool = True, progress: Progress |
     if pose_out is not None:
         meta["pose_file"] = str(write_holistic_pose(raw, pose_out))
     return [points_to_sequence(points, width=float(raw["width"]), fps=float(raw["fps"]),
-                               normalise=normalise, meta=meta, fmt="video")]
+                               normalise=normalise, meta=meta, fmt="video",
+                               finger_depth=finger_depth)]

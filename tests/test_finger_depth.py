@@ -1,0 +1,183 @@
+"""core.finger_depth: a finger segment's depth the wrong way round is mirrored back, nothing
+else moves, and the MediaPipe readers apply it (on the real DGS / ASL samples)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from signgen.core.finger_depth import (BACKWARDS_DEG, LONG_FINGERS, plausible_finger_depth,
+                                       signed_bends)
+from signgen.core.io import load_keypoints
+from signgen.core.skeleton import FINGER_CHAINS, HAND_START, SIDES
+from signgen.rigs.fidelity import tracked_hands
+
+
+@pytest.fixture(scope="module")
+def dgs_raw(shared_data: Path):
+    """DGS test_3 as the reader gives it before normalising, without the mirroring."""
+    return load_keypoints(shared_data / "dgs_corpus_sample" / "test" / "test_3_original.pose",
+                          normalise=False, fill_gaps=False, finger_depth=False)[0]
+
+
+def _mirror_segment(joints: np.ndarray, t: int, chain: list[int], i: int) -> np.ndarray:
+    """A detector's error: segment chain[i] -> chain[i+1] of frame t mirrored in depth (Z),
+    the rest of the finger carried."""
+    out = joints.copy()
+    v = out[t, chain[i + 1]] - out[t, chain[i]]
+    out[t, chain[i + 1]:chain[3] + 1, 2] -= 2.0 * v[2]
+    return out
+
+
+def test_a_segment_mirrored_in_depth_is_mirrored_back_exactly(dgs_raw) -> None:
+    """In real frames whose fingers all bend plausibly, mirror one PIP -> DIP or DIP -> tip
+    segment where that bends the joint backwards: the function restores the frame."""
+    joints = dgs_raw.joints.astype(np.float64)
+    mask = dgs_raw.mask
+    tracked = tracked_hands(mask)
+    cases = 0
+    for s, side in enumerate(SIDES):
+        bends = signed_bends(joints, side)
+        plausible = tracked[:, s] & (bends > -BACKWARDS_DEG).all(axis=1)
+        root = HAND_START[side]
+        for t in np.flatnonzero(plausible)[::3]:
+            for f, finger in enumerate(LONG_FINGERS):
+                chain = [root + k for k in FINGER_CHAINS[finger]]
+                for i in (1, 2):
+                    broken = _mirror_segment(joints, t, chain, i)
+                    if signed_bends(broken[t:t + 1], side)[0, 2 * f + i - 1] >= -BACKWARDS_DEG:
+                        continue            # this mirror is not a backwards bend: not a case
+                    fixed, count = plausible_finger_depth(broken, mask)
+                    assert count >= 1
+                    hand = slice(root, root + 21)    # (the other hand may have its own)
+                    np.testing.assert_allclose(fixed[t, hand], joints[t, hand], atol=1e-9)
+                    cases += 1
+    assert cases >= 50, cases
+
+
+def test_only_backwards_bends_change_and_the_picture_stays(dgs_raw) -> None:
+    joints = dgs_raw.joints.astype(np.float64)
+    fixed, count = plausible_finger_depth(joints, dgs_raw.mask)
+    assert count > 20                       # measured: 42 on this clip
+    # image-plane coordinates never move, and only hand points do
+    np.testing.assert_array_equal(fixed[..., :2], joints[..., :2])
+    moved = np.abs(fixed - joints).max(axis=-1) > 0
+    hand_points = [HAND_START[s] + k for s in SIDES for k in range(21)]
+    assert not np.delete(moved, hand_points, axis=1).any()
+    # segment lengths are kept
+    for side in SIDES:
+        root = HAND_START[side]
+        for finger in LONG_FINGERS:
+            chain = [root + k for k in FINGER_CHAINS[finger]]
+            for a, b in zip(chain, chain[1:]):
+                np.testing.assert_allclose(np.linalg.norm(fixed[:, b] - fixed[:, a], axis=-1),
+                                           np.linalg.norm(joints[:, b] - joints[:, a], axis=-1),
+                                           atol=1e-9)
+    # a joint mirrored at was bent backwards and is not any more; nothing else changed
+    for side in SIDES:
+        before, after = signed_bends(joints, side), signed_bends(fixed, side)
+        changed = np.abs(after - before) > 1e-9
+        pip, dip = changed[:, 0::2], changed[:, 1::2]        # (T, 4) per finger
+        assert pip.any() or dip.any()
+        # a PIP changes only where its own segment was mirrored
+        assert (before[:, 0::2][pip] < -BACKWARDS_DEG).all()
+        assert (after[:, 0::2][pip] >= -BACKWARDS_DEG - 1e-6).all()
+        # a DIP changes where its PIP's segment moved it or its own was mirrored
+        alone = dip & ~pip
+        assert (before[:, 1::2][alone] < -BACKWARDS_DEG).all()
+        assert (after[:, 1::2][alone] >= -BACKWARDS_DEG - 1e-6).all()
+        np.testing.assert_array_equal(after[~changed], before[~changed])
+
+
+def test_a_backwards_bend_in_the_image_plane_has_no_other_depth(dgs_raw) -> None:
+    joints = dgs_raw.joints.astype(np.float64).copy()
+    joints[..., 2] = 0.0                     # a flat (2-D) hand: mirroring cannot help
+    fixed, count = plausible_finger_depth(joints, dgs_raw.mask)
+    assert count == 0
+    np.testing.assert_array_equal(fixed, joints)
+
+
+def test_unseen_frames_are_left_alone(dgs_raw) -> None:
+    joints = dgs_raw.joints.astype(np.float64)
+    mask = dgs_raw.mask.copy()
+    mask[:, HAND_START["right"]:HAND_START["right"] + 21] = False
+    fixed, _ = plausible_finger_depth(joints, mask)
+    right = slice(HAND_START["right"], HAND_START["right"] + 21)
+    np.testing.assert_array_equal(fixed[:, right], joints[:, right])
+
+
+def test_readers_mirror_by_default_and_say_so(shared_data: Path) -> None:
+    """The DGS test clips and the ASL landmark signs, as the add-on loads them: the share of
+    PIP / DIP joint-frames bent backwards by > 30 deg falls (measured: DGS 4.98 -> 3.03 %,
+    ASL 4.87 -> 1.70 %); finger_depth=False keeps the detector's points."""
+    sets = {"dgs": (sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose")),
+                    0.0498, 0.0303),
+            "asl": (sorted((shared_data / "asl_signs_mediapipe" / "signs").glob("*.json")),
+                    0.0487, 0.0170)}
+    for name, (files, before_want, after_want) in sets.items():
+        counts = {True: [0, 0], False: [0, 0]}
+        mirrored = 0
+        for path in files:
+            for on in (True, False):
+                seq = load_keypoints(path, normalise=False, fill_gaps=False, finger_depth=on)[0]
+                if on:
+                    mirrored += seq.meta["finger_depth_mirrored"]
+                else:
+                    assert "finger_depth_mirrored" not in seq.meta
+                tracked = tracked_hands(seq.mask)
+                for s, side in enumerate(SIDES):
+                    bends = signed_bends(seq.joints, side)[tracked[:, s]]
+                    counts[on][0] += int((bends < -BACKWARDS_DEG).sum())
+                    counts[on][1] += bends.size
+        before = counts[False][0] / counts[False][1]
+        after = counts[True][0] / counts[True][1]
+        assert before == pytest.approx(before_want, abs=0.001), name
+        assert after == pytest.approx(after_want, abs=0.001), name
+        assert mirrored > 100, name
+
+
+def test_normalised_load_is_the_mirrored_raw_load(shared_data: Path) -> None:
+    """Mirroring happens before normalising (in the camera's axes): the normalised load is
+    the mirrored raw load, normalised."""
+    from signgen.core.cleaning import normalise
+    path = shared_data / "dgs_corpus_sample" / "test" / "test_3_original.pose"
+    raw = load_keypoints(path, normalise=False, fill_gaps=False)[0]
+    loaded = load_keypoints(path, fill_gaps=False)[0]
+    np.testing.assert_allclose(normalise(raw).joints, loaded.joints, atol=1e-5)
+    plain = load_keypoints(path, fill_gaps=False, finger_depth=False)[0]
+    assert not np.allclose(plain.joints, loaded.joints, atol=1e-5)
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_finger_bends_are_signed_towards_the_palm(side):
+    """A finger curled towards the palm bends positive, one bent backwards negative, on
+    either hand (the left one the right's mirror image); the backwards one, its distal
+    segments coming out of the picture, is mirrored to the curled one."""
+    mirror = 1.0 if side == "right" else -1.0
+    root = HAND_START[side]
+
+    def hand(curl: float) -> np.ndarray:
+        joints = np.zeros((1, 50, 3))
+        mcp_x = {"thumb": 0.5, "index": 0.3, "middle": 0.0, "ring": -0.2, "pinky": -0.4}
+        for finger, chain in FINGER_CHAINS.items():
+            mcp = np.array([mirror * mcp_x[finger], 1.0, 0.0])
+            pip = mcp + [0.0, 0.5, 0.0]
+            step = np.array([0.0, np.cos(np.radians(45)), curl * np.sin(np.radians(45))]) * 0.4
+            for k, point in zip(chain, (mcp, pip, pip + step, pip + 2 * step)):
+                joints[0, root + k] = point
+        return joints
+
+    # index MCP towards +x (right) / -x (left), fingers along +y: the palm faces +z on both
+    assert np.allclose(signed_bends(hand(+1.0), side)[0, 0::2], 45.0)    # PIPs curl in
+    assert np.allclose(signed_bends(hand(-1.0), side)[0, 0::2], -45.0)   # bent back
+    assert np.allclose(signed_bends(hand(+1.0), side)[0, 1::2], 0.0)     # DIPs straight
+    # the backwards PIPs' distal segments point the other way in depth (z): mirrored back
+    fixed, count = plausible_finger_depth(hand(-1.0), np.ones((1, 50), dtype=bool))
+    # each finger: the PIP's segment, then the DIP's (carried along straight, the DIP would
+    # bend 90 deg backwards against the mirrored one)
+    assert count == 8
+    assert np.allclose(signed_bends(fixed, side)[0, 0::2], 45.0)
+    fingers = slice(root + 5, root + 21)           # index..pinky; the thumb is left alone
+    np.testing.assert_allclose(fixed[0, fingers], hand(+1.0)[0, fingers], atol=1e-12)
+    np.testing.assert_array_equal(fixed[0, root:root + 5], hand(-1.0)[0, root:root + 5])
