@@ -35,9 +35,16 @@ def import_video_file(path: str, pose_out: str | Path | None,
 
 
 def hands_summary(seq: Any) -> str:
-    """The share of frames with each hand found, in words ('' when the reader gave none)."""
+    """The share of frames with each hand found, and how many finger segments the importer
+    turned the other way in depth (core.finger_depth), in words ('' when the reader gave
+    none)."""
     share = seq.meta.get("hand_detected", {})
     if not share:
         return ""
-    return (f"hands found in {share['left']:.0%} (left) / {share['right']:.0%} (right) of the "
+    text = (f"hands found in {share['left']:.0%} (left) / {share['right']:.0%} (right) of the "
             f"frames; missing hands follow the retarget's gap policy")
+    mirrored = int(seq.meta.get("finger_depth_mirrored", 0))
+    if mirrored:
+        text += (f"; {mirrored} finger segment-frames bent backwards took the other depth "
+                 "the picture allows")
+    return text

@@ -427,6 +427,8 @@ def run_item(item: Item, args: argparse.Namespace, base: Path, rig_name: str,
     if words:
         record["words"] = [{"word": w, "kind": k} for w, k in words]
         record["plan"] = word_sources(seq)
+    if "finger_depth_mirrored" in seq.meta:  # MediaPipe sources (core.finger_depth)
+        record["finger_depth_mirrored"] = int(seq.meta["finger_depth_mirrored"])
     if item.video:
         record["hand_detected"] = seq.meta.get("hand_detected", {})
         record["files"].append(f"{item.id}_holistic.pose")

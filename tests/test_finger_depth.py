@@ -181,3 +181,15 @@ def test_finger_bends_are_signed_towards_the_palm(side):
     fingers = slice(root + 5, root + 21)           # index..pinky; the thumb is left alone
     np.testing.assert_allclose(fixed[0, fingers], hand(+1.0)[0, fingers], atol=1e-12)
     np.testing.assert_array_equal(fixed[0, root:root + 5], hand(-1.0)[0, root:root + 5])
+
+
+def test_video_import_says_how_many_segments_took_the_other_depth() -> None:
+    from types import SimpleNamespace
+
+    from signgen.app.video_import import hands_summary
+    found = {"left": 0.5, "right": 0.75}
+    assert "depth" not in hands_summary(SimpleNamespace(meta={"hand_detected": found}))
+    text = hands_summary(SimpleNamespace(meta={"hand_detected": found,
+                                               "finger_depth_mirrored": 12}))
+    assert "hands found in 50% (left) / 75% (right)" in text
+    assert "12 finger segment-frames bent backwards took the other depth" in text

@@ -175,9 +175,10 @@ def test_batch_videos_and_a_lexicon_sentence(rendered, shared_data: Path, tmp_pa
     assert items["render"]["status"] == "ok" and (out / "render_holistic.pose").is_file()
     assert items["render"]["source_frames"] == FRAMES
     assert items["render"]["hand_detected"]["left"] >= 0.8
+    assert isinstance(items["render"]["finger_depth_mirrored"], int)   # said for MediaPipe input
     assert items["bad"]["status"] == "failed" and "bad.avi" in items["bad"]["error"]
     text = items["text_001"]
-    assert text["status"] == "ok"
+    assert text["status"] == "ok" and "finger_depth_mirrored" not in text
     where = {p["text"]: (p["kind"], Path(p.get("source", "")).name) for p in text["plan"]}
     assert where == {"hello": ("lexicon", "hello.pose"), "mother": ("lexicon", "mother.pose"),
                      "i": ("generated", "generator"), "need": ("lexicon", "need.pose"),
@@ -201,3 +202,23 @@ def test_lexicon_from_a_video(rendered, tmp_path: Path) -> None:
     lexicon = Lexicon([tmp_path / "lex"])
     entry, used = lexicon.find_word("gsg", ["wetter", "morgen"])
     assert used == 2 and lexicon.clip(entry).num_frames == word["kept"][1] - word["kept"][0]
+
+
+def test_mirrored_finger_depth_is_nearer_the_rendered_truth(shared_data: Path) -> None:
+    """scripts/measure_finger_depth.py on the ASL letter E (fingers curled into the palm, 30
+    frames): MediaPipe bends many PIP / DIP joints backwards on the render; mirroring their
+    segments' depth (what the readers do) brings those joint-frames nearer the posed rig's
+    own fingers. Measured: 30 segments mirrored, all 60 changed joint-frames nearer (median
+    error 150 -> 32 deg), mean bend error 43.2 -> 27.9 deg; the control (every segment
+    mirrored) is worse than the detector's own points."""
+    script = load_script("measure_finger_depth.py", "measure_finger_depth_test")
+    report, _ = script.measure(str(shared_data.parent / "rigs" / "mpfb_game_engine.glb"),
+                               str(shared_data / "asl_signs_mediapipe" / "signs" / "e.json"),
+                               0, 30, 0, None)
+    assert report["segments_mirrored"] >= 20
+    assert report["changed"]["nearer_truth_share"] >= 0.85
+    assert report["changed"]["err_deg_median_mirrored"] < report["changed"]["err_deg_median_raw"] - 60
+    raw, mirrored = report["raw"], report["mirrored"]
+    assert mirrored["bend_err_deg_mean"] < raw["bend_err_deg_mean"] - 10
+    assert mirrored["wrong_way_share"] < raw["wrong_way_share"]
+    assert report["control_all_mirrored"]["bend_err_deg_mean"] > raw["bend_err_deg_mean"] + 5
