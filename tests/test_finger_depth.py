@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from signgen.core.finger_depth import (BACKWARDS_DEG, LONG_FINGERS, plausible_finger_depth,
-                                       signed_bends)
+from signgen.core.finger_depth import (BACKWARDS_DEG, FLEXION_MAX, LONG_FINGERS,
+                                       plausible_finger_depth, signed_bends)
 from signgen.core.io import load_keypoints
 from signgen.core.skeleton import FINGER_CHAINS, HAND_START, SIDES
 from signgen.rigs.fidelity import tracked_hands
@@ -32,10 +32,12 @@ def _mirror_segment(joints: np.ndarray, t: int, chain: list[int], i: int) -> np.
 
 def test_a_segment_mirrored_in_depth_is_mirrored_back_exactly(dgs_raw) -> None:
     """In real frames whose fingers all bend plausibly, mirror one PIP -> DIP or DIP -> tip
-    segment where that bends the joint backwards: the function restores the frame."""
+    segment where that bends the joint backwards: the frame's hand comes out as it does
+    from the unbroken clip."""
     joints = dgs_raw.joints.astype(np.float64)
     mask = dgs_raw.mask
     tracked = tracked_hands(mask)
+    reference, _ = plausible_finger_depth(joints, mask)   # what the clip gets unbroken
     cases = 0
     for s, side in enumerate(SIDES):
         bends = signed_bends(joints, side)
@@ -48,10 +50,9 @@ def test_a_segment_mirrored_in_depth_is_mirrored_back_exactly(dgs_raw) -> None:
                     broken = _mirror_segment(joints, t, chain, i)
                     if signed_bends(broken[t:t + 1], side)[0, 2 * f + i - 1] >= -BACKWARDS_DEG:
                         continue            # this mirror is not a backwards bend: not a case
-                    fixed, count = plausible_finger_depth(broken, mask)
-                    assert count >= 1
-                    hand = slice(root, root + 21)    # (the other hand may have its own)
-                    np.testing.assert_allclose(fixed[t, hand], joints[t, hand], atol=1e-9)
+                    fixed, _ = plausible_finger_depth(broken, mask)
+                    hand = slice(root, root + 21)
+                    np.testing.assert_allclose(fixed[t, hand], reference[t, hand], atol=1e-6)
                     cases += 1
     assert cases >= 50, cases
 
@@ -59,7 +60,7 @@ def test_a_segment_mirrored_in_depth_is_mirrored_back_exactly(dgs_raw) -> None:
 def test_only_backwards_bends_change_and_the_picture_stays(dgs_raw) -> None:
     joints = dgs_raw.joints.astype(np.float64)
     fixed, count = plausible_finger_depth(joints, dgs_raw.mask)
-    assert count > 20                       # measured: 42 on this clip
+    assert count > 20
     # image-plane coordinates never move, and only hand points do
     np.testing.assert_array_equal(fixed[..., :2], joints[..., :2])
     moved = np.abs(fixed - joints).max(axis=-1) > 0
@@ -74,19 +75,24 @@ def test_only_backwards_bends_change_and_the_picture_stays(dgs_raw) -> None:
                 np.testing.assert_allclose(np.linalg.norm(fixed[:, b] - fixed[:, a], axis=-1),
                                            np.linalg.norm(joints[:, b] - joints[:, a], axis=-1),
                                            atol=1e-9)
-    # a joint mirrored at was bent backwards and is not any more; nothing else changed
+    # frame by frame (turn_weight 0) a joint is mirrored at only where it bent out of its
+    # range (backwards past the limit, or flexed past the anatomical maximum), and then bends
+    # out of it less; nothing else changes
+    single, _ = plausible_finger_depth(joints, dgs_raw.mask, turn_weight=0.0)
+
+    def out_of_range(bends: np.ndarray, k: int) -> np.ndarray:
+        return (np.maximum(-bends - BACKWARDS_DEG, 0.0)
+                + np.maximum(bends - FLEXION_MAX[k], 0.0))
+
     for side in SIDES:
-        before, after = signed_bends(joints, side), signed_bends(fixed, side)
+        before, after = signed_bends(joints, side), signed_bends(single, side)
         changed = np.abs(after - before) > 1e-9
         pip, dip = changed[:, 0::2], changed[:, 1::2]        # (T, 4) per finger
         assert pip.any() or dip.any()
-        # a PIP changes only where its own segment was mirrored
-        assert (before[:, 0::2][pip] < -BACKWARDS_DEG).all()
-        assert (after[:, 0::2][pip] >= -BACKWARDS_DEG - 1e-6).all()
-        # a DIP changes where its PIP's segment moved it or its own was mirrored
-        alone = dip & ~pip
-        assert (before[:, 1::2][alone] < -BACKWARDS_DEG).all()
-        assert (after[:, 1::2][alone] >= -BACKWARDS_DEG - 1e-6).all()
+        assert (out_of_range(before[:, 0::2], 0)[pip] > out_of_range(after[:, 0::2], 0)[pip]).all()
+        alone = dip & ~pip                   # a DIP also moves with its PIP's segment
+        assert (out_of_range(before[:, 1::2], 1)[alone]
+                > out_of_range(after[:, 1::2], 1)[alone]).all()
         np.testing.assert_array_equal(after[~changed], before[~changed])
 
 
@@ -109,12 +115,12 @@ def test_unseen_frames_are_left_alone(dgs_raw) -> None:
 
 def test_readers_mirror_by_default_and_say_so(shared_data: Path) -> None:
     """The DGS test clips and the ASL landmark signs, as the add-on loads them: the share of
-    PIP / DIP joint-frames bent backwards by > 30 deg falls (measured: DGS 4.98 -> 3.03 %,
-    ASL 4.87 -> 1.70 %); finger_depth=False keeps the detector's points."""
+    PIP / DIP joint-frames bent backwards by > 30 deg falls (measured: DGS 4.98 -> 4.11 %,
+    ASL 4.87 -> 1.99 %); finger_depth=False keeps the detector's points."""
     sets = {"dgs": (sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose")),
-                    0.0498, 0.0303),
+                    0.0498, 0.0411),
             "asl": (sorted((shared_data / "asl_signs_mediapipe" / "signs").glob("*.json")),
-                    0.0487, 0.0170)}
+                    0.0487, 0.0199)}
     for name, (files, before_want, after_want) in sets.items():
         counts = {True: [0, 0], False: [0, 0]}
         mirrored = 0
@@ -193,3 +199,69 @@ def test_video_import_says_how_many_segments_took_the_other_depth() -> None:
                                                "finger_depth_mirrored": 12}))
     assert "hands found in 50% (left) / 75% (right)" in text
     assert "12 finger segment-frames bent backwards took the other depth" in text
+
+
+def _finger_frames(bends_deg: list[float]) -> np.ndarray:
+    """(T, 50, 3) right hands whose index..pinky PIPs bend by the given angles (degrees, one
+    a frame; negative = the distal segments coming out of the picture the other way), DIPs
+    straight, palm facing +z (as in the test above)."""
+    joints = np.zeros((len(bends_deg), 50, 3))
+    root = HAND_START["right"]
+    mcp_x = {"thumb": 0.5, "index": 0.3, "middle": 0.0, "ring": -0.2, "pinky": -0.4}
+    for t, bend in enumerate(bends_deg):
+        for finger, chain in FINGER_CHAINS.items():
+            mcp = np.array([mcp_x[finger], 1.0, 0.0])
+            pip = mcp + [0.0, 0.5, 0.0]
+            step = np.array([0.0, np.cos(np.radians(bend)), np.sin(np.radians(bend))]) * 0.4
+            for k, point in zip(chain, (mcp, pip, pip + step, pip + 2 * step)):
+                joints[t, root + k] = point
+    return joints
+
+
+def test_a_borderline_frame_between_mirrored_ones_does_not_pop() -> None:
+    """The signer's PIPs bend 40 deg in every frame but one (25); the detector gets the
+    depth wrong in that frame and the one before (-40, -25). Frame by frame only the -40
+    frame is past the limit, and the finger pops between 40, -25 and 40; over time both
+    frames are mirrored back to the signer's."""
+    truth = _finger_frames([40, 40, 40, 40, 40, 40, 25, 40, 40, 40])
+    detected = _finger_frames([40, 40, 40, 40, 40, -40, -25, 40, 40, 40])
+    mask = np.ones(truth.shape[:2], dtype=bool)
+    fingers = slice(HAND_START["right"] + 5, HAND_START["right"] + 21)
+    single, _ = plausible_finger_depth(detected, mask, turn_weight=0.0)
+    assert np.allclose(signed_bends(single, "right")[:, 0], [40] * 6 + [-25] + [40] * 3)
+    over_time, _ = plausible_finger_depth(detected, mask)
+    np.testing.assert_allclose(over_time[:, fingers], truth[:, fingers], atol=1e-9)
+    # with nothing wrong, nothing changes
+    kept, count = plausible_finger_depth(truth, mask)
+    assert count == 0
+    np.testing.assert_array_equal(kept, truth)
+
+
+def test_choosing_over_time_adds_no_pops_on_real_clips(shared_data: Path) -> None:
+    """Finger segments turning > 90 deg between two tracked frames (a pop on the rig), over
+    the 16 DGS test clips and the 100 ASL signs: measured 359 in the detector's points, 364
+    as loaded, 570 when each frame is chosen alone (turn_weight 0)."""
+    files = sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose")) + sorted(
+        (shared_data / "asl_signs_mediapipe" / "signs").glob("*.json"))
+    pops = {"detector": 0, "loaded": 0, "frame_by_frame": 0}
+    for path in files:
+        seq = load_keypoints(path, normalise=False, fill_gaps=False, finger_depth=False)[0]
+        joints = seq.joints.astype(np.float64)
+        versions = {"detector": joints,
+                    "loaded": plausible_finger_depth(joints, seq.mask)[0],
+                    "frame_by_frame": plausible_finger_depth(joints, seq.mask, turn_weight=0.0)[0]}
+        tracked = tracked_hands(seq.mask)
+        for s, side in enumerate(SIDES):
+            both = tracked[1:, s] & tracked[:-1, s]
+            root = HAND_START[side]
+            for finger in LONG_FINGERS:
+                chain = [root + k for k in FINGER_CHAINS[finger]]
+                for a, b in zip(chain, chain[1:]):
+                    for name, x in versions.items():
+                        v = x[:, b] - x[:, a]
+                        v = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+                        cos = np.sum(v[1:] * v[:-1], axis=-1)
+                        pops[name] += int((both & (cos < 0.0)).sum())
+    assert pops["detector"] == pytest.approx(359, abs=5)
+    assert pops["loaded"] <= 1.05 * pops["detector"]
+    assert pops["frame_by_frame"] >= 1.4 * pops["detector"]
