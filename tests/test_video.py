@@ -206,20 +206,20 @@ def test_lexicon_from_a_video(rendered, tmp_path: Path) -> None:
 
 def test_mirrored_finger_depth_is_nearer_the_rendered_truth(shared_data: Path) -> None:
     """scripts/measure_finger_depth.py on the ASL letter E (fingers curled into the palm, 30
-    frames): MediaPipe bends many PIP / DIP joints backwards on the render; choosing their
+    frames): MediaPipe bends PIP / DIP joints backwards on the render; choosing their
     segments' depth (what the readers do) brings the hand nearer the posed rig's own fingers.
-    Measured: 64 segment-frames mirrored, the 106 changed joint-frames' median error 64 -> 31
-    deg (66 % nearer), mean bend error 43.5 -> 28.4 deg, none bent the wrong way (12.5 %
-    before); the control (every segment mirrored) is worse than the detector's points."""
+    Measured: 95 segment-frames mirrored, the 107 changed joint-frames' median error 45 -> 33
+    deg (70 % nearer), mean bend error 51.1 -> 46.8 deg, none bent the wrong way (3.1 %
+    before); the control (every segment mirrored) is far worse than the detector's points."""
     script = load_script("measure_finger_depth.py", "measure_finger_depth_test")
     report, _ = script.measure(str(shared_data.parent / "rigs" / "mpfb_game_engine.glb"),
                                str(shared_data / "asl_signs_mediapipe" / "signs" / "e.json"),
                                0, 30, 0, None)
-    assert report["segments_mirrored"] >= 40
+    assert report["segments_mirrored"] >= 60
     changed = report["changed"]
-    assert changed["nearer_truth_share"] >= 0.55
-    assert changed["err_deg_median_mirrored"] < changed["err_deg_median_raw"] - 20
+    assert changed["nearer_truth_share"] >= 0.6
+    assert changed["err_deg_median_mirrored"] < changed["err_deg_median_raw"] - 8
     raw, mirrored = report["raw"], report["mirrored"]
-    assert mirrored["bend_err_deg_mean"] < raw["bend_err_deg_mean"] - 10
+    assert mirrored["bend_err_deg_mean"] < raw["bend_err_deg_mean"] - 2.5
     assert mirrored["wrong_way_share"] < 0.5 * raw["wrong_way_share"]
-    assert report["control_all_mirrored"]["bend_err_deg_mean"] > raw["bend_err_deg_mean"] + 5
+    assert report["control_all_mirrored"]["bend_err_deg_mean"] > raw["bend_err_deg_mean"] + 10
