@@ -35,8 +35,8 @@ def import_video_file(path: str, pose_out: str | Path | None,
 
 
 def hands_summary(seq: Any) -> str:
-    """The share of frames with each hand found, and how many finger segments the importer
-    turned the other way in depth (core.finger_depth), in words ('' when the reader gave
+    """The share of frames with each hand found, and how many finger segment-frames the
+    importer gave the other depth (core.finger_depth), in words ('' when the reader gave
     none)."""
     share = seq.meta.get("hand_detected", {})
     if not share:
@@ -45,6 +45,6 @@ def hands_summary(seq: Any) -> str:
             f"frames; missing hands follow the retarget's gap policy")
     mirrored = int(seq.meta.get("finger_depth_mirrored", 0))
     if mirrored:
-        text += (f"; {mirrored} finger segment-frames bent backwards took the other depth "
-                 "the picture allows")
+        text += (f"; {mirrored} finger segment-frames took the other depth the picture allows "
+                 "(bent out of range as detected)")
     return text

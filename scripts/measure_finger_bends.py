@@ -11,8 +11,8 @@ clips, the ASL landmark signs): the share of joint-frames bent backwards by more
 often the signed bend changes sign by more than --flip degrees between two tracked frames.
 A detector that gets a finger segment's depth the wrong way round shows up as both. The
 MediaPipe sets are counted twice: as the detector gave them (`finger_depth=False`) and as
-SignGen loads them (core.finger_depth mirrors such segments back where that makes the bend
-plausible). The last line is one JSON object.
+SignGen loads them (core.finger_depth chooses each segment's depth, the detector's or its
+mirror image, that keeps the joints in range and steady). The last line is one JSON object.
 """
 from __future__ import annotations
 
@@ -60,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threshold", type=float, default=30.0)
     ap.add_argument("--flip", type=float, default=60.0)
     args = ap.parse_args(argv)
+
     def mediapipe(on: bool) -> dict[str, list]:
         return {"dgs_test": [load_keypoints(p, finger_depth=on)[0] for p in
                              sorted((DATA / "dgs_corpus_sample" / "test").glob("*.pose"))],

@@ -198,7 +198,7 @@ def test_video_import_says_how_many_segments_took_the_other_depth() -> None:
     text = hands_summary(SimpleNamespace(meta={"hand_detected": found,
                                                "finger_depth_mirrored": 12}))
     assert "hands found in 50% (left) / 75% (right)" in text
-    assert "12 finger segment-frames bent backwards took the other depth" in text
+    assert "12 finger segment-frames took the other depth the picture allows" in text
 
 
 def _finger_frames(bends_deg: list[float]) -> np.ndarray:

@@ -25,7 +25,7 @@ __all__ = ["load_keypoints", "save_keypoints", "detect_format", "read_skels", "r
 READERS = {"pt_skels": read_skels, "pose": read_pose, "openpose_json": read_openpose_folder,
            "npz": read_npz, "bvh": read_bvh, "mediapipe_json": read_landmark_json,
            "video": read_video}
-# Readers of one camera's hand landmarks (MediaPipe), whose finger depth can be mirrored.
+# Readers of one camera's hand landmarks (MediaPipe), whose finger depth is chosen on load.
 MONOCULAR_FORMATS = ("pose", "mediapipe_json", "video")
 WRITERS = {".pose": write_pose, ".npz": write_npz, ".bvh": write_bvh}
 
@@ -72,9 +72,10 @@ def load_keypoints(path: str | Path, *, normalise: bool = True, fill_gaps: bool 
     fill_gaps: interpolate missing runs up to `max_gap_frames`; longer ones stay missing and
                are listed in meta["gaps"]["unfilled"] as [joint, start, end, reason].
     fps:       resample to this rate (None keeps the file's).
-    finger_depth: on monocular hand data (MediaPipe .pose, landmark JSON, video), mirror the
-               depth of finger segments bent backwards where that makes the bend plausible
-               (core.finger_depth); meta["finger_depth_mirrored"] counts them.
+    finger_depth: on monocular hand data (MediaPipe .pose, landmark JSON, video), choose each
+               finger segment's depth (the detector's or its mirror image) that keeps the
+               joints in range and steady (core.finger_depth); meta["finger_depth_mirrored"]
+               counts the mirrored segment-frames.
     reader_options: passed to the reader (video: progress, pose_out; landmark JSON: aspect).
     Raises KeypointError naming the file and the problem; never returns a partial load.
     """

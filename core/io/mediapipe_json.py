@@ -96,7 +96,7 @@ def read_landmark_json(path: str | Path, *, normalise: bool = True,
     """One landmark JSON file as one canonical sequence (in a list, like every reader).
 
     aspect: the video's width / height when neither the file nor a metadata.json says it.
-    finger_depth: core.finger_depth's mirroring (points_to_sequence).
+    finger_depth: core.finger_depth's choice of finger depth (points_to_sequence).
     Raises KeypointError naming the file (and frame) for anything malformed.
     """
     path = Path(path)

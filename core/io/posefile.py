@@ -325,9 +325,9 @@ def _sidecar(path: Path) -> tuple[str, str, dict[str, Any]]:
 def read_pose(path: str | Path, *, normalise: bool = True, finger_depth: bool = True
               ) -> list[KeypointSequence]:
     """The first person of a `.pose` file as one canonical sequence (in a list, like every
-    reader). finger_depth: mirror the depth of finger segments a monocular detector got the
-    wrong way round (core.finger_depth; MediaPipe layouts only). Raises KeypointError for
-    unreadable files and unknown layouts."""
+    reader). finger_depth: choose the depth of finger segments a monocular detector may
+    have got the wrong way round (core.finger_depth; MediaPipe layouts only). Raises
+    KeypointError for unreadable files and unknown layouts."""
     path = Path(path)
     pose, body, confidence = _load(path)
     points = NamedPoints.from_pose(pose, body, confidence, path)
@@ -343,8 +343,8 @@ def points_to_sequence(points: NamedPoints, *, width: float, fps: float, normali
                        fmt: str = "pose", finger_depth: bool = True) -> KeypointSequence:
     """Named points of a known layout (SignGen's or MediaPipe Holistic) -> a checked sequence.
     `width` is the image width in the points' x unit (MediaPipe z is in image widths).
-    finger_depth: on MediaPipe points, core.finger_depth's mirroring of finger segments bent
-    backwards (in the camera's axes, before normalising); meta["finger_depth_mirrored"]."""
+    finger_depth: on MediaPipe points, core.finger_depth's choice of each finger segment's
+    depth (in the camera's axes, before normalising); meta["finger_depth_mirrored"]."""
     path = points.path
     if points.dims not in (2, 3):
         raise KeypointError(f"{path}: points have {points.dims} dimensions, expected 2 or 3")

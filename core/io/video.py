@@ -192,8 +192,8 @@ def read_video(path: str | Path, *, normalise: bool = True, progress: Progress |
     pose_out: also write the Holistic landmarks there as a pose-format `.pose` (holistic
               layout, readable by sign.mt tools and by `read_pose`).
     meta: hand_detected (left/right/both/neither shares), frames, video_size, pose_file.
-    finger_depth: core.finger_depth's mirroring (points_to_sequence; the .pose keeps the
-              detector's own points).
+    finger_depth: core.finger_depth's choice of finger depth (points_to_sequence; the
+              .pose keeps the detector's own points).
     """
     path = Path(path)
     raw = run_holistic(path, progress=progress, max_frames=max_frames,
