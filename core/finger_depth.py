@@ -33,13 +33,16 @@ BACKWARDS_DEG = 30.0
 # What a degree of a segment's turn between two frames costs, in degrees out of the joint's
 # range: a depth that flips for one frame and back is a pop on the rig. Measured (docs/io.md):
 # frame by frame (0) the real DGS / ASL clips get 2.9x / 1.4x the finger-segment turns > 90 deg
-# between frames of the detector's points; 1.0 keeps them as the detector's (364 vs 359).
+# between frames of the detector's points; 1.0 keeps them as the detector's (363 vs 359).
 TURN_WEIGHT = 1.0
 MIRROR_COST = 0.3        # degrees: with no evidence either way, the detector's depth stays
 LONG_FINGERS = ("index", "middle", "ring", "pinky")
-# The most a PIP and a DIP flex (the KALS anatomical limits: 100 and 90 deg).
+# A PIP / DIP flexed past this is taken to be a depth error too: the KALS anatomical maxima
+# (100 and 90 deg) plus 15 deg, as a fist's pinky flexes a little past the average limit
+# (a mirrored segment can fold a finger to 140 deg).
+FLEXION_SLACK = 15.0
 FLEXION_MAX = tuple(dict(zip(ANGLE_NAMES, ANATOMICAL_LIMITS))[f"right_index_{joint}"].high
-                    for joint in ("pip", "dip"))
+                    + FLEXION_SLACK for joint in ("pip", "dip"))
 _PALM_POINTS = (0, 5, 9, 17)      # wrist and the MCPs palm_frame reads
 
 
@@ -110,8 +113,8 @@ def _choose_hand(out: np.ndarray, mask: np.ndarray, side: str, d: np.ndarray,
         a, b, c = chains[:, i - 1], chains[:, i], chains[:, i + 1]
         u, v = out[:, b] - out[:, a], out[:, c] - out[:, b]                  # (T, 4, 3)
         other = v - 2.0 * (v @ d)[..., None] * d
-        # degrees past the joint's range: backwards beyond the limit, or flexed past the
-        # anatomical maximum (a mirror can fold a finger further than any hand does)
+        # degrees past the joint's range: backwards beyond the limit, or flexed past
+        # FLEXION_MAX (a mirror can fold a finger further than any hand does)
         cost = np.stack([np.maximum(-bend - backwards_deg, 0.0)
                          + np.maximum(bend - FLEXION_MAX[i - 1], 0.0)
                          for bend in (_bend(u, x, hinge) for x in (v, other))], axis=-1)

@@ -115,12 +115,12 @@ def test_unseen_frames_are_left_alone(dgs_raw) -> None:
 
 def test_readers_mirror_by_default_and_say_so(shared_data: Path) -> None:
     """The DGS test clips and the ASL landmark signs, as the add-on loads them: the share of
-    PIP / DIP joint-frames bent backwards by > 30 deg falls (measured: DGS 4.98 -> 4.11 %,
-    ASL 4.87 -> 1.99 %); finger_depth=False keeps the detector's points."""
+    PIP / DIP joint-frames bent backwards by > 30 deg falls (measured: DGS 4.98 -> 3.91 %,
+    ASL 4.87 -> 1.89 %); finger_depth=False keeps the detector's points."""
     sets = {"dgs": (sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose")),
-                    0.0498, 0.0411),
+                    0.0498, 0.0391),
             "asl": (sorted((shared_data / "asl_signs_mediapipe" / "signs").glob("*.json")),
-                    0.0487, 0.0199)}
+                    0.0487, 0.0189)}
     for name, (files, before_want, after_want) in sets.items():
         counts = {True: [0, 0], False: [0, 0]}
         mirrored = 0
@@ -239,8 +239,8 @@ def test_a_borderline_frame_between_mirrored_ones_does_not_pop() -> None:
 
 def test_choosing_over_time_adds_no_pops_on_real_clips(shared_data: Path) -> None:
     """Finger segments turning > 90 deg between two tracked frames (a pop on the rig), over
-    the 16 DGS test clips and the 100 ASL signs: measured 359 in the detector's points, 364
-    as loaded, 570 when each frame is chosen alone (turn_weight 0)."""
+    the 16 DGS test clips and the 100 ASL signs: measured 359 in the detector's points, 363
+    as loaded, 572 when each frame is chosen alone (turn_weight 0)."""
     files = sorted((shared_data / "dgs_corpus_sample" / "test").glob("*.pose")) + sorted(
         (shared_data / "asl_signs_mediapipe" / "signs").glob("*.json"))
     pops = {"detector": 0, "loaded": 0, "frame_by_frame": 0}

@@ -60,10 +60,12 @@ def test_every_span_lands_in_exactly_one_row_and_rows_are_apart(data, request):
 def test_issue_sentence_folds_to_a_handful_of_rows(anna):
     _seq, result = anna
     rows = V.merge(result.spans)
-    # measured with the retrained bundled checkpoint (parent-relative, rest ends): 4 source
-    # spans, all joint_angle (2 on the left wrist, 2 on the right pinky pip) -> 3 rows; the
-    # old checkpoint's 14 torso spans are gone (its hands no longer dip into the torso)
-    assert (len(result.spans), len(rows)) == (4, 3)
+    # measured with the retrained bundled checkpoint (parent-relative, rest ends) and the
+    # letters' finger depth chosen on load (core.finger_depth): 2 source spans, both
+    # joint_angle on the left wrist -> 1 row (before the finger depth also 2 on the letter A's
+    # right pinky PIP, 4.7 deg past its limit: 4 -> 3); the old checkpoint's 14 torso spans
+    # are gone (its hands no longer dip into the torso)
+    assert (len(result.spans), len(rows)) == (2, 1)
     assert {r.rule for r in rows} == {"joint_angle"}
     worst = rows[0]
     assert (worst.rule, worst.label, worst.start, worst.end) == ("joint_angle", "L hand", 55, 58)

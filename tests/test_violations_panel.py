@@ -37,12 +37,13 @@ def take(addon):
 def test_rows_are_the_merged_spans_worst_first(take):
     rig, _seq, result = take
     items = bpy.context.scene.signgen.violations
-    # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative) and
-    # the place-mode retarget with its wrist limit: 9 KALS spans (source 4 joint_angle; rig 4
-    # joint_angle, 1 torso) -> 7 rows (before the wrist limit: 14 spans -> 9 rows, the rig's
-    # right wrist 61.4 deg past its limit in frames where the source's is within it; old
-    # checkpoint, direction mode: 96 spans -> 15 rows, rig torso first)
-    assert 8 <= len(result.spans) <= 11 and len(items) == len(result.violations) <= 8
+    # measured on bpy 5.0.1 with the retrained checkpoint (rest ends, parent-relative), the
+    # place-mode retarget with its wrist limit and the fingerspelled letters' finger depth
+    # chosen on load (core.finger_depth): 5 KALS spans (source 2 joint_angle on the left
+    # wrist; rig 2 joint_angle, 1 torso) -> 3 rows (before the finger depth: 9 spans -> 7
+    # rows, the letter A's right pinky PIP 4.7 deg past its limit on both layers; before the
+    # wrist limit: 14 spans -> 9 rows; old checkpoint, direction mode: 96 spans -> 15 rows)
+    assert 4 <= len(result.spans) <= 7 and len(items) == len(result.violations) <= 5
     assert len(items) < len(result.spans)
     # the rig's wrist is flagged only where the signer's is (issue 9: no new wrist violations)
     wrists = [sp for sp in result.spans if "wrist" in sp.detail]
@@ -110,10 +111,11 @@ def test_filter_by_layer_rule_and_severity(take):
     settings.violation_min_score = 1.0
     assert 0 < len(shown()) < len(items) and all(it.score >= 1.0 for it in shown())
     settings.violation_min_score = 0.0
-    fake.filter_name = "pinky"
-    found = shown()  # matches the row's bone or any of its joints
-    assert any("pinky" in it.label for it in found) and len(found) < len(items)
-    assert all("pinky" in f"{it.label} {it.joints_text}" for it in found)
+    fake.filter_name = "thumb"
+    found = shown()  # matches the row's bone or any of its joints: the "R hand" torso row,
+    # whose joint is the right thumb's CMC
+    assert any("thumb" in it.joints_text for it in found) and len(found) < len(items)
+    assert all("thumb" in f"{it.label} {it.joints_text}" for it in found)
     fake.filter_name = ""
 
 
