@@ -32,7 +32,9 @@ INDEX_COLUMNS: tuple[str, ...] = ("path", "spoken_language", "signed_language", 
                                   "words", "glosses", "priority")
 # Entries of an alphabet are single letters or short units ("SCH", "ال", "Dž"); longer -> words.
 _MAX_LETTER_LENGTH = 3
-_CACHE_VERSION = "lexicon-v1"
+# Part of every cached clip's key: bump it when the reader's output changes (v2: finger depth
+# chosen on load, core.finger_depth), so no clip read by an older reader is served.
+_CACHE_VERSION = "lexicon-v2"
 _MAX_INDEX_BYTES = 20 * 1024 * 1024
 
 
