@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from .kinematics import ANATOMICAL_LIMITS, ANGLE_NAMES, palm_frame
+from .rotations import cross, unit
 from .skeleton import FINGER_CHAINS, HAND_START, SIDES
 
 # A PIP / DIP joint bent backwards by more than this is taken to be a depth error (real
@@ -71,7 +72,7 @@ def _bend(u: np.ndarray, v: np.ndarray, hinge: np.ndarray) -> np.ndarray:
     cos = np.sum(u * v, -1) / np.maximum(np.linalg.norm(u, axis=-1)
                                          * np.linalg.norm(v, axis=-1), 1e-12)
     angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-    return np.where(np.sum(np.cross(u, v) * hinge, -1) >= 0, angle, -angle)
+    return np.where(np.sum(cross(u, v) * hinge, -1) >= 0, angle, -angle)
 
 
 def plausible_finger_depth(joints: np.ndarray, mask: np.ndarray, *,
@@ -120,7 +121,7 @@ def _choose_hand(out: np.ndarray, mask: np.ndarray, side: str, d: np.ndarray,
                          for bend in (_bend(u, x, hinge) for x in (v, other))], axis=-1)
         cost[..., 1] += MIRROR_COST
         cost = np.where(seen[..., None], cost, 0.0)
-        units = np.stack([_unit(v), _unit(other)], axis=2)                   # (T, 4, 2, 3)
+        units = np.stack([unit(v), unit(other)], axis=2)                     # (T, 4, 2, 3)
         choice = _cheapest_path(cost, units, seen, turn_weight)              # (T, 4)
         for f in range(len(LONG_FINGERS)):
             rows = choice[:, f]
@@ -128,10 +129,6 @@ def _choose_hand(out: np.ndarray, mask: np.ndarray, side: str, d: np.ndarray,
                 out[np.ix_(rows, chains[f, i + 1:])] += (other - v)[rows, f, None]
                 mirrored += int(rows.sum())
     return mirrored
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
 def _cheapest_path(cost: np.ndarray, units: np.ndarray, seen: np.ndarray,
