@@ -26,3 +26,19 @@ def load_package(name: str = PACKAGE_NAME) -> ModuleType:
     sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+def load_module(path: Path, name: str) -> ModuleType:
+    """The module of the Python file `path`, executed afresh under `name`."""
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None, path
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def load_script(filename: str, name: str | None = None) -> ModuleType:
+    """scripts/`filename` as a module, executed afresh (scripts/ is no package): how scripts,
+    benchmarks and tests use each other's functions."""
+    path = ROOT / "scripts" / filename
+    return load_module(path, name or f"signgen_script_{path.stem}")

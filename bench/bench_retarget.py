@@ -109,17 +109,8 @@ def set_scene_fps(fps: float) -> None:
     render.fps_base = render.fps / float(fps)
 
 
-def _measure_module():
-    """scripts/measure_retarget_accuracy.py (its key loader)."""
-    import importlib.util
-    path = HERE.parent / "scripts" / "measure_retarget_accuracy.py"
-    spec = importlib.util.spec_from_file_location("measure_retarget_accuracy", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-MEASURE = _measure_module()
+# scripts/measure_retarget_accuracy.py: its key loader
+MEASURE = signgen_bootstrap.load_script("measure_retarget_accuracy.py", "measure_retarget_accuracy")
 FIDELITY: dict[str, dict] = {}
 
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib.util
 import json
 import re
 import sys
@@ -63,17 +62,7 @@ RESERVED = ("--out", "--state-dir", "--save-epochs", "--epochs", "--preset", "--
             "--resume")
 
 
-def _script(name: str) -> Any:
-    """scripts/<name>.py as a module (scripts/ is no package)."""
-    spec = importlib.util.spec_from_file_location(f"signgen_script_{name}",
-                                                  ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    assert spec.loader is not None
-    spec.loader.exec_module(module)
-    return module
-
-
-evaluate = _script("evaluate")
+evaluate = signgen_bootstrap.load_script("evaluate.py")
 
 
 def default_epochs(epochs: int, points: int, tcfg: TrainConfig) -> list[int]:
@@ -102,7 +91,7 @@ def train(run_dir: Path, preset_name: str, epochs: int, save: list[int], threads
             "--threads", str(threads), "--no-progress", *extra]
     print("train.py " + " ".join(argv), file=sys.stderr)
     with contextlib.redirect_stdout(sys.stderr):
-        code = _script("train").main(argv)
+        code = signgen_bootstrap.load_script("train.py").main(argv)
     if code:
         raise SystemExit(f"scripts/train.py failed with exit code {code}")
     return {"train_argv": argv}

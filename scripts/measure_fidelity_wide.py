@@ -58,7 +58,7 @@ DOC_ASL = ("hello", "mother", "house", "when", "car", "g")
 def sequences(which: str, drop: float = 0.0, seed: int = 0) -> list:
     """(name, sequence) pairs; `drop` > 0: hands untracked in ~that share of the frames
     (drop_hand_tracking.drop_hands on the file as read, then core's gap filling as on load)."""
-    drop_hands = _drop_hands() if drop else None
+    drop_hands = signgen_bootstrap.load_script("drop_hand_tracking.py").drop_hands if drop else None
 
     def load(path: Path, fill: bool = True) -> list:
         if not drop:
@@ -76,16 +76,6 @@ def sequences(which: str, drop: float = 0.0, seed: int = 0) -> list:
     out = [(f"phoenix dev {i}", s) for i, s in enumerate(phoenix)]
     out += [(p.stem, load(p)[0]) for p in dgs]
     return out + [(p.stem, load(p, fill=False)[0]) for p in sorted(signs.glob("*.json"))]
-
-
-def _drop_hands():
-    """scripts/drop_hand_tracking.py's drop_hands (scripts/ is no package)."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("drop_hand_tracking",
-                                                  Path(__file__).with_name("drop_hand_tracking.py"))
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.drop_hands
 
 
 def posed_world(rig, result) -> dict:

@@ -1,23 +1,8 @@
 """Load a script, or another test file, as a module by its path: scripts/ is not a package and
-tests/ is no package either (pytest puts this folder on sys.path, so tests import this)."""
+tests/ is no package either (pytest puts this folder on sys.path, so tests import this). The
+loaders are signgen_bootstrap's, which the scripts and benchmarks use too."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-from types import ModuleType
+from signgen_bootstrap import load_module, load_script
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_module(path: Path, name: str) -> ModuleType:
-    """The module of the Python file `path`, executed afresh under `name`."""
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None, path
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def load_script(filename: str, name: str) -> ModuleType:
-    """scripts/`filename` as a module."""
-    return load_module(ROOT / "scripts" / filename, name)
+__all__ = ["load_module", "load_script"]

@@ -283,11 +283,8 @@ def installed_run(built_zip_for_ops, shared_rigs, shared_data, tmp_path_factory)
 
 @pytest.fixture(scope="module")
 def built_zip_for_ops(tmp_path_factory) -> Path:
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("build_extension",
-                                                  ROOT / "scripts" / "build_extension.py")
-    builder = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(builder)
+    from file_modules import load_script
+    builder = load_script("build_extension.py", "build_extension")
     tmp = tmp_path_factory.mktemp("ops_dist")
     (zip_path,) = builder.build(tmp / "dist", build_dir=tmp / "build")  # no wheels
     return zip_path
