@@ -27,7 +27,7 @@ The last line printed is one JSON object.
 from __future__ import annotations
 
 import argparse
-import importlib.util
+import functools
 import json
 import sys
 import tempfile
@@ -55,13 +55,10 @@ DEFAULT_KEYPOINTS = DATA / "dgs_corpus_sample" / "test" / "test_3_original.pose"
 WRONG_WAY_DEG = 15.0
 
 
+@functools.cache
 def _video_route() -> Any:
-    """scripts/measure_video_route.py as a module (its rig posing, camera and render)."""
-    spec = importlib.util.spec_from_file_location("measure_video_route",
-                                                  ROOT / "scripts" / "measure_video_route.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """scripts/measure_video_route.py (its rig posing, camera and render), loaded once."""
+    return signgen_bootstrap.load_script("measure_video_route.py", "measure_video_route")
 
 
 def all_segments_mirrored(joints: np.ndarray) -> np.ndarray:
@@ -80,17 +77,16 @@ def all_segments_mirrored(joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def bend_errors(truth: np.ndarray, got: np.ndarray, tracked: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(N,) true and recovered signed bends, pooled over the tracked hand-frames of both
-    hands, and their absolute difference (degrees)."""
+def tracked_bends(truth: np.ndarray, got: np.ndarray, tracked: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) true and recovered signed bends (degrees), pooled over the tracked hand-frames of
+    both hands."""
     t_all, g_all = [], []
     for i, side in enumerate(SIDES):
         ok = tracked[:, i]
         t_all.append(signed_bends(truth, side)[ok].ravel())
         g_all.append(signed_bends(got, side)[ok].ravel())
-    t_b, g_b = np.concatenate(t_all), np.concatenate(g_all)
-    return t_b, g_b, np.abs(g_b - t_b)
+    return np.concatenate(t_all), np.concatenate(g_all)
 
 
 def summary(t_b: np.ndarray, g_b: np.ndarray) -> dict[str, Any]:
@@ -131,7 +127,7 @@ def measure(rig: str, keypoints: str, sequence: int, frames: int, start: int,
     detected = raw.joints.astype(np.float64)
     tracked = tracked_hands(raw.mask)
     mirrored, count = plausible_finger_depth(detected, raw.mask)
-    bends = {name: bend_errors(truth, got, tracked)[:2] for name, got in
+    bends = {name: tracked_bends(truth, got, tracked) for name, got in
              zip(VARIANTS, (detected, mirrored, all_segments_mirrored(detected)))}
     t_b = bends["raw"][0]
     report = {"keypoints": f"{Path(keypoints).name}[{sequence}]", "frames": frames,
@@ -140,18 +136,17 @@ def measure(rig: str, keypoints: str, sequence: int, frames: int, start: int,
               "truth_backwards_share": round(float((t_b < -BACKWARDS_DEG).mean()), 4)
               if t_b.size else None}
     report.update({name: summary(*b) for name, b in bends.items()})
-    # the joint-frames mirroring changed: nearer the truth than the detector's, or not
-    t_b, raw_b = bends["raw"]
-    changed = np.abs(bends["mirrored"][1] - raw_b) > 1e-6
-    report["changed"] = changed_summary(t_b, raw_b, bends["mirrored"][1], changed)
+    report["changed"] = changed_summary(t_b, bends["raw"][1], bends["mirrored"][1])
     if out is not None:
         np.savez_compressed(folder / "bends_input.npz", truth=truth, detected=detected,
                             mask=raw.mask)
     return report, bends
 
 
-def changed_summary(t_b: np.ndarray, raw_b: np.ndarray, fixed_b: np.ndarray,
-                    changed: np.ndarray) -> dict[str, Any]:
+def changed_summary(t_b: np.ndarray, raw_b: np.ndarray, fixed_b: np.ndarray) -> dict[str, Any]:
+    """Over the joint-frames the choice changed: the error before and after, and how many
+    came nearer the truth than the detector's."""
+    changed = np.abs(fixed_b - raw_b) > 1e-6
     before, after = np.abs(raw_b - t_b)[changed], np.abs(fixed_b - t_b)[changed]
     if not before.size:
         return {"joint_frames": 0}
@@ -173,7 +168,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", default="", help="also write the report here")
     args = p.parse_args(argv)
     clips, pooled = [], {name: ([], []) for name in VARIANTS}
-    changed_all: list[np.ndarray] = []
     for k, keypoints in enumerate(args.keypoints):
         out = Path(args.out) / f"clip_{k}" if args.out else None
         report, bends = measure(args.rig, keypoints, args.sequence, args.frames, args.start, out)
@@ -182,15 +176,11 @@ def main(argv: list[str] | None = None) -> int:
         for name, (t_b, g_b) in bends.items():
             pooled[name][0].append(t_b)
             pooled[name][1].append(g_b)
-        changed_all.append(np.abs(bends["mirrored"][1] - bends["raw"][1]) > 1e-6)
+    pooled = {name: (np.concatenate(t), np.concatenate(g)) for name, (t, g) in pooled.items()}
     report = {"rig": Path(args.rig).name, "clips": len(clips),
               "segments_mirrored": sum(c["segments_mirrored"] for c in clips),
-              **{name: summary(np.concatenate(t), np.concatenate(g))
-                 for name, (t, g) in pooled.items()},
-              "changed": changed_summary(np.concatenate(pooled["raw"][0]),
-                                         np.concatenate(pooled["raw"][1]),
-                                         np.concatenate(pooled["mirrored"][1]),
-                                         np.concatenate(changed_all)),
+              **{name: summary(*b) for name, b in pooled.items()},
+              "changed": changed_summary(*pooled["raw"], pooled["mirrored"][1]),
               "per_clip": clips}
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2))
